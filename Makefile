@@ -1,0 +1,23 @@
+# Two entry points (see README): `make demo` runs the main job on its built-in default,
+# `make test` runs the test suite. Both create or refresh .venv and install the package into it.
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed
+# Threaded BLAS on 16x16 matrices is ~100x slower on this 2-core machine: pin everything to 1.
+export OMP_NUM_THREADS := 1
+export OPENBLAS_NUM_THREADS := 1
+export MKL_NUM_THREADS := 1
+
+.PHONY: demo test venv
+venv: $(STAMP)
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/qpbench-husky demo
+
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests selected"; exit 0; fi; exit $$rc

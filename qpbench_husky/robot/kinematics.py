@@ -1,0 +1,144 @@
+"""Kinematics of the robot on Pinocchio (free-flyer base).
+
+All positions are in metres in the world frame unless a name says ``_base``; Jacobians are 3 x 3 per
+leg (foot position with respect to that leg's abad, pitch and knee angles, world-aligned axes), since
+the base-velocity columns are not needed by the controller. Joint vectors use the package order
+:data:`~qpbench_husky.robot.urdf.JOINT_NAMES`; Pinocchio's own order is mapped by joint name.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
+from .urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
+
+__all__ = ["Kinematics", "IKError"]
+
+
+class IKError(RuntimeError):
+    """Raised when leg inverse kinematics does not converge to the requested tolerance."""
+
+
+class Kinematics:
+    """Forward kinematics, foot Jacobians, CoM, composite inertia and MPC lever arms.
+
+    Call :meth:`update` with the base pose and joint angles, then read the quantities. The object
+    keeps one Pinocchio ``Data``; it is not thread-safe.
+    """
+
+    def __init__(self, urdf_path: Path | None = None, params: RobotParams = DEFAULT_PARAMS) -> None:
+        self.params = params
+        path = str(urdf_path or default_urdf_path())
+        self.model = pin.buildModelFromUrdf(path, pin.JointModelFreeFlyer())
+        self.data = self.model.createData()
+        self._ik_data = self.model.createData()
+        # idx_q / idx_v of each of our joints inside Pinocchio's configuration / velocity vectors.
+        self._iq = np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in JOINT_NAMES])
+        self._iv = np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in JOINT_NAMES])
+        self._foot_ids = [self.model.getFrameId(f) for f in FOOT_FRAMES]
+        self._thruster_ids = [self.model.getFrameId(f) for f in THRUSTER_FRAMES]
+        # Thrust direction in the thruster (= shank) frame: laterally inward, so the left legs'
+        # thrusters push toward -y and the right legs' toward +y at the nominal posture.
+        self.thrust_axes_local = np.array([[0.0, -s, 0.0] for s in LEG_SIGN_Y])
+        self._q = pin.neutral(self.model)
+        self.mass_kg = float(sum(inertia.mass for inertia in self.model.inertias))
+
+    # -- state ------------------------------------------------------------------------------
+    def update(self, base_pos_m: np.ndarray, base_quat_xyzw: np.ndarray, joint_q_rad: np.ndarray) -> None:
+        """Set the configuration: URDF-root position (3,), orientation quaternion (x, y, z, w) and
+        the 12 joint angles in package order; recomputes placements and Jacobians."""
+        q = self._q
+        q[0:3] = base_pos_m
+        q[3:7] = base_quat_xyzw
+        q[self._iq] = joint_q_rad
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        pin.computeJointJacobians(self.model, self.data, q)
+
+    def pinocchio_q(self) -> np.ndarray:
+        """The current Pinocchio configuration vector (copy)."""
+        return self._q.copy()
+
+    # -- positions ----------------------------------------------------------------------------
+    def foot_positions(self) -> np.ndarray:
+        """Foot-sphere centres, shape (4, 3), world frame (m)."""
+        return np.array([self.data.oMf[i].translation for i in self._foot_ids])
+
+    def thruster_positions(self) -> np.ndarray:
+        """Thruster (propeller hub) positions, shape (4, 3), world frame (m)."""
+        return np.array([self.data.oMf[i].translation for i in self._thruster_ids])
+
+    def thrust_axes(self) -> np.ndarray:
+        """Unit thrust directions e_i, shape (4, 3), world frame: fixed in the shank, so the leg's
+        posture turns them."""
+        return np.array([self.data.oMf[fid].rotation @ self.thrust_axes_local[k]
+                         for k, fid in enumerate(self._thruster_ids)])
+
+    def base_rotation(self) -> np.ndarray:
+        """Rotation base -> world, shape (3, 3)."""
+        return self.data.oMi[1].rotation.copy()
+
+    def foot_positions_base(self) -> np.ndarray:
+        """Foot positions relative to the base origin, expressed in the base frame, (4, 3)."""
+        o = self.data.oMi[1]
+        return (self.foot_positions() - o.translation) @ o.rotation
+
+    # -- Jacobians ----------------------------------------------------------------------------
+    def foot_jacobians(self) -> np.ndarray:
+        """d(foot position, world)/d(leg joint angles), shape (4, 3, 3): [leg, xyz, (abad, pitch, knee)]."""
+        out = np.empty((4, 3, 3))
+        for leg, fid in enumerate(self._foot_ids):
+            j6 = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
+            out[leg] = j6[:3, self._iv[3 * leg:3 * leg + 3]]
+        return out
+
+    # -- mass properties -----------------------------------------------------------------------
+    def com(self) -> np.ndarray:
+        """Whole-body centre of mass, shape (3,), world frame (m)."""
+        return pin.centerOfMass(self.model, self.data, self._q, False).copy()
+
+    def composite_inertia(self) -> np.ndarray:
+        """Composite rigid-body inertia about the CoM, world-aligned axes, shape (3, 3) (kg m^2)."""
+        pin.ccrba(self.model, self.data, self._q, np.zeros(self.model.nv))
+        return self.data.Ig.inertia.copy()
+
+    def lever_arms(self, reference_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The MPC's vectors: d_i = foot_i - reference, r_i = thruster_i - reference, e_i.
+
+        ``reference_m`` is the point the centroidal model treats as its CoM (3,). Returns three
+        (4, 3) arrays in the world frame.
+        """
+        return (self.foot_positions() - reference_m, self.thruster_positions() - reference_m,
+                self.thrust_axes())
+
+    # -- inverse kinematics -------------------------------------------------------------------
+    def leg_ik(self, leg: int, foot_target_m: np.ndarray, q_start_rad: np.ndarray,
+               tol_m: float = 1e-5, max_iter: int = 20, damping: float = 1e-4) -> np.ndarray:
+        """Joint angles (3,) that put leg ``leg``'s foot at ``foot_target_m`` (world), holding the base
+        pose and the other legs at the last :meth:`update`. Damped least-squares Newton steps from
+        ``q_start_rad`` (3,). Raises :class:`IKError` if the target is not reached within ``tol_m``.
+
+        """
+        # A second Data keeps the IK iterations from disturbing the state set by update().
+        data = self._ik_data
+        iq = self._iq[3 * leg:3 * leg + 3]
+        iv = self._iv[3 * leg:3 * leg + 3]
+        fid = self._foot_ids[leg]
+        q = self._q.copy()
+        q[iq] = q_start_rad
+        err_norm = np.inf
+        for _ in range(max_iter):
+            pin.forwardKinematics(self.model, data, q)
+            pin.updateFramePlacement(self.model, data, fid)
+            err = foot_target_m - data.oMf[fid].translation
+            err_norm = float(np.linalg.norm(err))
+            if err_norm < tol_m:
+                return q[iq].copy()
+            pin.computeJointJacobians(self.model, data, q)
+            jac = pin.getFrameJacobian(self.model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3, iv]
+            q[iq] += jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(3), err)
+        raise IKError(f"leg {leg}: foot target {foot_target_m} not reached (error {err_norm:.2e} m)")

@@ -1,0 +1,269 @@
+"""PyBullet world: flat ground or a 0.1 m beam, the robot under torque control, knee thrusters, pushes.
+
+Headless (``pybullet.DIRECT``) and 1 kHz by default. Each :class:`World` owns its own physics client,
+so several can live in one process. PyBullet clears external forces after every step, so
+:meth:`World.step` re-applies thrusts and any active push every step.
+
+Two PyBullet conventions are corrected here so that callers see the URDF's conventions:
+the base pose PyBullet reports is that of the base's *inertial* frame (not the URDF root), and its
+joint indices differ from our joint order (mapped by name).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
+from ..robot.urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
+
+__all__ = ["Push", "WorldConfig", "RobotState", "World", "BEAM_WIDTH_M", "BEAM_HEIGHT_M"]
+
+BEAM_WIDTH_M = 0.1
+BEAM_HEIGHT_M = 0.1
+
+
+@dataclass(frozen=True)
+class Push:
+    """An external force on the base CoM: ``force_n`` (3,) world frame, from ``start_s`` for
+    ``duration_s`` (active while start_s <= t < start_s + duration_s, t = time at the step's start)."""
+
+    force_n: tuple[float, float, float]
+    start_s: float
+    duration_s: float
+
+    def active(self, t_s: float) -> bool:
+        # Compare on integer-ish step counts would need dt; a small epsilon absorbs float drift.
+        return self.start_s - 1e-9 <= t_s < self.start_s + self.duration_s - 1e-9
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """What the world contains. ``terrain`` is ``"flat"`` or ``"beam"``."""
+
+    terrain: str = "flat"
+    timestep_s: float = 1e-3
+    beam_length_m: float = 6.0
+    #: x of the beam's rear end; the robot starts at x = 0, so the beam begins behind it.
+    beam_start_x_m: float = -0.5
+    ground_friction: float = 0.8
+    foot_friction: float = 0.8
+    thrust_max_n: float = DEFAULT_PARAMS.thrust_max_n
+    pushes: tuple[Push, ...] = ()
+    #: Std-dev (rad) of a random offset added to the initial joint angles; 0 for a fixed start.
+    initial_joint_noise_rad: float = 0.0
+    seed: int = 0
+    params: RobotParams = field(default_factory=lambda: DEFAULT_PARAMS)
+
+    def __post_init__(self) -> None:
+        if self.terrain not in ("flat", "beam"):
+            raise ValueError(f"unknown terrain {self.terrain!r} (expected 'flat' or 'beam')")
+        if self.timestep_s <= 0:
+            raise ValueError(f"timestep must be positive, got {self.timestep_s}")
+
+    @property
+    def ground_top_z_m(self) -> float:
+        """Height of the surface the robot stands on at start."""
+        return BEAM_HEIGHT_M if self.terrain == "beam" else 0.0
+
+
+@dataclass
+class RobotState:
+    """Measured robot state. Base quantities refer to the URDF root (not PyBullet's inertial frame).
+
+    Shapes: base_pos_m (3,), base_quat_xyzw (4,), base_lin_vel_m_s (3,) and base_ang_vel_rad_s (3,)
+    in the world frame; joint_q_rad and joint_qd_rad_s (12,) in package joint order;
+    foot_contact (4,) bool.
+    """
+
+    t_s: float
+    base_pos_m: np.ndarray
+    base_quat_xyzw: np.ndarray
+    base_lin_vel_m_s: np.ndarray
+    base_ang_vel_rad_s: np.ndarray
+    joint_q_rad: np.ndarray
+    joint_qd_rad_s: np.ndarray
+    foot_contact: np.ndarray
+
+    @property
+    def rpy_rad(self) -> np.ndarray:
+        """Roll, pitch, yaw (rad), shape (3,)."""
+        return np.array(pybullet.getEulerFromQuaternion(self.base_quat_xyzw))
+
+
+class World:
+    """A running simulation. Construct, then call :meth:`state` and :meth:`step` in a loop."""
+
+    def __init__(self, config: WorldConfig = WorldConfig()) -> None:
+        self.config = config
+        self._rng = np.random.default_rng(config.seed)
+        self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        c = self._client
+        c.setGravity(0, 0, -9.81)
+        c.setTimeStep(config.timestep_s)
+        c.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
+        self._step_count = 0
+        plane = c.createCollisionShape(pybullet.GEOM_PLANE)
+        self.ground_id = c.createMultiBody(0, plane)
+        c.changeDynamics(self.ground_id, -1, lateralFriction=config.ground_friction)
+        self.beam_id: int | None = None
+        if config.terrain == "beam":
+            half = [config.beam_length_m / 2, BEAM_WIDTH_M / 2, BEAM_HEIGHT_M / 2]
+            col = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+            vis = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.6, 0.45, 0.3, 1])
+            self.beam_id = c.createMultiBody(0, col, vis, basePosition=[
+                config.beam_start_x_m + config.beam_length_m / 2, 0.0, BEAM_HEIGHT_M / 2])
+            c.changeDynamics(self.beam_id, -1, lateralFriction=config.ground_friction)
+        p = config.params
+        start_z = config.ground_top_z_m + p.stand_height_m
+        self.robot_id = c.loadURDF(str(default_urdf_path()), [0, 0, start_z],
+                                   flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        self._map_links()
+        # The base's inertial frame, relative to the URDF root: PyBullet reports this frame's pose.
+        info = c.getDynamicsInfo(self.robot_id, -1)
+        self._inertial_pos_local = np.array(info[3])
+        self._inertial_quat_local = np.array(info[4])
+        q0 = p.nominal_joint_angles_rad()
+        if config.initial_joint_noise_rad > 0:
+            q0 = q0 + self._rng.normal(0.0, config.initial_joint_noise_rad, size=12)
+        for k, j in enumerate(self._joint_idx):
+            c.resetJointState(self.robot_id, int(j), float(q0[k]))
+        # Torque control needs PyBullet's default velocity motors switched off (force 0).
+        c.setJointMotorControlArray(self.robot_id, self._joint_idx.tolist(), pybullet.VELOCITY_CONTROL,
+                                    forces=[0.0] * 12)
+        for link in self._foot_idx:
+            c.changeDynamics(self.robot_id, int(link), lateralFriction=config.foot_friction)
+        self._set_root_pose(np.array([0.0, 0.0, start_z]), np.array([0.0, 0.0, 0.0, 1.0]))
+        self.last_thrust_n = np.zeros(4)
+        self.last_torque_nm = np.zeros(12)
+
+    # -- set-up helpers ------------------------------------------------------------------------
+    def _map_links(self) -> None:
+        c = self._client
+        by_joint: dict[str, int] = {}
+        by_link: dict[str, int] = {}
+        for j in range(c.getNumJoints(self.robot_id)):
+            info = c.getJointInfo(self.robot_id, j)
+            by_joint[info[1].decode()] = j
+            by_link[info[12].decode()] = j  # a link's index equals its parent joint's index
+        self._joint_idx = np.array([by_joint[n] for n in JOINT_NAMES])
+        self._foot_idx = np.array([by_link[n] for n in FOOT_FRAMES])
+        self._thruster_idx = np.array([by_link[n] for n in THRUSTER_FRAMES])
+
+    def _set_root_pose(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        c = self._client
+        ipos, iquat = c.multiplyTransforms(pos.tolist(), quat.tolist(), self._inertial_pos_local.tolist(),
+                                           self._inertial_quat_local.tolist())
+        c.resetBasePositionAndOrientation(self.robot_id, ipos, iquat)
+
+    # -- properties ----------------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        """Simulated time (s) at the start of the next step."""
+        return self._step_count * self.config.timestep_s
+
+    @property
+    def step_count(self) -> int:
+        return self._step_count
+
+    @property
+    def client(self) -> bullet_client.BulletClient:
+        return self._client
+
+    # -- state ---------------------------------------------------------------------------------
+    def state(self) -> RobotState:
+        """Measure the robot (exact, noise-free)."""
+        c = self._client
+        ipos, iquat = c.getBasePositionAndOrientation(self.robot_id)
+        inv_pos, inv_quat = c.invertTransform(self._inertial_pos_local.tolist(),
+                                              self._inertial_quat_local.tolist())
+        pos, quat = c.multiplyTransforms(ipos, iquat, inv_pos, inv_quat)
+        lin, ang = c.getBaseVelocity(self.robot_id)
+        ang = np.array(ang)
+        # v_root = v_inertial + w x (p_root - p_inertial)
+        lin_root = np.array(lin) + np.cross(ang, np.array(pos) - np.array(ipos))
+        js = c.getJointStates(self.robot_id, self._joint_idx.tolist())
+        contact = np.zeros(4, dtype=bool)
+        for pt in c.getContactPoints(bodyA=self.robot_id):
+            hits = np.nonzero(self._foot_idx == pt[3])[0]
+            if hits.size:
+                contact[hits[0]] = True
+        return RobotState(
+            t_s=self.t_s, base_pos_m=np.array(pos), base_quat_xyzw=np.array(quat),
+            base_lin_vel_m_s=lin_root, base_ang_vel_rad_s=ang,
+            joint_q_rad=np.array([s[0] for s in js]), joint_qd_rad_s=np.array([s[1] for s in js]),
+            foot_contact=contact)
+
+    def foot_positions(self) -> np.ndarray:
+        """Foot-sphere centres from PyBullet, shape (4, 3), world (m)."""
+        states = self._client.getLinkStates(self.robot_id, self._foot_idx.tolist())
+        return np.array([s[4] for s in states])
+
+    def thruster_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """Thruster positions (4, 3) and thrust directions (4, 3), world frame. The direction is the
+        shank-fixed, laterally inward axis, so the leg's posture turns it."""
+        states = self._client.getLinkStates(self.robot_id, self._thruster_idx.tolist())
+        pos = np.array([s[4] for s in states])
+        axes = np.empty((4, 3))
+        for k, s in enumerate(states):
+            rot = np.array(self._client.getMatrixFromQuaternion(s[5])).reshape(3, 3)
+            axes[k] = rot[:, 1] * -LEG_SIGN_Y[k]
+        return pos, axes
+
+    def contact_forces(self) -> np.ndarray:
+        """Ground reaction force on each foot, (4, 3) world (N), summed over contact points."""
+        out = np.zeros((4, 3))
+        for pt in self._client.getContactPoints(bodyA=self.robot_id):
+            hits = np.nonzero(self._foot_idx == pt[3])[0]
+            if not hits.size:
+                continue
+            # Contact normal points from B to A, so normal force on A (the robot) is +n * fn.
+            n = np.array(pt[7])
+            f = n * pt[9] + np.array(pt[11]) * pt[10] + np.array(pt[13]) * pt[12]
+            out[hits[0]] += f
+        return out
+
+    # -- stepping ------------------------------------------------------------------------------
+    def step(self, torque_nm: np.ndarray, thrust_n: np.ndarray | None = None) -> None:
+        """Advance one timestep with joint torques (12,) and thruster commands (4,) in newtons.
+
+        Torques are clipped to the actuator limit; thrusts to [0, thrust_max_n] (one-way thrusters).
+        """
+        c = self._client
+        limit = self.config.params.joint_torque_limit_nm
+        tau = np.clip(np.asarray(torque_nm, dtype=float), -limit, limit)
+        c.setJointMotorControlArray(self.robot_id, self._joint_idx.tolist(), pybullet.TORQUE_CONTROL,
+                                    forces=tau.tolist())
+        self.last_torque_nm = tau
+        thrust = np.zeros(4) if thrust_n is None else np.clip(np.asarray(thrust_n, float), 0.0,
+                                                              self.config.thrust_max_n)
+        self.last_thrust_n = thrust
+        if np.any(thrust > 0):
+            pos, axes = self.thruster_frames()
+            for k in np.nonzero(thrust > 0)[0]:
+                c.applyExternalForce(self.robot_id, int(self._thruster_idx[k]), (axes[k] * thrust[k]).tolist(),
+                                     pos[k].tolist(), pybullet.WORLD_FRAME)
+        t = self.t_s
+        for push in self.config.pushes:
+            if push.active(t):
+                ipos, _ = c.getBasePositionAndOrientation(self.robot_id)
+                c.applyExternalForce(self.robot_id, -1, list(push.force_n), ipos, pybullet.WORLD_FRAME)
+        c.stepSimulation()
+        self._step_count += 1
+
+    def close(self) -> None:
+        """Disconnect the physics client (idempotent)."""
+        if self._client is not None:
+            try:
+                self._client.disconnect()
+            except pybullet.error:
+                pass  # already disconnected
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
