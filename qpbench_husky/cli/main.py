@@ -1,0 +1,74 @@
+"""The ``qpbench-husky`` command: one sub-command per module in this package.
+
+Errors a user can fix (:class:`~qpbench_husky.errors.InputError`) print one line and exit 2;
+other deliberate errors (:class:`~qpbench_husky.errors.QpbenchError`) exit 1; never a traceback for
+either. Unexpected exceptions still show their traceback: those are bugs to report.
+"""
+
+from __future__ import annotations
+
+from ..threads import pin_threads_env
+
+pin_threads_env()  # before numpy or any solver is imported
+
+import importlib  # noqa: E402
+import logging  # noqa: E402
+import sys  # noqa: E402
+
+import click  # noqa: E402
+
+from ..errors import InputError, QpbenchError  # noqa: E402
+
+__all__ = ["cli", "main", "COMMANDS"]
+
+#: command name -> module under qpbench_husky.cli defining a click command called ``command``.
+COMMANDS: dict[str, str] = {
+    "demo": "demo",
+    "simulate": "simulate",
+    "solvers": "solvers",
+    "export": "export",
+    "import": "import_",
+    "validate": "validate",
+    "replay": "replay",
+}
+
+
+class _LazyGroup(click.Group):
+    """Imports a sub-command's module only when it runs, so `--help` and light commands stay fast."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module = importlib.import_module(f"qpbench_husky.cli.{COMMANDS[name]}")
+        return module.command
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
+def cli(verbose: int) -> None:
+    """Benchmark QP solvers on the MPC of a thrust-assisted quadruped (Husky beta)."""
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point."""
+    try:
+        rc = cli.main(args=argv, standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("qpbench-husky: aborted", err=True)
+        sys.exit(130)
+    except click.UsageError as exc:
+        # click's own bad-option errors: one line naming the problem, exit 2.
+        click.echo(f"qpbench-husky: error: {exc.format_message()}", err=True)
+        sys.exit(2)
+    except InputError as exc:
+        click.echo(f"qpbench-husky: error: {exc}", err=True)
+        sys.exit(2)
+    except QpbenchError as exc:
+        click.echo(f"qpbench-husky: error: {exc}", err=True)
+        sys.exit(1)
+    sys.exit(rc if isinstance(rc, int) else 0)

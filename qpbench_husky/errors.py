@@ -1,0 +1,30 @@
+"""One exception hierarchy with a single base class.
+
+The CLI turns :class:`InputError` (and its subclasses) into a one-line message and exit status 2;
+any other :class:`QpbenchError` is a bug or an environment problem and is reported the same way
+with exit status 1.
+"""
+
+from __future__ import annotations
+
+__all__ = ["QpbenchError", "InputError", "DatasetError", "SchemaVersionError", "SolverError"]
+
+
+class QpbenchError(Exception):
+    """Base class of every error this package raises on purpose."""
+
+
+class InputError(QpbenchError):
+    """Bad user input: unknown scenario or solver, bad number, unwritable path (CLI exit 2)."""
+
+
+class DatasetError(InputError):
+    """A dataset or results file is unreadable, truncated, corrupt or not ours."""
+
+
+class SchemaVersionError(DatasetError):
+    """A file carries a schema version this code cannot read."""
+
+
+class SolverError(QpbenchError):
+    """A solver could not be called (not installed, bad settings)."""
