@@ -39,6 +39,13 @@ class Kinematics:
         # idx_q / idx_v of each of our joints inside Pinocchio's configuration / velocity vectors.
         self._iq = np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in JOINT_NAMES])
         self._iv = np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in JOINT_NAMES])
+        # Each leg's velocity columns; a slice when they are contiguous (they are for this URDF),
+        # because basic slicing is several times cheaper than fancy indexing on the hot path.
+        self._leg_v_cols: list[slice | np.ndarray] = []
+        for leg in range(4):
+            cols = self._iv[3 * leg:3 * leg + 3]
+            contiguous = bool(np.all(np.diff(cols) == 1))
+            self._leg_v_cols.append(slice(int(cols[0]), int(cols[0]) + 3) if contiguous else cols)
         self._foot_ids = [self.model.getFrameId(f) for f in FOOT_FRAMES]
         self._thruster_ids = [self.model.getFrameId(f) for f in THRUSTER_FRAMES]
         # Thrust direction in the thruster (= shank) frame: laterally inward, so the left legs'
@@ -55,9 +62,10 @@ class Kinematics:
         q[0:3] = base_pos_m
         q[3:7] = base_quat_xyzw
         q[self._iq] = joint_q_rad
-        pin.forwardKinematics(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
+        # computeJointJacobians runs the forward kinematics itself; a separate
+        # forwardKinematics call would repeat that work on every control step.
         pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
 
     def pinocchio_q(self) -> np.ndarray:
         """The current Pinocchio configuration vector (copy)."""
@@ -93,8 +101,14 @@ class Kinematics:
         out = np.empty((4, 3, 3))
         for leg, fid in enumerate(self._foot_ids):
             j6 = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
-            out[leg] = j6[:3, self._iv[3 * leg:3 * leg + 3]]
+            out[leg] = j6[:3, self._leg_v_cols[leg]]
         return out
+
+    def joint_gravity_torques(self) -> np.ndarray:
+        """Joint torques (12,) (N m) that hold the leg links against gravity at the current posture:
+        the joint part of Pinocchio's generalised gravity (each joint carries its descendants)."""
+        g = pin.computeGeneralizedGravity(self.model, self.data, self._q)
+        return g[self._iv].copy()
 
     # -- mass properties -----------------------------------------------------------------------
     def com(self) -> np.ndarray:
@@ -105,6 +119,19 @@ class Kinematics:
         """Composite rigid-body inertia about the CoM, world-aligned axes, shape (3, 3) (kg m^2)."""
         pin.ccrba(self.model, self.data, self._q, np.zeros(self.model.nv))
         return self.data.Ig.inertia.copy()
+
+    def trunk_inertia(self, about_m: np.ndarray) -> np.ndarray:
+        """Inertia (3, 3) of the body and the four hip (abduction) links about the point ``about_m``
+        (world), world-aligned axes, at the current configuration (kg m^2). The links that rotate
+        with the body when the feet are pinned to the ground."""
+        total = np.zeros((3, 3))
+        for jid in [1] + [self.model.getJointId(n) for n in JOINT_NAMES if n.endswith("hip_abad")]:
+            inertia = self.model.inertias[jid]
+            placement = self.data.oMi[jid]
+            rot = placement.rotation
+            c = placement.act(inertia.lever) - about_m
+            total += rot @ inertia.inertia @ rot.T + inertia.mass * (c @ c * np.eye(3) - np.outer(c, c))
+        return total
 
     def lever_arms(self, reference_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The MPC's vectors: d_i = foot_i - reference, r_i = thruster_i - reference, e_i.

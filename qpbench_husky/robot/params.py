@@ -80,20 +80,28 @@ class RobotParams:
         """Hip joint position in the base frame, shape (3,)."""
         return np.array([LEG_SIGN_X[leg] * self.hip_x_m, LEG_SIGN_Y[leg] * self.hip_y_m, 0.0])
 
-    def nominal_joint_angles_rad(self) -> np.ndarray:
+    def nominal_joint_angles_rad(self, foot_half_width_m: float | None = None) -> np.ndarray:
         """Standing posture, shape (12,): per leg (abduction, hip pitch, knee).
 
-        Foot straight under the hip at ``stand_height_m``; the knee points backward. A positive
-        hip pitch swings the thigh backward (rotation about +y), the knee folds it forward.
+        Feet at ``stand_height_m`` below the base, straight under the hips, or, if
+        ``foot_half_width_m`` is given, that far from the body's centre line (a narrow stance, for
+        the beam), reached by hip abduction. The knee points backward: a positive hip pitch swings
+        the thigh backward (rotation about +y), the knee folds the shank forward.
         """
-        # The foot-sphere centre is `foot_radius_m` above the ground, so the hip-to-foot-centre
-        # distance is the standing height minus the sphere radius.
-        d = self.stand_height_m - self.foot_radius_m
-        l1, l2 = self.thigh_length_m, self.shank_length_m
-        cos_knee = (d * d - l1 * l1 - l2 * l2) / (2 * l1 * l2)
-        knee = -np.arccos(np.clip(cos_knee, -1.0, 1.0))
-        hip = -np.arctan2(l2 * np.sin(knee), l1 + l2 * np.cos(knee))
-        return np.tile([0.0, hip, knee], 4)
+        out = np.empty(12)
+        for leg in range(4):
+            # The foot-sphere centre is `foot_radius_m` above the ground.
+            down = self.stand_height_m - self.foot_radius_m
+            dy = 0.0 if foot_half_width_m is None else LEG_SIGN_Y[leg] * (foot_half_width_m - self.hip_y_m)
+            # Abduction by phi turns (0, 0, -l) into (0, l sin phi, -l cos phi).
+            abad = np.arctan2(dy, down)
+            d = np.hypot(down, dy)
+            l1, l2 = self.thigh_length_m, self.shank_length_m
+            cos_knee = (d * d - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+            knee = -np.arccos(np.clip(cos_knee, -1.0, 1.0))
+            hip = -np.arctan2(l2 * np.sin(knee), l1 + l2 * np.cos(knee))
+            out[3 * leg:3 * leg + 3] = (abad, hip, knee)
+        return out
 
 
 DEFAULT_PARAMS = RobotParams()

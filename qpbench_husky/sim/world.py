@@ -11,11 +11,32 @@ joint indices differ from our joint order (mapped by name).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
+
+
+def _import_pybullet_quietly():  # type: ignore[no-untyped-def]
+    """Import pybullet with file descriptor 2 silenced: its C module prints its build time on
+    stderr at import, which would be an extra line before every one-line CLI error."""
+    import sys
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        import pybullet as module
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+    return module
+
+
+pybullet = _import_pybullet_quietly()
+from pybullet_utils import bullet_client  # noqa: E402
 
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..robot.urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
@@ -55,6 +76,8 @@ class WorldConfig:
     pushes: tuple[Push, ...] = ()
     #: Std-dev (rad) of a random offset added to the initial joint angles; 0 for a fixed start.
     initial_joint_noise_rad: float = 0.0
+    #: Start with the feet this far from the centre line (m); None = under the hips. The beam needs it.
+    initial_foot_half_width_m: float | None = None
     seed: int = 0
     params: RobotParams = field(default_factory=lambda: DEFAULT_PARAMS)
 
@@ -94,18 +117,33 @@ class RobotState:
         return np.array(pybullet.getEulerFromQuaternion(self.base_quat_xyzw))
 
 
+class _DirectClient(bullet_client.BulletClient):
+    """A headless ``BulletClient``. ``BulletClient`` itself connects with ``options=""``, which makes
+    PyBullet print ``argv[0]=`` on stdout (breaking ``--json`` output); a plain connect does not."""
+
+    def __init__(self) -> None:  # deliberately not calling BulletClient.__init__
+        self._shapes: dict = {}
+        self._pid = os.getpid()
+        self._client = pybullet.connect(pybullet.DIRECT)
+
+
 class World:
     """A running simulation. Construct, then call :meth:`state` and :meth:`step` in a loop."""
 
     def __init__(self, config: WorldConfig = WorldConfig()) -> None:
         self.config = config
         self._rng = np.random.default_rng(config.seed)
-        self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self._client = _DirectClient()
         c = self._client
         c.setGravity(0, 0, -9.81)
         c.setTimeStep(config.timestep_s)
         c.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         self._step_count = 0
+        #: Raw client id: the per-step calls go to pybullet's functions directly (see state()).
+        self._cid: int = c._client
+        self._contacts: tuple = ()
+        self._contacts_step = -1
+        self._zero_thrust = np.zeros(4)
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         self.ground_id = c.createMultiBody(0, plane)
         c.changeDynamics(self.ground_id, -1, lateralFriction=config.ground_friction)
@@ -126,7 +164,10 @@ class World:
         info = c.getDynamicsInfo(self.robot_id, -1)
         self._inertial_pos_local = np.array(info[3])
         self._inertial_quat_local = np.array(info[4])
-        q0 = p.nominal_joint_angles_rad()
+        # ... and its inverse, the URDF root in the inertial frame, used by state() every step.
+        self._root_in_inertial_pos, self._root_in_inertial_quat = c.invertTransform(
+            info[3], info[4])
+        q0 = p.nominal_joint_angles_rad(config.initial_foot_half_width_m)
         if config.initial_joint_noise_rad > 0:
             q0 = q0 + self._rng.normal(0.0, config.initial_joint_noise_rad, size=12)
         for k, j in enumerate(self._joint_idx):
@@ -152,6 +193,18 @@ class World:
         self._joint_idx = np.array([by_joint[n] for n in JOINT_NAMES])
         self._foot_idx = np.array([by_link[n] for n in FOOT_FRAMES])
         self._thruster_idx = np.array([by_link[n] for n in THRUSTER_FRAMES])
+        # Plain-int lists for the per-step PyBullet calls, and link index -> leg for contacts.
+        self._joint_list = [int(j) for j in self._joint_idx]
+        self._foot_list = [int(j) for j in self._foot_idx]
+        self._thruster_list = [int(j) for j in self._thruster_idx]
+        self._leg_of_link = {link: leg for leg, link in enumerate(self._foot_list)}
+        # Thrust points along -y of the shank frame on left legs and +y on right legs (inward).
+        self._inward_sign = -np.array(LEG_SIGN_Y, dtype=float)
+
+    def set_base_pose(self, pos_m: np.ndarray, quat_xyzw: np.ndarray) -> None:
+        """Teleport the URDF root to ``pos_m`` (3,) with orientation ``quat_xyzw`` (4,), world frame;
+        joint angles and velocities are kept. For tests and scripted starts."""
+        self._set_root_pose(np.asarray(pos_m, dtype=float), np.asarray(quat_xyzw, dtype=float))
 
     def _set_root_pose(self, pos: np.ndarray, quat: np.ndarray) -> None:
         c = self._client
@@ -175,55 +228,73 @@ class World:
 
     # -- state ---------------------------------------------------------------------------------
     def state(self) -> RobotState:
-        """Measure the robot (exact, noise-free)."""
-        c = self._client
-        ipos, iquat = c.getBasePositionAndOrientation(self.robot_id)
-        inv_pos, inv_quat = c.invertTransform(self._inertial_pos_local.tolist(),
-                                              self._inertial_quat_local.tolist())
-        pos, quat = c.multiplyTransforms(ipos, iquat, inv_pos, inv_quat)
-        lin, ang = c.getBaseVelocity(self.robot_id)
-        ang = np.array(ang)
+        """Measure the robot (exact, noise-free).
+
+        This runs every simulator step, so it calls PyBullet's module functions directly (the
+        ``BulletClient`` wrapper costs a few microseconds per call) and does the pose and velocity
+        corrections on Python floats instead of small numpy arrays.
+        """
+        cid, rid = self._cid, self.robot_id
+        ipos, iquat = pybullet.getBasePositionAndOrientation(rid, physicsClientId=cid)
+        pos, quat = pybullet.multiplyTransforms(ipos, iquat, self._root_in_inertial_pos,
+                                                self._root_in_inertial_quat, physicsClientId=cid)
+        lin, ang = pybullet.getBaseVelocity(rid, physicsClientId=cid)
         # v_root = v_inertial + w x (p_root - p_inertial)
-        lin_root = np.array(lin) + np.cross(ang, np.array(pos) - np.array(ipos))
-        js = c.getJointStates(self.robot_id, self._joint_idx.tolist())
+        rx, ry, rz = pos[0] - ipos[0], pos[1] - ipos[1], pos[2] - ipos[2]
+        wx, wy, wz = ang
+        lin_root = np.array((lin[0] + wy * rz - wz * ry, lin[1] + wz * rx - wx * rz,
+                             lin[2] + wx * ry - wy * rx))
+        js = pybullet.getJointStates(rid, self._joint_list, physicsClientId=cid)
         contact = np.zeros(4, dtype=bool)
-        for pt in c.getContactPoints(bodyA=self.robot_id):
-            hits = np.nonzero(self._foot_idx == pt[3])[0]
-            if hits.size:
-                contact[hits[0]] = True
+        for pt in self._contact_points():
+            leg = self._leg_of_link.get(pt[3])
+            if leg is not None:
+                contact[leg] = True
         return RobotState(
             t_s=self.t_s, base_pos_m=np.array(pos), base_quat_xyzw=np.array(quat),
-            base_lin_vel_m_s=lin_root, base_ang_vel_rad_s=ang,
+            base_lin_vel_m_s=lin_root, base_ang_vel_rad_s=np.array(ang),
             joint_q_rad=np.array([s[0] for s in js]), joint_qd_rad_s=np.array([s[1] for s in js]),
             foot_contact=contact)
 
+    def _contact_points(self) -> tuple:
+        """The robot's contact points of the last step. PyBullet only recomputes them in
+        ``stepSimulation``, so one query per step serves :meth:`state` and :meth:`contact_forces`."""
+        if self._contacts_step != self._step_count:
+            self._contacts = pybullet.getContactPoints(bodyA=self.robot_id, physicsClientId=self._cid)
+            self._contacts_step = self._step_count
+        return self._contacts
+
     def foot_positions(self) -> np.ndarray:
         """Foot-sphere centres from PyBullet, shape (4, 3), world (m)."""
-        states = self._client.getLinkStates(self.robot_id, self._foot_idx.tolist())
+        states = pybullet.getLinkStates(self.robot_id, self._foot_list, physicsClientId=self._cid)
         return np.array([s[4] for s in states])
 
     def thruster_frames(self) -> tuple[np.ndarray, np.ndarray]:
         """Thruster positions (4, 3) and thrust directions (4, 3), world frame. The direction is the
         shank-fixed, laterally inward axis, so the leg's posture turns it."""
-        states = self._client.getLinkStates(self.robot_id, self._thruster_idx.tolist())
+        states = pybullet.getLinkStates(self.robot_id, self._thruster_list, physicsClientId=self._cid)
         pos = np.array([s[4] for s in states])
         axes = np.empty((4, 3))
         for k, s in enumerate(states):
-            rot = np.array(self._client.getMatrixFromQuaternion(s[5])).reshape(3, 3)
-            axes[k] = rot[:, 1] * -LEG_SIGN_Y[k]
+            # Column 1 of the link rotation is the shank's y axis in the world frame.
+            rot = pybullet.getMatrixFromQuaternion(s[5])
+            axes[k] = (rot[1], rot[4], rot[7])
+        axes *= self._inward_sign[:, None]
         return pos, axes
 
     def contact_forces(self) -> np.ndarray:
         """Ground reaction force on each foot, (4, 3) world (N), summed over contact points."""
         out = np.zeros((4, 3))
-        for pt in self._client.getContactPoints(bodyA=self.robot_id):
-            hits = np.nonzero(self._foot_idx == pt[3])[0]
-            if not hits.size:
+        for pt in self._contact_points():
+            leg = self._leg_of_link.get(pt[3])
+            if leg is None:
                 continue
             # Contact normal points from B to A, so normal force on A (the robot) is +n * fn.
-            n = np.array(pt[7])
-            f = n * pt[9] + np.array(pt[11]) * pt[10] + np.array(pt[13]) * pt[12]
-            out[hits[0]] += f
+            fn, f1, f2 = pt[9], pt[10], pt[12]
+            n, d1, d2 = pt[7], pt[11], pt[13]
+            out[leg, 0] += n[0] * fn + d1[0] * f1 + d2[0] * f2
+            out[leg, 1] += n[1] * fn + d1[1] * f1 + d2[1] * f2
+            out[leg, 2] += n[2] * fn + d1[2] * f1 + d2[2] * f2
         return out
 
     # -- stepping ------------------------------------------------------------------------------
@@ -232,26 +303,30 @@ class World:
 
         Torques are clipped to the actuator limit; thrusts to [0, thrust_max_n] (one-way thrusters).
         """
-        c = self._client
+        cid, rid = self._cid, self.robot_id
         limit = self.config.params.joint_torque_limit_nm
         tau = np.clip(np.asarray(torque_nm, dtype=float), -limit, limit)
-        c.setJointMotorControlArray(self.robot_id, self._joint_idx.tolist(), pybullet.TORQUE_CONTROL,
-                                    forces=tau.tolist())
+        pybullet.setJointMotorControlArray(rid, self._joint_list, pybullet.TORQUE_CONTROL,
+                                           forces=tau.tolist(), physicsClientId=cid)
         self.last_torque_nm = tau
-        thrust = np.zeros(4) if thrust_n is None else np.clip(np.asarray(thrust_n, float), 0.0,
-                                                              self.config.thrust_max_n)
+        if thrust_n is None:
+            thrust = self._zero_thrust
+        else:
+            thrust = np.clip(np.asarray(thrust_n, dtype=float), 0.0, self.config.thrust_max_n)
         self.last_thrust_n = thrust
-        if np.any(thrust > 0):
+        if thrust.any():
             pos, axes = self.thruster_frames()
-            for k in np.nonzero(thrust > 0)[0]:
-                c.applyExternalForce(self.robot_id, int(self._thruster_idx[k]), (axes[k] * thrust[k]).tolist(),
-                                     pos[k].tolist(), pybullet.WORLD_FRAME)
-        t = self.t_s
-        for push in self.config.pushes:
-            if push.active(t):
-                ipos, _ = c.getBasePositionAndOrientation(self.robot_id)
-                c.applyExternalForce(self.robot_id, -1, list(push.force_n), ipos, pybullet.WORLD_FRAME)
-        c.stepSimulation()
+            for k in np.flatnonzero(thrust):
+                pybullet.applyExternalForce(rid, self._thruster_list[k], (axes[k] * thrust[k]).tolist(),
+                                            pos[k].tolist(), pybullet.WORLD_FRAME, physicsClientId=cid)
+        if self.config.pushes:
+            t = self.t_s
+            for push in self.config.pushes:
+                if push.active(t):
+                    ipos, _ = pybullet.getBasePositionAndOrientation(rid, physicsClientId=cid)
+                    pybullet.applyExternalForce(rid, -1, list(push.force_n), ipos, pybullet.WORLD_FRAME,
+                                                physicsClientId=cid)
+        pybullet.stepSimulation(physicsClientId=cid)
         self._step_count += 1
 
     def close(self) -> None:

@@ -1,0 +1,326 @@
+"""A replay campaign: which cells to run, in which order, and how one chunk of them is driven.
+
+A cell is (dataset, instance, solver, profile, mode, path); its result is one row of
+:data:`~qpbench_husky.bench.results.RESULTS_SCHEMA`. Work is cut into chunks: all instances of one run
+in step order when a mode or path needs state from the previous step (``warm`` mode: initvals = the
+previous solution shifted; ``native`` path: a solver object set up once per run), otherwise pieces of
+``chunk_size`` instances. Within an instance the cells run in a random order drawn from
+``np.random.default_rng((seed, crc32(dataset | instance_id)))``, so solvers are interleaved rather than
+run one after another, and a resumed campaign draws the same order.
+
+Per instance: validate first (:func:`qpbench_husky.log.validate.validate_problem`; an invalid instance
+gives ``invalid-input`` rows and is never sent to a solver), compute the reference solution in the
+worker process (its solvers may crash too), then run each cell in the worker and classify the answer
+by our own KKT check (:mod:`~qpbench_husky.bench.kkt`, :mod:`~qpbench_husky.bench.classify`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import zlib
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .profiles import PROFILES, solver_kwargs
+from .sources import ReplayInstance
+from .timing import RepeatPolicy
+from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
+from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
+
+__all__ = ["MODES", "PATHS", "CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "plan_chunks",
+           "run_chunk", "cell_order", "reported_infeasible"]
+
+log = logging.getLogger(__name__)
+
+MODES: tuple[str, ...] = ("cold", "warm")
+PATHS: tuple[str, ...] = ("qpsolvers", "native")
+#: Outcomes after which the solver's x is carried to the next step as a warm start (a controller
+#: would use any answer its solver returned).
+_WARM_SOURCE_OUTCOMES = frozenset({"solved", "inaccurate"})
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """What to run and how. ``timeout_s`` bounds one solver call; ``timing`` False = one call per
+    cell (accuracy-only); ``reference`` False skips the reference solve (no cost error, no |du_0|)."""
+
+    solvers: tuple[str, ...]
+    profiles: tuple[str, ...] = ("default",)
+    modes: tuple[str, ...] = ("cold",)
+    paths: tuple[str, ...] = ("qpsolvers",)
+    timing: bool = True
+    policy: RepeatPolicy = field(default_factory=RepeatPolicy)
+    timeout_s: float = 1.0
+    seed: int = 0
+    reference: bool = True
+    chunk_size: int = 50
+
+    @property
+    def reference_timeout_s(self) -> float:
+        """Deadline for one reference solve (several high-accuracy solver calls), seconds."""
+        return max(10.0 * self.timeout_s, 5.0)
+
+    @property
+    def stateful(self) -> bool:
+        """True when chunks must be whole runs in step order."""
+        return "warm" in self.modes or "native" in self.paths
+
+
+@dataclass(frozen=True)
+class CellSpec:
+    """The part of a cell key below the instance."""
+
+    solver: str
+    profile: str
+    mode: str
+    path: str
+
+
+@dataclass
+class InstanceTask:
+    """One instance with the cells still to run on it. ``prev_*`` name the previous instance of the
+    same run (for warm starts); ``seeds`` hold previous-step solutions recorded by an earlier session,
+    keyed by (solver, profile, path)."""
+
+    dataset: str
+    instance: ReplayInstance
+    cells: tuple[tuple[int, CellSpec], ...]  # (position in the instance's random order, cell)
+    prev_instance_id: str | None = None
+    prev_meta: dict[str, Any] | None = None
+    seeds: dict[tuple[str, str, str], np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
+class Chunk:
+    """Tasks a single worker process runs in order."""
+
+    tasks: list[InstanceTask]
+
+    @property
+    def n_cells(self) -> int:
+        """Number of cells in the chunk."""
+        return sum(len(t.cells) for t in self.tasks)
+
+
+def cell_order(dataset: str, instance_id: str, seed: int, n: int) -> np.ndarray:
+    """The random permutation of ``n`` cells used for one instance (reproducible across resumes)."""
+    stream = zlib.crc32(f"{dataset}|{instance_id}".encode())
+    return np.random.default_rng((seed, stream)).permutation(n)
+
+
+def _all_cells(config: CampaignConfig) -> list[CellSpec]:
+    return [CellSpec(s, p, m, a) for s in config.solvers for p in config.profiles for m in config.modes
+            for a in config.paths]
+
+
+def _run_sort_key(inst: ReplayInstance) -> tuple[int, int]:
+    step = inst.meta.get("step_index")
+    return (0, int(step)) if step is not None else (1, 0)
+
+
+def plan_chunks(datasets: Sequence[tuple[str, Sequence[ReplayInstance]]], config: CampaignConfig,
+                finished: set[tuple[str, ...]], stored_x: Mapping[tuple[str, ...], np.ndarray]) -> list[Chunk]:
+    """Cut the unfinished cells of ``datasets`` into chunks.
+
+    ``finished`` holds the keys already recorded; ``stored_x`` maps a recorded warm cell's key to
+    its solution (used to warm-start the next step of a resumed sequence).
+    """
+    cells = _all_cells(config)
+    chunks: list[Chunk] = []
+    for label, instances in datasets:
+        runs: dict[str, list[ReplayInstance]] = {}
+        for inst in instances:
+            runs.setdefault(str(inst.meta.get("run_id") or ""), []).append(inst)
+        for run in runs.values():
+            run.sort(key=_run_sort_key)
+            tasks: list[InstanceTask] = []
+            prev: ReplayInstance | None = None
+            for inst in run:
+                order = cell_order(label, inst.instance_id, config.seed, len(cells))
+                todo = tuple((pos, cells[i]) for pos, i in enumerate(order)
+                             if (label, inst.instance_id, cells[i].solver, cells[i].profile, cells[i].mode,
+                                 cells[i].path) not in finished)
+                if todo:
+                    seeds = {}
+                    if prev is not None:
+                        for _, c in todo:
+                            key = (label, prev.instance_id, c.solver, c.profile, c.mode, c.path)
+                            if c.mode == "warm" and key in stored_x:
+                                seeds[(c.solver, c.profile, c.path)] = stored_x[key]
+                    tasks.append(InstanceTask(label, inst, todo, prev.instance_id if prev else None,
+                                              prev.meta if prev else None, seeds))
+                prev = inst
+            if not tasks:
+                continue
+            if config.stateful:
+                chunks.append(Chunk(tasks))
+            else:
+                chunks.extend(Chunk(tasks[i:i + config.chunk_size])
+                              for i in range(0, len(tasks), config.chunk_size))
+    return chunks
+
+
+def reported_infeasible(status_text: str, exception: str | None) -> bool:
+    """Whether the solver said the problem is infeasible (or unbounded), from its status text or the
+    error it raised (quadprog: "constraints are inconsistent")."""
+    text = f"{status_text} {exception or ''}".lower()
+    return any(word in text for word in ("infeasib", "inconsistent", "unbounded"))
+
+
+def _problem_sizes(problem: Any) -> dict[str, Any]:
+    def rows(m: Any) -> int:
+        return 0 if m is None else int(m.shape[0])
+
+    return {"n_var": int(np.asarray(problem.q).size), "n_eq": rows(problem.A), "n_ineq": rows(problem.G),
+            "has_box": problem.lb is not None or problem.ub is not None}
+
+
+def _instance_columns(task: InstanceTask) -> dict[str, Any]:
+    meta = task.instance.meta
+    mask = meta.get("contact_mask")
+    step = meta.get("step_index")
+    horizon = meta.get("horizon")
+    t_s = meta.get("t_s")
+    return {
+        "dataset": task.dataset, "instance_id": task.instance.instance_id,
+        "run_id": meta.get("run_id"), "scenario": meta.get("scenario"), "formulation": meta.get("formulation"),
+        "horizon": int(horizon) if horizon is not None else None,
+        "step_index": int(step) if step is not None else None,
+        "t_s": float(t_s) if t_s is not None else None,
+        "contact_mask": "".join("1" if m else "0" for m in np.asarray(mask).ravel()) if mask is not None else None,
+        **_problem_sizes(task.instance.problem),
+    }
+
+
+def _finite_or_none(value: Any) -> float | None:
+    if value is None:
+        return None
+    value = float(value)
+    return value if not np.isnan(value) else None
+
+
+def _evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply, reference: Any) -> dict[str, Any]:
+    """Accuracy columns and outcome of an answer, by our own KKT check."""
+    from .classify import classify, first_input_error_n
+    from .kkt import kkt_residuals
+
+    problem = task.instance.problem
+    tolerance = PROFILES[cell.profile].tolerance
+    x = None if reply.x is None else np.asarray(reply.x, dtype=float)
+    kkt = kkt_residuals(problem, x, reply.y, reply.z, reply.z_box) if x is not None else None
+    infeasible = reported_infeasible(reply.status_text, reply.exception)
+    outcome = classify(bool(reply.found), x, kkt, reference, tolerance, reply.exception, infeasible)
+    row: dict[str, Any] = {"outcome": outcome, "found": reply.found, "reported_infeasible": infeasible,
+                           "tolerance": tolerance}
+    if kkt is not None:
+        for name in ("primal_residual", "dual_residual", "duality_gap", "dual_infeasibility",
+                     "primal_residual_scaled", "dual_residual_scaled", "duality_gap_scaled", "cost"):
+            row[name] = float(getattr(kkt, name))
+        row["duals_estimated"] = bool(kkt.duals_estimated)
+    if reference is not None:
+        row["reference_cost"] = float(reference.cost)
+        row["reference_solvers"] = ",".join(reference.solvers)
+        row["reference_disagreement"] = bool(reference.disagreement)
+        if kkt is not None and np.isfinite(kkt.cost):
+            row["cost_error"] = float(kkt.cost - reference.cost)
+        index = task.instance.meta.get("first_input_index")
+        if x is not None and index is not None and reference.x is not None:
+            row["first_input_error_n"] = _finite_or_none(first_input_error_n(x, reference.x, np.asarray(index)))
+    return row
+
+
+def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
+    times = np.asarray(reply.times_s, dtype=float)
+    return {
+        "timed": bool(timed and times.size > 0), "repeats": int(times.size),
+        "runtime_min_s": float(times.min()) if times.size else None,
+        "runtime_median_s": float(np.median(times)) if times.size else None,
+        "first_call_s": _finite_or_none(reply.first_call_s),
+        "build_time_s": reply.build_time_s, "solve_time_s": reply.solve_time_s,
+        "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
+        "native_update_kind": reply.extras.get("update_kind"), "worker_pid": reply.worker_pid,
+    }
+
+
+def _validation_errors(problem: Any) -> list[str]:
+    from ..log.validate import validate_problem
+
+    return validate_problem(problem)
+
+
+def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
+              execution: Mapping[str, Any]) -> Iterator[list[dict[str, Any]]]:
+    """Run every cell of ``chunk`` through ``worker``; yields the rows of one instance at a time.
+
+    ``execution`` supplies the execution columns (session_id, backend, n_workers).
+    """
+    last_x: dict[tuple[str, str, str], tuple[str, np.ndarray | None, dict[str, Any]]] = {}
+    for task in chunk.tasks:
+        inst = task.instance
+        base = {**_instance_columns(task), **{k: execution.get(k) for k in ("session_id", "backend", "n_workers")},
+                "seed": config.seed}
+        problems = _validation_errors(inst.problem)
+        if problems:
+            log.info("%s: invalid instance, not sent to solvers: %s", inst.instance_id, "; ".join(problems))
+            yield [{**base, **_cell_key(c), "outcome": "invalid-input", "order_in_instance": pos,
+                    "validation_errors": "; ".join(problems), "finished_unix_s": time.time(),
+                    "tolerance": PROFILES[c.profile].tolerance, "warm_start": WARM_NOT_APPLICABLE}
+                   for pos, c in task.cells]
+            continue
+        reference = None
+        if config.reference:
+            ref = worker.reference(inst.problem, config.reference_timeout_s)
+            if isinstance(ref, WorkerFailure):
+                log.warning("%s: no reference solution (%s: %s)", inst.instance_id, ref.outcome, ref.error)
+            else:
+                reference = ref
+        rows = []
+        n_var = int(np.asarray(inst.problem.q).size)
+        for pos, cell in task.cells:
+            chain = (cell.solver, cell.profile, cell.path)
+            initvals, warm_how, warm_from = None, WARM_NOT_APPLICABLE, None
+            if cell.mode == "warm":
+                x_prev, meta_prev = None, task.prev_meta
+                if chain in last_x and last_x[chain][0] == task.prev_instance_id:
+                    x_prev, meta_prev = last_x[chain][1], last_x[chain][2]
+                elif chain in task.seeds:
+                    x_prev = task.seeds[chain]
+                if x_prev is not None and meta_prev is not None:
+                    initvals, warm_how = shift_solution(x_prev, meta_prev, inst.meta, n_var)
+                    warm_from = task.prev_instance_id
+                else:
+                    warm_how = WARM_COLD_NO_PREVIOUS
+            request = SolveRequest(
+                solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
+                initvals=initvals, kwargs=solver_kwargs(cell.solver, cell.profile), timing=config.timing,
+                policy=config.policy,
+                chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}")
+            reply = worker.solve(request)
+            row = {**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
+                   "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance}
+            if isinstance(reply, WorkerFailure):
+                row.update({"outcome": reply.outcome, "error": reply.error, "found": None,
+                            "first_call_s": reply.elapsed_s, "timed": False, "repeats": 0})
+                x_keep = None
+            else:
+                row.update(_timing_columns(reply, config.timing))
+                row.update(_evaluate(task, cell, reply, reference))
+                row["status_text"] = reply.status_text or None
+                row["error"] = reply.exception
+                x_keep = None if reply.x is None else np.asarray(reply.x, dtype=float)
+                row["x"] = None if x_keep is None else x_keep.tolist()
+                if row["outcome"] not in _WARM_SOURCE_OUTCOMES:
+                    x_keep = None
+            row["finished_unix_s"] = time.time()
+            if cell.mode == "warm":
+                last_x[chain] = (inst.instance_id, x_keep, inst.meta)
+            rows.append(row)
+        yield rows
+
+
+def _cell_key(cell: CellSpec) -> dict[str, str]:
+    return {"solver": cell.solver, "profile": cell.profile, "mode": cell.mode, "path": cell.path}

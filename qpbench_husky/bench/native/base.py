@@ -1,0 +1,282 @@
+"""What every native (stateful) solver backend offers: set up once, update per instance, solve.
+
+This is the path an embedded MPC deployment takes: the solver object and its memory are created once,
+then each control step writes the new vectors (and matrix values, if the sparsity pattern is the same)
+into it and solves. Dimensions or a sparsity pattern that change force a new setup, and the backend
+says so.
+
+Timing fields of :class:`NativeResult` (seconds, ``time.perf_counter`` wall time):
+
+* ``setup_time_s``: the setup (first, or a re-setup triggered by :meth:`NativeBackend.update`) that
+  preceded this solve; 0.0 when the solve follows a plain update;
+* ``update_time_s``: the solver's own update calls of the last :meth:`NativeBackend.update`;
+* ``convert_time_s``: our Python work turning a ``qpsolvers.Problem`` into the solver's layout (an
+  embedded deployment would write that layout directly, so it is kept apart);
+* ``solve_time_s``: the solve call (including the warm-start call when there is one).
+
+Multipliers are returned in qpsolvers' sign convention (see :mod:`qpbench_husky.bench.kkt`), so that
+every native answer can be checked by :func:`~qpbench_husky.bench.kkt.kkt_residuals`; this module never
+trusts a solver's status.
+"""
+
+from __future__ import annotations
+
+import abc
+import logging
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as spa
+
+from ...errors import InputError
+
+__all__ = ["NativeResult", "NativeBackend", "QPData", "PROFILE_EPS_ABS", "UnknownProfileError",
+           "NeedsResetup", "unpack_qp"]
+
+_LOG = logging.getLogger(__name__)
+
+#: Settings profile -> absolute tolerance (eps_rel = 0), qpbenchmark's meaning; "default" = solver defaults.
+PROFILE_EPS_ABS: dict[str, float | None] = {
+    "default": None, "low_accuracy": 1e-3, "mid_accuracy": 1e-6, "high_accuracy": 1e-9}
+
+
+class UnknownProfileError(InputError):
+    """A settings profile name that is not one of :data:`PROFILE_EPS_ABS`."""
+
+
+class NeedsResetup(Exception):
+    """Raised by a backend's ``_update`` when the new instance does not fit the current setup."""
+
+
+@dataclass(frozen=True)
+class QPData:
+    """A problem unpacked for the native layouts: ``P`` (n, n) dense or sparse as given and NOT
+    symmetrised (layouts and :meth:`P_sym_dense` do that); ``G`` (m_in, n), ``h`` (m_in,), ``A`` (m_eq, n), ``b`` (m_eq,), ``lb``/``ub``
+    (n,) or None where the problem has none."""
+
+    P: Any
+    q: np.ndarray
+    G: Any
+    h: np.ndarray | None
+    A: Any
+    b: np.ndarray | None
+    lb: np.ndarray | None
+    ub: np.ndarray | None
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables."""
+        return int(self.q.shape[0])
+
+    @property
+    def m_in(self) -> int:
+        """Number of inequality rows of G."""
+        return 0 if self.G is None else int(self.G.shape[0])
+
+    @property
+    def m_eq(self) -> int:
+        """Number of equality rows of A."""
+        return 0 if self.A is None else int(self.A.shape[0])
+
+    @property
+    def has_box(self) -> bool:
+        """True when the problem has bounds on x."""
+        return self.lb is not None or self.ub is not None
+
+    @property
+    def is_sparse(self) -> bool:
+        """True when any matrix is scipy-sparse (qpsolvers then picks a solver's sparse backend)."""
+        return any(spa.issparse(M) for M in (self.P, self.G, self.A) if M is not None)
+
+    def lb_or_inf(self) -> np.ndarray:
+        """Lower bounds with -inf where absent, (n,)."""
+        return np.full(self.n, -np.inf) if self.lb is None else self.lb
+
+    def ub_or_inf(self) -> np.ndarray:
+        """Upper bounds with +inf where absent, (n,)."""
+        return np.full(self.n, np.inf) if self.ub is None else self.ub
+
+    def P_sym_dense(self) -> np.ndarray:
+        """``(P + P')/2`` as a dense array, (n, n)."""
+        P = self.dense(self.P)
+        assert P is not None
+        return 0.5 * (P + P.T)
+
+    def dense(self, M: Any) -> np.ndarray | None:
+        """``M`` as a dense float array (None stays None)."""
+        if M is None:
+            return None
+        return M.toarray() if spa.issparse(M) else np.asarray(M, dtype=float)
+
+
+def unpack_qp(problem: qpsolvers.Problem) -> QPData:
+    """:class:`QPData` of ``problem`` (vectors as float 1-D arrays; matrices as given)."""
+    P, q, G, h, A, b, lb, ub = problem.unpack()
+
+    def vec(v: Any) -> np.ndarray | None:
+        return None if v is None else np.asarray(v, dtype=float).reshape(-1)
+
+    return QPData(P=P, q=vec(q), G=G, h=vec(h), A=A, b=vec(b), lb=vec(lb), ub=vec(ub))
+
+
+@dataclass(frozen=True)
+class NativeResult:
+    """One native solve. ``x`` (n,), ``y`` (m_eq,), ``z`` (m_in,), ``z_box`` (n,) or None, in qpsolvers'
+    sign convention; ``found`` is the solver's own claim (check it with kkt_residuals); ``status`` the
+    solver's status text; times in seconds (see the module docstring); ``iterations`` as the solver
+    counts them (None if it does not say); ``update_kind`` what preceded the solve: "setup", "vectors",
+    "matrices" or "resetup"; ``warm_started`` whether an initial guess was passed to the solver."""
+
+    x: np.ndarray | None
+    y: np.ndarray | None
+    z: np.ndarray | None
+    z_box: np.ndarray | None
+    found: bool
+    status: str
+    setup_time_s: float
+    update_time_s: float
+    solve_time_s: float
+    convert_time_s: float = 0.0
+    iterations: int | None = None
+    update_kind: str = "setup"
+    warm_started: bool = False
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class _Raw:
+    """What a backend's ``_solve`` hands back before bookkeeping."""
+
+    x: np.ndarray | None
+    y: np.ndarray | None
+    z: np.ndarray | None
+    z_box: np.ndarray | None
+    found: bool
+    status: str
+    iterations: int | None
+    solve_time_s: float
+    warm_started: bool
+
+
+class NativeBackend(abc.ABC):
+    """A solver object set up once and updated per instance.
+
+    Subclasses implement ``_setup(data) -> float`` (seconds spent in the solver's own setup calls),
+    ``_update(data) -> tuple[str, float]`` ("vectors" or "matrices", seconds in the solver's update
+    calls; raise :class:`NeedsResetup` when the instance does not fit), ``_solve(x0, y0, z0, z_box0) ->
+    _Raw`` and ``_tolerance_options(eps_abs) -> dict``.
+    """
+
+    #: Name as qpsolvers spells it.
+    name: ClassVar[str] = ""
+    #: Whether the native API accepts an initial guess.
+    supports_warm_start: ClassVar[bool] = False
+    #: One line on what warm start (or its absence) means for this solver.
+    warm_start_note: ClassVar[str] = ""
+
+    def __init__(self) -> None:
+        self.data: QPData | None = None
+        self.profile = "default"
+        self.options: dict[str, Any] = {}
+        self._pending_setup_s = 0.0
+        self._pending_update_s = 0.0
+        self._pending_convert_s = 0.0
+        self._pending_kind = "setup"
+
+    # -- public API -----------------------------------------------------------------------------
+    def setup(self, problem: qpsolvers.Problem, settings: str = "default",
+              options: Mapping[str, Any] | None = None) -> float:
+        """Build the solver object for ``problem`` with the settings profile ``settings`` (plus native
+        ``options`` overriding it); returns the setup wall time in seconds."""
+        if settings not in PROFILE_EPS_ABS:
+            raise UnknownProfileError(
+                f"unknown settings profile {settings!r}; expected one of {', '.join(PROFILE_EPS_ABS)}")
+        self.profile = settings
+        eps_abs = PROFILE_EPS_ABS[settings]
+        self.options = {**(self._tolerance_options(eps_abs) if eps_abs is not None else {}), **(options or {})}
+        start = time.perf_counter()
+        data = unpack_qp(problem)
+        convert = time.perf_counter() - start
+        return self._do_setup(data, convert)
+
+    def update(self, problem: qpsolvers.Problem) -> str:
+        """Load the next instance: "vectors" (only q, h, b, bounds changed), "matrices" (new matrix
+        values, same pattern) or "resetup" (dimensions or pattern changed: set up again)."""
+        if self.data is None:
+            raise RuntimeError(f"{self.name}: update() before setup()")
+        start = time.perf_counter()
+        data = unpack_qp(problem)
+        convert = time.perf_counter() - start
+        same_dims = (data.n, data.m_in, data.m_eq, data.has_box, data.is_sparse) == (
+            self.data.n, self.data.m_in, self.data.m_eq, self.data.has_box, self.data.is_sparse)
+        if same_dims:
+            start = time.perf_counter()
+            try:
+                kind, update_s = self._update(data)
+            except NeedsResetup as why:
+                _LOG.debug("%s: re-setup (%s)", self.name, why)
+            else:
+                self.data = data
+                self._pending_update_s += update_s
+                # Whatever the update took beyond the solver's own calls is our layout conversion.
+                self._pending_convert_s += convert + (time.perf_counter() - start - update_s)
+                self._pending_kind = kind
+                return kind
+        self._do_setup(data, convert)
+        self._pending_kind = "resetup"
+        return "resetup"
+
+    def solve(self, initvals: np.ndarray | None = None, *, y: np.ndarray | None = None,
+              z: np.ndarray | None = None, z_box: np.ndarray | None = None) -> NativeResult:
+        """Solve the loaded instance; ``initvals`` (n,) is a primal guess and ``y``, ``z``, ``z_box``
+        optional dual guesses (qpsolvers' convention). Without them the solve is cold: iterates are
+        reset, never silently carried over from the previous instance."""
+        if self.data is None:
+            raise RuntimeError(f"{self.name}: solve() before setup()")
+        raw = self._solve(initvals, y, z, z_box)
+        result = NativeResult(
+            x=raw.x, y=raw.y, z=raw.z, z_box=raw.z_box, found=raw.found, status=raw.status,
+            setup_time_s=self._pending_setup_s, update_time_s=self._pending_update_s,
+            solve_time_s=raw.solve_time_s, convert_time_s=self._pending_convert_s,
+            iterations=raw.iterations, update_kind=self._pending_kind, warm_started=raw.warm_started)
+        self._pending_setup_s = self._pending_update_s = self._pending_convert_s = 0.0
+        self._pending_kind = "vectors"
+        return result
+
+    # -- helpers --------------------------------------------------------------------------------
+    def _do_setup(self, data: QPData, convert_s: float) -> float:
+        start = time.perf_counter()
+        setup_s = self._setup(data)
+        total = time.perf_counter() - start
+        self.data = data
+        self._pending_setup_s = setup_s
+        self._pending_update_s = 0.0
+        self._pending_convert_s = convert_s + (total - setup_s)
+        self._pending_kind = "setup"
+        return setup_s
+
+    @staticmethod
+    def _finite_or_none(v: Any) -> np.ndarray | None:
+        return None if v is None else np.asarray(v, dtype=float).reshape(-1).copy()
+
+    # -- to implement ---------------------------------------------------------------------------
+    @abc.abstractmethod
+    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+        """Native options meaning "absolute tolerance eps_abs, relative 0" (qpbenchmark's profiles)."""
+
+    @abc.abstractmethod
+    def _setup(self, data: QPData) -> float:
+        """Create the solver object; return seconds spent in the solver's setup calls."""
+
+    @abc.abstractmethod
+    def _update(self, data: QPData) -> tuple[str, float]:
+        """Push new data; return ("vectors" | "matrices", seconds in update calls)."""
+
+    @abc.abstractmethod
+    def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
+               z_box0: np.ndarray | None) -> _Raw:
+        """Solve (warm when a guess is given); multipliers in qpsolvers' convention."""

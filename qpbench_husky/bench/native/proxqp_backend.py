@@ -1,0 +1,131 @@
+"""ProxQP (proxsuite) through ``proxqp.dense.QP`` / ``proxqp.sparse.QP``: ``init`` once, ``update`` per step.
+
+Layout, as qpsolvers builds it: equalities ``A x = b``; inequality rows ``C = [G; I]`` with
+``l = [-inf; lb]``, ``u = [h; ub]`` (bounds stacked as rows rather than ProxQP's native box option,
+so that the native path solves the very formulation qpsolvers hands to ProxQP). The dense backend is
+used for dense problems and the sparse one for scipy-sparse problems, as qpsolvers chooses. Updates
+keep the preconditioner computed at setup (``update_preconditioner=False``, the embedded choice).
+Warm start: ``initial_guess=WARM_START`` and ``solve(x, y, z)``; a cold solve uses ProxQP's default
+guess (equality-constrained initial guess), as ``qpsolvers`` does.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from proxsuite import proxqp
+
+from .base import NativeBackend, NeedsResetup, QPData, _Raw
+from .layout import StackedCSC
+
+__all__ = ["ProxQPBackend"]
+
+
+class ProxQPBackend(NativeBackend):
+    """ProxQP set up once, updated per instance (proximal ALM; warm start by x, y, z)."""
+
+    name = "proxqp"
+    supports_warm_start = True
+    warm_start_note = "initial_guess=WARM_START with solve(x, y, z): iterates start from the guess"
+
+    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+        return {"eps_abs": eps_abs, "eps_rel": 0.0, "eps_duality_gap_abs": eps_abs,
+                "eps_duality_gap_rel": 0.0, "check_duality_gap": True}
+
+    def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
+        lower = [np.full(data.m_in, -np.inf)] if data.m_in else []
+        upper = [data.h] if data.m_in else []
+        if data.has_box:
+            lower.append(data.lb_or_inf())
+            upper.append(data.ub_or_inf())
+        if not lower:
+            return np.zeros(0), np.zeros(0)
+        return np.concatenate(lower), np.concatenate(upper)
+
+    def _blocks(self, data: QPData) -> list[Any]:
+        blocks: list[Any] = [data.G] if data.m_in else []
+        if data.has_box:
+            blocks.append(("select", np.arange(data.n)))
+        return blocks
+
+    def _matrices(self, data: QPData) -> tuple[Any, Any, Any]:
+        """(H, A, C) in the backend's format, or raise NeedsResetup if a sparse pattern changed."""
+        if not self._sparse:
+            A = data.dense(data.A) if data.m_eq else np.zeros((0, data.n))
+            parts = ([data.dense(data.G)] if data.m_in else []) + ([np.eye(data.n)] if data.has_box else [])
+            C = np.vstack(parts) if parts else np.zeros((0, data.n))
+            return data.P_sym_dense(), A, C
+        H_data = self._H_layout.data([data.P])
+        A_data = self._A_layout.data([data.A]) if data.m_eq else np.zeros(0)
+        C_data = self._C_layout.data(self._blocks(data))
+        if H_data is None or A_data is None or C_data is None:
+            raise NeedsResetup("sparsity pattern changed")
+        return (self._H_layout.matrix(H_data), self._A_layout.matrix(A_data) if data.m_eq else None,
+                self._C_layout.matrix(C_data))
+
+    def _setup(self, data: QPData) -> float:
+        self._sparse = data.is_sparse
+        n_in = data.m_in + (data.n if data.has_box else 0)
+        if self._sparse:
+            # Full symmetric H (ProxQP reads both triangles), fixed patterns for cheap updates.
+            self._H_layout = StackedCSC([data.P], data.n, symmetric="full")
+            self._A_layout = StackedCSC([data.A] if data.m_eq else [], data.n)
+            self._C_layout = StackedCSC(self._blocks(data), data.n)
+        H, A, C = self._matrices(data)
+        lower, upper = self._bounds(data)
+        self._last = (H, A, C)
+        module = proxqp.sparse if self._sparse else proxqp.dense
+        start = time.perf_counter()
+        self._qp = module.QP(data.n, data.m_eq, n_in)
+        self._qp.settings.verbose = False
+        for key, value in self.options.items():
+            setattr(self._qp.settings, key, value)
+        self._qp.init(H, data.q, A, data.b if data.m_eq else None, C, lower, upper)
+        return time.perf_counter() - start
+
+    def _changed(self, new: Any, old: Any) -> bool:
+        if new is None or old is None:
+            return new is not old
+        if hasattr(new, "data"):
+            return not np.array_equal(new.data, old.data)
+        return not np.array_equal(new, old)
+
+    def _update(self, data: QPData) -> tuple[str, float]:
+        H, A, C = self._matrices(data)
+        lower, upper = self._bounds(data)
+        changed = [self._changed(new, old) for new, old in zip((H, A, C), self._last)]
+        self._last = (H, A, C)
+        kind = "matrices" if any(changed) else "vectors"
+        start = time.perf_counter()
+        self._qp.update(H=H if changed[0] else None, g=data.q, A=A if changed[1] else None,
+                        b=data.b if data.m_eq else None, C=C if changed[2] else None, l=lower, u=upper,
+                        update_preconditioner=False)
+        return kind, time.perf_counter() - start
+
+    def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
+               z_box0: np.ndarray | None) -> _Raw:
+        data = self.data
+        assert data is not None
+        warm = x0 is not None
+        start = time.perf_counter()
+        if warm:
+            self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START
+            z_start = None
+            if z0 is not None or z_box0 is not None:
+                z_start = np.concatenate([np.zeros(data.m_in) if z0 is None else z0,
+                                          (np.zeros(data.n) if z_box0 is None else z_box0)
+                                          if data.has_box else np.zeros(0)])
+            self._qp.solve(np.asarray(x0, dtype=float), y0, z_start)
+        else:
+            self._qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+            self._qp.solve()
+        solve_s = time.perf_counter() - start
+        res = self._qp.results
+        z_all = np.array(res.z, dtype=float)
+        return _Raw(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+                    z=z_all[:data.m_in], z_box=z_all[data.m_in:] if data.has_box else None,
+                    found=res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED,
+                    status=str(res.info.status).rsplit(".", 1)[-1], iterations=int(res.info.iter),
+                    solve_time_s=solve_s, warm_started=warm)

@@ -1,0 +1,101 @@
+"""The four settings profiles of the replay harness, with qpbenchmark's meaning.
+
+A profile is two things: solver keyword arguments (absolute tolerance ``eps_abs`` translated into each
+solver's own parameter names, relative tolerance 0) and the validation tolerance our KKT check applies
+to the answer. The values match qpbenchmark 2.x (``default``: solver defaults, validated at 1;
+``low_accuracy`` 1e-3; ``mid_accuracy`` 1e-6; ``high_accuracy`` 1e-9), so figures from this harness
+can be set beside qpbenchmark's. Unlike qpbenchmark we pass no solver time limit: the harness's
+per-instance timeout bounds every call instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import InputError
+
+__all__ = ["Profile", "PROFILES", "PROFILE_NAMES", "solver_kwargs", "parse_profiles"]
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One settings profile.
+
+    ``eps_abs``/``eps_rel`` are the tolerances requested from solvers (None = keep the solver's own
+    default); ``tolerance`` is the bound on primal residual, dual residual and duality gap (absolute,
+    in the units of the problem) above which a returned answer counts as inaccurate.
+    """
+
+    name: str
+    eps_abs: float | None
+    eps_rel: float | None
+    tolerance: float
+    check_duality_gap: bool
+
+
+PROFILES: dict[str, Profile] = {
+    "default": Profile("default", None, None, 1.0, False),
+    "low_accuracy": Profile("low_accuracy", 1e-3, 0.0, 1e-3, True),
+    "mid_accuracy": Profile("mid_accuracy", 1e-6, 0.0, 1e-6, True),
+    "high_accuracy": Profile("high_accuracy", 1e-9, 0.0, 1e-9, True),
+}
+PROFILE_NAMES: tuple[str, ...] = tuple(PROFILES)
+
+# Solver parameter names that carry an absolute / relative tolerance. Each solver defines its stopping
+# criterion differently; these are the parameters closest to "primal residual, dual residual and
+# duality gap below eps" (the same choice as qpbenchmark, so results stay comparable).
+_ABS_PARAMS: dict[str, tuple[str, ...]] = {
+    "clarabel": ("tol_feas", "tol_gap_abs"),
+    "cvxopt": ("feastol",),
+    "daqp": ("primal_tol", "dual_tol"),
+    "ecos": ("feastol",),
+    "gurobi": ("FeasibilityTol", "OptimalityTol"),
+    "highs": ("primal_feasibility_tolerance", "dual_feasibility_tolerance"),
+    "hpipm": ("tol_stat", "tol_eq", "tol_ineq", "tol_dual_gap"),
+    "kvxopt": ("feastol",),
+    "osqp": ("eps_abs",),
+    "piqp": ("eps_abs", "eps_duality_gap_abs"),
+    "proxqp": ("eps_abs", "eps_duality_gap_abs"),
+    "qpalm": ("eps_abs",),
+    "scs": ("eps_abs",),
+}
+_REL_PARAMS: dict[str, tuple[str, ...]] = {
+    "clarabel": ("tol_gap_rel",),
+    "osqp": ("eps_rel",),
+    "piqp": ("eps_rel", "eps_duality_gap_rel"),
+    "proxqp": ("eps_rel", "eps_duality_gap_rel"),
+    "qpalm": ("eps_rel",),
+    "scs": ("eps_rel",),
+}
+# Solvers that only test the duality gap when asked to.
+_GAP_CHECK_FLAG: dict[str, str] = {"piqp": "check_duality_gap", "proxqp": "check_duality_gap"}
+
+
+def solver_kwargs(solver: str, profile: str | Profile) -> dict[str, Any]:
+    """Keyword arguments for ``qpsolvers.solve_problem(problem, solver, **kwargs)`` under a profile.
+
+    Solvers without a known tolerance parameter (quadprog: exact active set; ``module:function``
+    test solvers) get no tolerance keywords; their answer is still validated at the profile's
+    tolerance.
+    """
+    prof = PROFILES[profile] if isinstance(profile, str) else profile
+    kwargs: dict[str, Any] = {}
+    if prof.eps_abs is not None:
+        kwargs.update({name: prof.eps_abs for name in _ABS_PARAMS.get(solver, ())})
+    if prof.eps_rel is not None:
+        kwargs.update({name: prof.eps_rel for name in _REL_PARAMS.get(solver, ())})
+    if prof.check_duality_gap and solver in _GAP_CHECK_FLAG:
+        kwargs[_GAP_CHECK_FLAG[solver]] = True
+    return kwargs
+
+
+def parse_profiles(text: str) -> list[str]:
+    """Comma-separated profile names (or "all") -> list of names; unknown names raise InputError."""
+    names = list(PROFILE_NAMES) if text.strip() == "all" else [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise InputError("--settings: no profile given (choose from " + ", ".join(PROFILE_NAMES) + ")")
+    unknown = [n for n in names if n not in PROFILES]
+    if unknown:
+        raise InputError(f"--settings: unknown profile {unknown[0]!r} (choose from {', '.join(PROFILE_NAMES)})")
+    return list(dict.fromkeys(names))

@@ -1,0 +1,164 @@
+"""One replay campaign end to end: load datasets, skip finished cells, run, write, summarise.
+
+This is the library behind ``qpbench-husky replay``; it logs, never prints (progress goes to a tqdm
+bar on stderr when asked).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..envinfo import environment_metadata
+from ..errors import InputError
+from .campaign import CampaignConfig, Chunk, plan_chunks
+from .execute import run_local
+from .results import KEY_COLUMNS, ResultsStore
+from .sources import load_instances
+from .summary import SGM_SHIFT_S, summarize
+from .timing import harness_overhead_s, timer_resolution_s
+
+__all__ = ["ReplayReport", "replay", "FLUSH_INTERVAL_S"]
+
+log = logging.getLogger(__name__)
+
+#: Rows are written as a new part file at least this often (seconds); a SIGKILL loses at most this much.
+FLUSH_INTERVAL_S = 2.0
+
+
+@dataclass
+class ReplayReport:
+    """What a campaign did. ``summary`` is :func:`~qpbench_husky.bench.summary.summarize` of the whole
+    results file (this session's rows and earlier ones)."""
+
+    out: str
+    session: dict[str, Any]
+    n_cells_planned: int
+    n_cells_skipped: int
+    n_rows_written: int
+    wall_time_s: float
+    summary: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-serialisable form (the ``--json`` output)."""
+        return {"out": self.out, "n_cells_planned": self.n_cells_planned, "n_cells_skipped": self.n_cells_skipped,
+                "n_rows_written": self.n_rows_written, "wall_time_s": self.wall_time_s,
+                "execution": self.session["execution"], "timer": self.session["timer"],
+                "sgm_shift_s": SGM_SHIFT_S, "solvers": self.summary}
+
+
+class _Writer:
+    """Buffers rows and writes a part file every :data:`FLUSH_INTERVAL_S` seconds."""
+
+    def __init__(self, store: ResultsStore, session: dict[str, Any], progress: Any) -> None:
+        self.store = store
+        self.session = session
+        self.progress = progress
+        self.buffer: list[dict[str, Any]] = []
+        self.last_flush = time.monotonic()
+        self.written = 0
+
+    def __call__(self, rows: list[dict[str, Any]]) -> None:
+        self.buffer.extend(rows)
+        if self.progress is not None:
+            self.progress.update(len(rows))
+        if time.monotonic() - self.last_flush >= FLUSH_INTERVAL_S:
+            self.flush()
+
+    def flush(self) -> None:
+        self.written += self.store.append(self.buffer, self.session)
+        self.buffer = []
+        self.last_flush = time.monotonic()
+
+
+def _check_solvers(solvers: Sequence[str], paths: Sequence[str]) -> None:
+    import qpsolvers
+
+    for name in solvers:
+        if ":" in name:
+            continue  # "module:function" test solvers are resolved in the worker
+        if name not in qpsolvers.available_solvers:
+            raise InputError(f"--solvers: {name!r} is not installed "
+                             f"(installed: {', '.join(qpsolvers.available_solvers)})")
+    if "native" in paths:
+        from .native import NATIVE_BACKENDS
+
+        missing = [s for s in solvers if s not in NATIVE_BACKENDS]
+        if missing:
+            log.warning("no native backend for %s: their native cells will be 'failed'", ", ".join(missing))
+
+
+def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int = 1,
+           scheduler: str | None = None, progress: bool = False,
+           options: dict[str, Any] | None = None) -> ReplayReport:
+    """Run (or resume) the campaign that writes ``out``.
+
+    Cells already in ``out`` are skipped; new rows are written incrementally (see
+    :mod:`~qpbench_husky.bench.results`) and compacted at the end. ``options`` is stored in the
+    session record verbatim (the CLI passes its arguments).
+    """
+    started = time.monotonic()
+    if n_workers < 1:
+        raise InputError(f"--workers must be >= 1, got {n_workers}")
+    _check_solvers(config.solvers, config.paths)
+    store = ResultsStore(out)
+    loaded = [load_instances(p) for p in datasets]
+    table, _ = store.load()
+    finished = set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
+    stored_x: dict[tuple[str, ...], np.ndarray] = {}
+    if table.num_rows and "warm" in config.modes:
+        warm = table.filter(np.asarray(table.column("mode").to_pylist()) == "warm")
+        keys = zip(*(warm.column(k).to_pylist() for k in KEY_COLUMNS))
+        for key, outcome, x in zip(keys, warm.column("outcome").to_pylist(), warm.column("x").to_pylist()):
+            if x is not None and outcome in ("solved", "inaccurate"):
+                stored_x[key] = np.asarray(x, dtype=float)
+    chunks: list[Chunk] = plan_chunks(loaded, config, finished, stored_x)
+    n_planned = sum(c.n_cells for c in chunks)
+    n_total = sum(len(insts) for _, insts in loaded) * len(config.solvers) * len(config.profiles) * \
+        len(config.modes) * len(config.paths)
+    backend = "dask" if scheduler else "local"
+    if config.timing and (n_workers > 1 or scheduler):
+        log.warning("timing with %s: solver processes share cores, runtimes are contended",
+                    f"--scheduler {scheduler}" if scheduler else f"{n_workers} workers")
+    session: dict[str, Any] = {
+        "session_id": uuid.uuid4().hex[:12], "started_unix_s": time.time(), "options": options or {},
+        "config": {**asdict(config), "policy": asdict(config.policy)},
+        "execution": {"backend": backend, "n_workers": n_workers if not scheduler else None,
+                      "scheduler": scheduler, "timing": config.timing},
+        "timer": {**timer_resolution_s(), "harness_overhead_s": harness_overhead_s()},
+        "environment": environment_metadata(),
+    }
+    execution = {"session_id": session["session_id"], "backend": backend,
+                 "n_workers": n_workers if not scheduler else None}
+    log.info("%d cells planned, %d already done", n_planned, n_total - n_planned)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_planned, unit="cell", desc="replay", leave=False)
+    writer = _Writer(store, session, bar)
+    try:
+        if chunks:
+            if scheduler:
+                from .dask_backend import run_dask
+
+                session["execution"].update(run_dask(chunks, config, scheduler, writer, execution))
+            else:
+                run_local(chunks, config, n_workers, writer, execution)
+    finally:
+        writer.flush()
+        if bar is not None:
+            bar.close()
+    session["finished_unix_s"] = time.time()
+    store.compact(session)
+    df, _ = store.load()
+    return ReplayReport(out=str(out), session=session, n_cells_planned=n_planned,
+                        n_cells_skipped=n_total - n_planned, n_rows_written=writer.written,
+                        wall_time_s=time.monotonic() - started, summary=summarize(df.to_pandas()))

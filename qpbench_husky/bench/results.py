@@ -1,0 +1,246 @@
+"""Replay results: one Parquet file per campaign, schema-versioned, written incrementally and atomically.
+
+Layout for ``--out results.parquet``:
+
+* ``results.parquet``: the compacted table (one row per finished cell);
+* ``results.parquet.parts/part-<session>-<n>.parquet``: rows written since the last compaction.
+
+Every file is written to a temporary name in the same directory and moved into place with
+``os.replace``, so a reader (or a process killed at any instant) sees either the old file or the new
+one, never half of one. A campaign killed with SIGKILL therefore loses at most the rows of its last
+unwritten part; rerunning the same command reads the main file plus all parts, skips the cells it
+finds (by :data:`KEY_COLUMNS`) and runs the rest. Compaction merges the parts into the main file
+(the later row wins for a duplicated key) and then deletes them.
+
+Each file's Parquet key-value metadata holds ``qpbench_husky.schema_version`` (files of another
+version are refused), ``qpbench_husky.kind`` and ``qpbench_husky.sessions``: a JSON list, one entry
+per run of the command (options, environment metadata, timer resolution, harness overhead, how it was
+executed).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import tempfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import DatasetError, InputError, SchemaVersionError
+
+__all__ = ["SCHEMA_VERSION", "RESULTS_SCHEMA", "KEY_COLUMNS", "ResultsStore", "read_results",
+           "META_VERSION_KEY", "META_SESSIONS_KEY"]
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+META_VERSION_KEY = b"qpbench_husky.schema_version"
+META_KIND_KEY = b"qpbench_husky.kind"
+META_SESSIONS_KEY = b"qpbench_husky.sessions"
+KIND = "replay-results"
+
+#: The columns that identify a cell; a rerun skips every key already present.
+KEY_COLUMNS: tuple[str, ...] = ("dataset", "instance_id", "solver", "profile", "mode", "path")
+
+_F64 = pa.float64()
+_STR = pa.string()
+_I64 = pa.int64()
+_BOOL = pa.bool_()
+
+#: Column, type. Times in seconds, residuals in the problem's units (``*_scaled``: dimensionless),
+#: ``first_input_error_n`` in newtons.
+RESULTS_SCHEMA = pa.schema([
+    # cell key
+    ("dataset", _STR), ("instance_id", _STR), ("solver", _STR), ("profile", _STR),
+    ("mode", _STR),  # "cold" or "warm" (sequence replay, initvals = previous solution shifted)
+    ("path", _STR),  # "qpsolvers" (solve_problem) or "native" (set up once, update per step)
+    # instance
+    ("run_id", _STR), ("scenario", _STR), ("formulation", _STR), ("horizon", _I64),
+    ("step_index", _I64), ("t_s", _F64), ("contact_mask", _STR),
+    ("n_var", _I64), ("n_eq", _I64), ("n_ineq", _I64), ("has_box", _BOOL),
+    # outcome
+    ("outcome", _STR), ("found", _BOOL), ("reported_infeasible", _BOOL), ("status_text", _STR),
+    ("error", _STR), ("validation_errors", _STR), ("tolerance", _F64),
+    # timing
+    ("timed", _BOOL), ("repeats", _I64), ("runtime_min_s", _F64), ("runtime_median_s", _F64),
+    ("first_call_s", _F64), ("build_time_s", _F64), ("solve_time_s", _F64), ("setup_time_s", _F64),
+    ("native_setup", _BOOL), ("native_update_kind", _STR),
+    # accuracy (our KKT check on the symmetrised problem)
+    ("primal_residual", _F64), ("dual_residual", _F64), ("duality_gap", _F64),
+    ("dual_infeasibility", _F64), ("primal_residual_scaled", _F64), ("dual_residual_scaled", _F64),
+    ("duality_gap_scaled", _F64), ("duals_estimated", _BOOL), ("cost", _F64),
+    ("cost_error", _F64), ("first_input_error_n", _F64),
+    ("reference_cost", _F64), ("reference_solvers", _STR), ("reference_disagreement", _BOOL),
+    # warm start
+    ("warm_start", _STR), ("warm_from_instance", _STR),
+    # execution
+    ("session_id", _STR), ("backend", _STR), ("n_workers", _I64), ("worker_pid", _I64),
+    ("order_in_instance", _I64), ("seed", _I64), ("finished_unix_s", _F64),
+    # solution, for later analysis and for warm starts of a resumed sequence
+    ("x", pa.list_(_F64)),
+])
+_COLUMN_NAMES = frozenset(RESULTS_SCHEMA.names)
+_PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
+
+
+def _file_metadata(path: Path) -> dict[bytes, bytes]:
+    try:
+        meta = pq.read_metadata(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
+    kv = meta.metadata or {}
+    if META_VERSION_KEY not in kv:
+        raise DatasetError(f"{path}: not a qpbench-husky results file (no schema version)")
+    try:
+        version = int(kv[META_VERSION_KEY])
+    except ValueError:
+        raise SchemaVersionError(f"{path}: unreadable schema version {kv[META_VERSION_KEY]!r}") from None
+    if version != SCHEMA_VERSION:
+        raise SchemaVersionError(f"{path}: results schema version {version} is not supported "
+                                 f"(this code reads version {SCHEMA_VERSION})")
+    if kv.get(META_KIND_KEY, KIND.encode()) != KIND.encode():
+        raise DatasetError(f"{path}: not a replay results file ({kv[META_KIND_KEY]!r})")
+    return kv
+
+
+def _sessions_of(kv: Mapping[bytes, bytes]) -> list[dict[str, Any]]:
+    try:
+        sessions = json.loads(kv.get(META_SESSIONS_KEY, b"[]"))
+    except json.JSONDecodeError:
+        return []
+    return sessions if isinstance(sessions, list) else []
+
+
+def _read_table(path: Path) -> tuple[pa.Table, list[dict[str, Any]]]:
+    kv = _file_metadata(path)
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
+    missing = [f.name for f in RESULTS_SCHEMA if f.name not in table.column_names]
+    if missing:
+        raise DatasetError(f"{path}: results file lacks column {missing[0]!r}")
+    return table.select(RESULTS_SCHEMA.names).cast(RESULTS_SCHEMA), _sessions_of(kv)
+
+
+def _write_atomic(table: pa.Table, path: Path, sessions: list[dict[str, Any]]) -> None:
+    meta = {META_VERSION_KEY: str(SCHEMA_VERSION).encode(), META_KIND_KEY: KIND.encode(),
+            META_SESSIONS_KEY: json.dumps(sessions, default=str).encode()}
+    table = table.replace_schema_metadata(meta)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _merge_sessions(*lists: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    seen: dict[str, dict[str, Any]] = {}
+    for sessions in lists:
+        for s in sessions:
+            seen.setdefault(str(s.get("session_id")), s)
+    return list(seen.values())
+
+
+def _dedupe(table: pa.Table) -> pa.Table:
+    """Keep the last row of every cell key."""
+    if table.num_rows == 0:
+        return table
+    keys = list(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS)))
+    last: dict[tuple[Any, ...], int] = {}
+    for i, key in enumerate(keys):
+        last[key] = i
+    if len(last) == table.num_rows:
+        return table
+    return table.take(pa.array(sorted(last.values())))
+
+
+class ResultsStore:
+    """The results of one campaign at ``path`` (see the module docstring)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.parts_dir = self.path.with_name(self.path.name + ".parts")
+        if self.path.exists() and self.path.is_dir():
+            raise InputError(f"--out {self.path}: is a directory, expected a .parquet file path")
+        if not self.path.parent.is_dir():
+            raise InputError(f"--out {self.path}: directory {self.path.parent} does not exist")
+        if not os.access(self.path.parent, os.W_OK):
+            raise InputError(f"--out {self.path}: directory {self.path.parent} is not writable")
+        self._part_counter = 0
+
+    def _part_files(self) -> list[Path]:
+        if not self.parts_dir.is_dir():
+            return []
+        return sorted(p for p in self.parts_dir.iterdir() if _PART_RE.match(p.name))
+
+    def load(self) -> tuple[pa.Table, list[dict[str, Any]]]:
+        """Every finished row (main file plus parts, deduplicated) and every session recorded."""
+        tables: list[pa.Table] = []
+        sessions: list[list[dict[str, Any]]] = []
+        for f in ([self.path] if self.path.exists() else []) + self._part_files():
+            table, sess = _read_table(f)
+            tables.append(table)
+            sessions.append(sess)
+        if not tables:
+            return RESULTS_SCHEMA.empty_table(), []
+        return _dedupe(pa.concat_tables(tables)), _merge_sessions(*sessions)
+
+    def finished_keys(self) -> set[tuple[str, ...]]:
+        """Keys (:data:`KEY_COLUMNS`) of every cell already recorded."""
+        table, _ = self.load()
+        return set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
+
+    def append(self, rows: Iterable[Mapping[str, Any]], session: Mapping[str, Any]) -> int:
+        """Write ``rows`` as a new part file (atomically); returns the number of rows written."""
+        clean = []
+        for row in rows:
+            unknown = set(row) - _COLUMN_NAMES
+            if unknown:
+                raise ValueError(f"unknown results column(s) {sorted(unknown)}")
+            clean.append(dict(row))
+        if not clean:
+            return 0
+        table = pa.Table.from_pylist(clean, schema=RESULTS_SCHEMA)
+        self.parts_dir.mkdir(exist_ok=True)
+        self._part_counter += 1
+        name = f"part-{session['session_id']}-{self._part_counter:06d}.parquet"
+        _write_atomic(table, self.parts_dir / name, [dict(session)])
+        return len(clean)
+
+    def compact(self, session: Mapping[str, Any] | None = None) -> int:
+        """Merge the parts into the main file (atomically), then delete them; returns the row count."""
+        table, sessions = self.load()
+        if session is not None:
+            sessions = _merge_sessions(sessions, [dict(session)])
+        parts = self._part_files()
+        _write_atomic(table, self.path, sessions)
+        for p in parts:
+            p.unlink(missing_ok=True)
+        if self.parts_dir.is_dir():
+            for stale in self.parts_dir.glob(".*.tmp"):  # left by a writer killed mid-write
+                stale.unlink(missing_ok=True)
+            try:
+                self.parts_dir.rmdir()
+            except OSError:
+                log.debug("%s not empty; left in place", self.parts_dir)
+        return table.num_rows
+
+
+def read_results(path: str | Path) -> tuple[Any, list[dict[str, Any]]]:
+    """Results as a pandas DataFrame (main file plus any parts) and the recorded sessions."""
+    path = Path(path)
+    store = ResultsStore(path)
+    if not path.exists() and not store._part_files():
+        raise DatasetError(f"{path}: no such results file")
+    table, sessions = store.load()
+    return table.to_pandas(), sessions

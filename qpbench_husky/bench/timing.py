@@ -1,0 +1,141 @@
+"""Timing of sub-millisecond calls: repeats policy, garbage collector off, timer resolution, overhead.
+
+Every figure is in seconds, from ``time.perf_counter``. A measurement is: one warm-up call (discarded;
+it pays for first-touch page faults and lazy imports), then repeated calls, each timed on its own,
+until both ``min_repeats`` calls were made and their total reaches ``min_total_s`` (capped at
+``max_repeats``). The garbage collector is off during the timed calls so that a collection triggered
+by someone else's allocations is not charged to the solver. We keep the minimum (best case, the
+solver's own cost) and the median (typical cost) of the repeats.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import statistics
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+__all__ = ["RepeatPolicy", "Timing", "gc_disabled", "time_call", "timer_resolution_s",
+           "harness_overhead_s", "planned_repeats"]
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class RepeatPolicy:
+    """How often to call a function under test.
+
+    ``min_repeats`` timed calls at least, more while their total is below ``min_total_s`` seconds,
+    never more than ``max_repeats``; ``warmup`` untimed calls first.
+    """
+
+    min_repeats: int = 5
+    min_total_s: float = 2e-3
+    max_repeats: int = 200
+    warmup: int = 1
+
+    def __post_init__(self) -> None:
+        if self.min_repeats < 1 or self.max_repeats < self.min_repeats or self.warmup < 0:
+            raise ValueError(f"bad repeat policy {self}")
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Per-call wall times of the timed repeats, seconds; ``result`` is the last call's return value."""
+
+    times_s: tuple[float, ...]
+    result: Any
+
+    @property
+    def min_s(self) -> float:
+        """Fastest repeat, seconds."""
+        return min(self.times_s)
+
+    @property
+    def median_s(self) -> float:
+        """Median repeat, seconds."""
+        return statistics.median(self.times_s)
+
+
+@contextmanager
+def gc_disabled() -> Iterator[None]:
+    """Collect once, then keep the garbage collector off inside the block (restored afterwards)."""
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def planned_repeats(policy: RepeatPolicy, first_call_s: float) -> int:
+    """Number of timed repeats the policy asks for, given the duration of one call in seconds."""
+    per_call = max(first_call_s, 1e-9)
+    wanted = max(policy.min_repeats, math.ceil(policy.min_total_s / per_call))
+    return min(policy.max_repeats, wanted)
+
+
+def time_call(fn: Callable[[], T], policy: RepeatPolicy, first_call_s: float | None = None) -> Timing:
+    """Time ``fn()`` under ``policy``. The loop is sized from the warm-up call's duration, or from
+    ``first_call_s`` (an earlier call's duration, seconds) when the policy has no warm-up.
+
+    The loop stops early once ``min_repeats`` calls are done and the total reaches ``min_total_s``,
+    so a first-call estimate that was too pessimistic does not waste time.
+    """
+    warm_s: float | None = None
+    for _ in range(policy.warmup):
+        t0 = time.perf_counter()
+        fn()
+        warm_s = time.perf_counter() - t0
+    # Size the loop from the warm-up call when there is one: a cold first call overestimates.
+    estimate = warm_s if warm_s is not None else first_call_s
+    budget = planned_repeats(policy, estimate) if estimate is not None else policy.max_repeats
+    times: list[float] = []
+    total = 0.0
+    result: Any = None
+    clock = time.perf_counter
+    with gc_disabled():
+        for i in range(budget):
+            t0 = clock()
+            result = fn()
+            dt = clock() - t0
+            times.append(dt)
+            total += dt
+            if i + 1 >= policy.min_repeats and total >= policy.min_total_s:
+                break
+    return Timing(tuple(times), result)
+
+
+def timer_resolution_s(samples: int = 20000) -> dict[str, float]:
+    """Resolution of ``time.perf_counter``: the declared one, and the smallest non-zero step and the
+    median of back-to-back differences measured here (the latter is the cost of reading the clock)."""
+    clock = time.perf_counter
+    diffs = []
+    for _ in range(samples):
+        t0 = clock()
+        t1 = clock()
+        diffs.append(t1 - t0)
+    nonzero = [d for d in diffs if d > 0.0]
+    return {
+        "declared_s": time.get_clock_info("perf_counter").resolution,
+        "min_step_s": min(nonzero) if nonzero else float("nan"),
+        "median_back_to_back_s": statistics.median(diffs),
+    }
+
+
+def _noop() -> None:
+    return None
+
+
+def harness_overhead_s(policy: RepeatPolicy | None = None, rounds: int = 200) -> float:
+    """Median time :func:`time_call` reports for a function that does nothing, seconds: what the
+    timing loop itself adds to every figure (clock reads, one Python call)."""
+    pol = policy or RepeatPolicy(min_repeats=50, min_total_s=0.0, max_repeats=50, warmup=1)
+    medians = [time_call(_noop, pol).median_s for _ in range(rounds)]
+    return statistics.median(medians)

@@ -1,0 +1,39 @@
+"""``qpbench-husky import``: turn a folder of qpsolvers .npz problems into an instance dataset."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+from tqdm import tqdm
+
+from ..log.interop import import_npz_dir, list_npz_files
+
+__all__ = ["command"]
+
+
+@click.command("import")
+@click.argument("src_dir", metavar="DIR", type=click.Path(path_type=Path))
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Dataset directory to create (must not exist or be empty).")
+@click.option("--scenario", default=None, help="Scenario label stored on every instance (e.g. lipm_walk).")
+@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary.")
+def command(src_dir: Path, out: Path, scenario: str | None, as_json: bool) -> int:
+    """Import every *.npz problem of DIR (qpsolvers format: keys P q G h A b lb ub, absent ones
+    stored as 0-d None) into a dataset the replay harness reads. Unreadable files are reported one
+    line each and skipped (exit 2); the readable ones are kept."""
+    files = list_npz_files(src_dir)
+    with tqdm(total=len(files), unit="file", file=sys.stderr, desc=f"import {src_dir.name}", disable=None) as bar:
+        report = import_npz_dir(src_dir, out, scenario=scenario, on_file=lambda _path: bar.update(1))
+    for line in report.errors:
+        click.echo(f"qpbench-husky: error: {line}", err=True)
+    if as_json:
+        click.echo(json.dumps({"out": str(out), "n_imported": len(report.imported), "imported": report.imported,
+                               "errors": report.errors}, indent=1))
+    else:
+        click.echo(f"{len(report.imported)} problems imported into {out}"
+                   + (f"; {len(report.errors)} files skipped" if report.errors else ""))
+    return 2 if report.errors else 0
+

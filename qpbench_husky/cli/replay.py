@@ -1,0 +1,134 @@
+"""``qpbench-husky replay``: every solver through qpsolvers (and native APIs) on logged instances."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ..errors import InputError
+
+__all__ = ["command"]
+
+_MODE_ALIASES = {"cold": "cold", "warm": "warm", "sequence": "warm"}
+_PATHS = ("qpsolvers", "native")
+
+
+def _split(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _parse_solvers(text: str) -> tuple[str, ...]:
+    import qpsolvers
+
+    names = list(qpsolvers.available_solvers) if text.strip() == "all" else _split(text)
+    if not names:
+        raise InputError("--solvers: no solver given")
+    return tuple(dict.fromkeys(names))
+
+
+def _parse_modes(text: str) -> tuple[str, ...]:
+    out = []
+    for name in _split(text):
+        if name not in _MODE_ALIASES:
+            raise InputError(f"--modes: unknown mode {name!r} (choose from cold, warm; 'sequence' = warm)")
+        out.append(_MODE_ALIASES[name])
+    if not out:
+        raise InputError("--modes: no mode given")
+    return tuple(dict.fromkeys(out))
+
+
+def _parse_paths(text: str) -> tuple[str, ...]:
+    names = list(_PATHS) if text.strip() == "all" else _split(text)
+    bad = [n for n in names if n not in _PATHS]
+    if bad or not names:
+        raise InputError(f"--paths: unknown path {bad[0] if bad else text!r} (choose from {', '.join(_PATHS)})")
+    return tuple(dict.fromkeys(names))
+
+
+def _us(value: float | None) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value * 1e6:.1f}"
+
+
+def _table(summary: list[dict[str, Any]]) -> str:
+    head = (f"{'solver':<22} {'profile':<13} {'mode':<4} {'path':<9} {'solved':>9} "
+            f"{'median us':>10} {'p90':>9} {'p99':>9} {'max':>9} {'sgm':>9}")
+    lines = [head, "-" * len(head)]
+    for s in summary:
+        n_valid = s["n_cells"] - s["outcomes"]["invalid-input"]
+        rt = s["runtime_s"]
+        lines.append(f"{s['solver']:<22} {s['profile']:<13} {s['mode']:<4} {s['path']:<9} "
+                     f"{s['outcomes']['solved']:>4}/{n_valid:<4} {_us(rt['median']):>10} {_us(rt['p90']):>9} "
+                     f"{_us(rt['p99']):>9} {_us(rt['max']):>9} {_us(rt['shifted_geometric_mean']):>9}")
+    return "\n".join(lines)
+
+
+@click.command(name="replay", context_settings={"show_default": True})
+@click.argument("datasets", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--solvers", default="all", help="Comma-separated qpsolvers names, or 'all' installed ones.")
+@click.option("--settings", "settings", default="default",
+              help="Profiles: default, low_accuracy, mid_accuracy, high_accuracy (comma-separated, or 'all'); "
+                   "qpbenchmark's meaning.")
+@click.option("--modes", default="cold", help="cold, warm (= sequence: step order, initvals = previous "
+                                              "solution shifted), or both comma-separated.")
+@click.option("--paths", default="qpsolvers",
+              help="qpsolvers (solve_problem per call), native (set up once, update per step), or both.")
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path),
+              help="Results Parquet file; rerunning the same command resumes it.")
+@click.option("--timeout", "timeout_s", default=1.0, type=float, help="Per-instance solver timeout, seconds.")
+@click.option("--repeats", "min_repeats", default=5, type=int, help="Minimum timed repeats per cell.")
+@click.option("--min-time-ms", default=2.0, type=float,
+              help="Keep repeating until the repeats total at least this long, milliseconds.")
+@click.option("--max-repeats", default=200, type=int, help="Upper bound on timed repeats per cell.")
+@click.option("--timing/--no-timing", default=True,
+              help="--no-timing: one call per cell (accuracy-only replay, fit for --workers > 1).")
+@click.option("--workers", "n_workers", default=1, type=int, help="Local worker processes.")
+@click.option("--scheduler", default=None, help="Address of a Dask distributed scheduler to run the work on.")
+@click.option("--seed", default=0, type=int, help="Seed of the per-instance random solver order.")
+@click.option("--reference/--no-reference", default=True,
+              help="Compute a reference solution per instance (cost error, |delta u_0|).")
+@click.option("--progress/--no-progress", default=True, help="Progress bar on stderr.")
+@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable per-solver summary.")
+def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str, paths: str, out: Path,
+            timeout_s: float, min_repeats: int, min_time_ms: float, max_repeats: int, timing: bool,
+            n_workers: int, scheduler: str | None, seed: int, reference: bool, progress: bool,
+            as_json: bool) -> None:
+    """Replay logged QP instances across solvers: runtime, accuracy, warm start, isolation.
+
+    Every solver call runs in a worker subprocess (a crash or hang becomes an outcome); answers are
+    judged by our own KKT check, never by the solver's flag. Results go to one Parquet file.
+    """
+    from ..bench.campaign import CampaignConfig
+    from ..bench.profiles import parse_profiles
+    from ..bench.replay import replay
+    from ..bench.timing import RepeatPolicy
+
+    if not math.isfinite(timeout_s) or timeout_s <= 0:
+        raise InputError(f"--timeout must be a positive number of seconds, got {timeout_s}")
+    if min_repeats < 1 or max_repeats < min_repeats:
+        raise InputError(f"--repeats ({min_repeats}) must be >= 1 and <= --max-repeats ({max_repeats})")
+    if not math.isfinite(min_time_ms) or min_time_ms < 0:
+        raise InputError(f"--min-time-ms must be >= 0, got {min_time_ms}")
+    config = CampaignConfig(
+        solvers=_parse_solvers(solvers), profiles=tuple(parse_profiles(settings)), modes=_parse_modes(modes),
+        paths=_parse_paths(paths), timing=timing,
+        policy=RepeatPolicy(min_repeats=min_repeats, min_total_s=min_time_ms * 1e-3, max_repeats=max_repeats),
+        timeout_s=timeout_s, seed=seed, reference=reference)
+    options = {"datasets": [str(d) for d in datasets], "solvers": solvers, "settings": settings, "modes": modes,
+               "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
+               "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
+               "scheduler": scheduler, "seed": seed, "reference": reference}
+    report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler, progress=progress,
+                    options=options)
+    if as_json:
+        click.echo(json.dumps(report.to_json(), indent=2, default=str))
+        return
+    click.echo(f"{out}: {report.n_rows_written} cells run, {report.n_cells_skipped} already done, "
+               f"{report.wall_time_s:.1f} s")
+    timer = report.session["timer"]
+    click.echo(f"timer resolution {timer['min_step_s'] * 1e9:.0f} ns, harness overhead "
+               f"{timer['harness_overhead_s'] * 1e9:.0f} ns per timed call; sgm shift 10 us")
+    click.echo(_table(report.summary))

@@ -1,0 +1,57 @@
+"""``qpbench-husky simulate NAME``: run one closed-loop scenario and print its summary."""
+
+from __future__ import annotations
+
+import inspect
+import json
+from pathlib import Path
+
+import click
+
+from ..scenarios import SCENARIOS, RunOptions
+
+__all__ = ["command"]
+
+
+@click.command(name="simulate")
+@click.argument("scenario", metavar="NAME")
+@click.option("--duration", "duration_s", type=float, default=None,
+              help="Simulated seconds (default: the scenario's own).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the run's random numbers.")
+@click.option("--solver", default="quadprog", show_default=True, help="QP solver (see `qpbench-husky solvers`).")
+@click.option("--formulation", default="dense", show_default=True,
+              help="MPC QP formulation: dense (condensed) or sparse.")
+@click.option("--horizon", type=int, default=5, show_default=True, help="MPC horizon in steps.")
+@click.option("--no-thrust", "no_thrust", is_flag=True, help="Disable the knee thrusters.")
+@click.option("--record", "record_path", type=click.Path(path_type=Path), default=None,
+              help="Render the run to FILE.gif or FILE.mp4 (TinyRenderer, headless).")
+@click.option("--fps", "record_fps", type=int, default=30, show_default=True,
+              help="Frames per simulated second of the recording.")
+@click.option("--plot", "plot_dir", type=click.Path(path_type=Path), default=None,
+              help="Write plots of the run to this directory.")
+@click.option("--log", "log_dir", type=click.Path(path_type=Path), default=None,
+              help="Log every MPC QP of the run to this dataset directory.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+@click.option("--progress/--no-progress", default=True, show_default=True,
+              help="Progress bar on stderr.")
+def command(scenario: str, duration_s: float | None, seed: int, solver: str, formulation: str, horizon: int,
+            no_thrust: bool, record_path: Path | None, record_fps: int, plot_dir: Path | None,
+            log_dir: Path | None, as_json: bool, progress: bool) -> None:
+    """Simulate scenario NAME and report how it went (final height, roll, pitch, ...). A run ends
+    early when the robot falls (base below half its standing height, |roll| or |pitch| above
+    0.8 rad, or a foot off the beam)."""
+    from ..runner import run_scenario, summary_table  # PyBullet and Pinocchio load only here
+
+    options = RunOptions(scenario=scenario, duration_s=duration_s, seed=seed, solver=solver,
+                         formulation=formulation, horizon=horizon, thrust=not no_thrust,
+                         record_path=record_path, record_fps=record_fps, plot_dir=plot_dir,
+                         log_dir=log_dir, progress=progress)
+    result = run_scenario(options)
+    if as_json:
+        click.echo(json.dumps(result.summary))
+    else:
+        click.echo(summary_table(result.summary))
+
+
+command.help = inspect.cleandoc(command.help or "") + "\n\n\b\nKnown scenarios:\n" + "\n".join(
+    f"  {name:<8} {spec.description}" for name, spec in sorted(SCENARIOS.items()))

@@ -1,0 +1,27 @@
+"""``qpbench-husky solvers``: the QP solvers qpsolvers finds here, with versions and matrix formats."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from ..solvers import available_solvers
+
+__all__ = ["command"]
+
+
+@click.command(name="solvers")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects.")
+def command(as_json: bool) -> None:
+    """List every QP solver qpsolvers can call on this machine: the package that provides it, its
+    version, and whether it takes dense or sparse matrices."""
+    infos = available_solvers()
+    if as_json:
+        click.echo(json.dumps([info.as_dict() for info in infos]))
+        return
+    rows = [("solver", "package", "version", "matrices")]
+    rows += [(i.name, i.distribution or "?", i.version or "?", i.matrix_format) for i in infos]
+    widths = [max(len(row[c]) for row in rows) for c in range(4)]
+    for row in rows:
+        click.echo("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())

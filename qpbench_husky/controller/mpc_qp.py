@@ -1,0 +1,327 @@
+"""The MPC's quadratic program, built as a ``qpsolvers.Problem`` (solving is a separate step).
+
+    min  sum_{k=1..N} (x_k - x_ref,k)' Q (x_k - x_ref,k) + sum_{k=0..N-1} (u_k - u_nom,k)' R (u_k - u_nom,k)
+    s.t. x_{k+1} = A x_k + B u_k + c
+         |u_x|, |u_y| <= mu u_z                      (stance legs: linearised friction pyramid)
+         0 <= u_z <= f_z,max                          (stance legs)
+         0 <= u_t,i <= u_t,max                        (thrusters)
+
+Inputs that must be zero are *eliminated* rather than bounded to zero: swing-leg forces, and all
+thrusts when thrust is disabled. (A prototype found quadprog failing on ~13 % of solves with
+0 <= u <= 0 bounds.) So the number of decision variables differs per horizon step; a
+:class:`DecisionLayout` says where each input sits.
+
+The cost penalises the deviation from a nominal input (m g / n_stance up per stance leg, zero thrust)
+by default. The paper writes u' R u; with horizon 5 that drags the vertical forces toward zero and the
+robot sags and collapses (prototype finding 1), so ``input_cost="absolute"`` keeps the paper's form
+available but is not the default.
+
+Two formulations, chosen by name:
+
+- ``dense``: condensed, decision vector = the active inputs of u_0..u_{N-1}; P, G dense arrays.
+- ``sparse``: decision vector = [x_1..x_N, active inputs]; dynamics as equalities; P, A, G as
+  ``scipy.sparse.csc_matrix``. Same optimum as ``dense``.
+
+In qpsolvers' form: minimise 1/2 z'Pz + q'z s.t. Gz <= h, Az = b, lb <= z <= ub.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
+
+from .centroidal import GRAVITY_M_S2, DiscreteDynamics
+
+__all__ = ["MPCConfig", "DecisionLayout", "decision_layout", "build_mpc_problem", "nominal_inputs",
+           "friction_pyramid_rows", "FORMULATIONS", "DEFAULT_STATE_WEIGHTS"]
+
+FORMULATIONS = ("dense", "sparse")
+_EYE12 = np.eye(12)
+
+#: Q diagonal (roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz); the prototype's weights that walked.
+DEFAULT_STATE_WEIGHTS: tuple[float, ...] = (100, 100, 10, 0, 50, 100, 1, 1, 1, 10, 10, 1)
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """MPC settings. Forces in N, times in s."""
+
+    horizon: int = 5
+    dt_s: float = 0.01
+    mu: float = 0.6
+    fz_max_n: float = 150.0
+    thrust_max_n: float = 20.0
+    use_thrust: bool = True
+    state_weights: tuple[float, ...] = DEFAULT_STATE_WEIGHTS
+    #: R diagonal: one weight for ground-force components, one for thrusts.
+    force_weight: float = 1e-4
+    thrust_weight: float = 1e-4
+    #: "nominal": penalise u - u_nom; "absolute": the paper's u' R u.
+    input_cost: str = "nominal"
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.dt_s <= 0:
+            raise ValueError(f"MPC dt must be positive, got {self.dt_s}")
+        if len(self.state_weights) != 12:
+            raise ValueError("state_weights needs 12 entries")
+        if self.input_cost not in ("nominal", "absolute"):
+            raise ValueError(f"input_cost must be 'nominal' or 'absolute', got {self.input_cost!r}")
+
+
+@dataclass(frozen=True, eq=False)  # identity hash: layouts are cached and shared
+class DecisionLayout:
+    """Where each of the 16 inputs of each horizon step sits in the decision vector.
+
+    ``input_index`` (N, 16) int: index into the decision vector, -1 if the input is eliminated
+    (its value is 0). ``n_var`` is the decision vector's length, ``n_input_var`` the number of input
+    variables, ``input_offset`` where they start (0 dense, 12 N sparse).
+    """
+
+    formulation: str
+    input_index: np.ndarray
+    n_input_var: int
+    input_offset: int
+    stance_ids: tuple[np.ndarray, ...] = field(repr=False)
+    active_cols: tuple[np.ndarray, ...] = field(repr=False)
+    #: Everything below depends only on the schedule and the config, so it is computed once per
+    #: layout (layouts repeat with the gait and are cached): input bounds (nu,), R diagonal (nu,),
+    #: decision index of each stance leg's f_z (for u_nom), and the friction rows as COO triplets.
+    lb_u: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    ub_u: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    r_diag: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    friction_coo: tuple[np.ndarray, np.ndarray, np.ndarray, int] = field(repr=False, default=(
+        np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), 0))
+    #: Q diagonal over the horizon (12 N,); each step's inputs as a slice of the input variables
+    #: (they are contiguous); 1 / n_stance at each stance f_z entry, so u_nom = m g * share (nu,).
+    state_w: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    step_slices: tuple[slice, ...] = field(repr=False, default=())
+    fz_share: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+
+    @property
+    def horizon(self) -> int:
+        return int(self.input_index.shape[0])
+
+    @property
+    def n_var(self) -> int:
+        return self.input_offset + self.n_input_var
+
+    @property
+    def first_input_index(self) -> np.ndarray:
+        """(16,) positions of u_0's entries, -1 where eliminated."""
+        return self.input_index[0].copy()
+
+    def inputs(self, z: np.ndarray) -> np.ndarray:
+        """All inputs (N, 16) from a decision vector, eliminated entries 0."""
+        zz = np.concatenate([np.asarray(z, dtype=float), [0.0]])
+        return zz[self.input_index]  # index -1 picks the appended 0
+
+    def states(self, z: np.ndarray) -> np.ndarray:
+        """Predicted states (N, 12) from a sparse-formulation decision vector."""
+        if self.formulation != "sparse":
+            raise ValueError("states are decision variables only in the sparse formulation")
+        return np.asarray(z[:self.input_offset]).reshape(self.horizon, 12)
+
+
+def decision_layout(contact_schedule: np.ndarray, config: MPCConfig, formulation: str) -> DecisionLayout:
+    """Layout for a (N, 4) bool contact schedule (cached: a gait repeats a few schedules)."""
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"unknown formulation {formulation!r} (expected one of {FORMULATIONS})")
+    schedule = np.ascontiguousarray(contact_schedule, dtype=bool)
+    return _cached_layout(schedule.tobytes(), schedule.shape, config, formulation)
+
+
+@functools.lru_cache(maxsize=256)
+def _cached_layout(schedule_bytes: bytes, shape: tuple[int, int], config: MPCConfig,
+                   formulation: str) -> DecisionLayout:
+    contact_schedule = np.frombuffer(schedule_bytes, dtype=bool).reshape(shape)
+    n = contact_schedule.shape[0]
+    offset = 12 * n if formulation == "sparse" else 0
+    index = np.full((n, 16), -1, dtype=np.int64)
+    stance_ids, active_cols = [], []
+    pos = offset
+    for k in range(n):
+        stance = np.flatnonzero(contact_schedule[k])
+        cols = [3 * leg + a for leg in stance for a in range(3)]
+        if config.use_thrust:
+            cols += [12, 13, 14, 15]
+        cols_arr = np.array(cols, dtype=np.int64)
+        index[k, cols_arr] = np.arange(pos, pos + cols_arr.size)
+        pos += cols_arr.size
+        stance_ids.append(stance)
+        active_cols.append(cols_arr)
+    all_cols = np.concatenate(active_cols)
+    mu_f = config.mu * config.fz_max_n
+    per_input_lb = np.array([-mu_f, -mu_f, 0.0] * 4 + [0.0] * 4)
+    # x/y force bounds are the friction pyramid's own limit +-mu f_z,max: redundant, but finite,
+    # so every solver gets a clean box.
+    per_input_ub = np.array([mu_f, mu_f, config.fz_max_n] * 4 + [config.thrust_max_n] * 4)
+    index.setflags(write=False)  # shared by every caller of the cache
+    sizes = [c.size for c in active_cols]
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    fz_share = np.zeros(pos - offset)
+    for k in range(n):
+        if stance_ids[k].size:
+            fz_share[index[k, 3 * stance_ids[k] + 2] - offset] = 1.0 / stance_ids[k].size
+    return DecisionLayout(
+        formulation=formulation, input_index=index, n_input_var=pos - offset, input_offset=offset,
+        stance_ids=tuple(stance_ids), active_cols=tuple(active_cols),
+        lb_u=per_input_lb[all_cols], ub_u=per_input_ub[all_cols],
+        r_diag=np.where(all_cols < 12, config.force_weight, config.thrust_weight),
+        friction_coo=_friction_coo(index, stance_ids, config.mu),
+        state_w=np.tile(np.asarray(config.state_weights, dtype=float), n),
+        step_slices=tuple(slice(int(starts[k]), int(starts[k + 1])) for k in range(n)),
+        fz_share=fz_share)
+
+
+def nominal_inputs(contact_schedule: np.ndarray, mass_kg: float) -> np.ndarray:
+    """u_nom (N, 16): each stance leg carries m g / n_stance vertically; zero thrust."""
+    n = contact_schedule.shape[0]
+    u = np.zeros((n, 16))
+    counts = contact_schedule.sum(axis=1)
+    for k in range(n):
+        if counts[k]:
+            u[k, 3 * np.flatnonzero(contact_schedule[k]) + 2] = mass_kg * GRAVITY_M_S2 / counts[k]
+    return u
+
+
+def friction_pyramid_rows(mu: float) -> np.ndarray:
+    """(4, 3) rows c with c @ (f_x, f_y, f_z) <= 0: +-f_x <= mu f_z, +-f_y <= mu f_z."""
+    return np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu]])
+
+
+def _friction_coo(input_index: np.ndarray, stance_ids: list[np.ndarray],
+                  mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """COO triplets (rows, cols, vals) and row count of the friction pyramid over all stance legs
+    and steps, in decision-vector columns."""
+    rows_c = friction_pyramid_rows(mu)
+    leg_cols = [input_index[k, 3 * leg:3 * leg + 3] for k in range(len(stance_ids)) for leg in stance_ids[k]]
+    m = len(leg_cols)
+    if m == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), 0
+    cols3 = np.array(leg_cols)                                   # (m, 3)
+    r = np.broadcast_to((4 * np.arange(m)[:, None] + np.arange(4)[None, :])[:, :, None], (m, 4, 3))
+    c = np.broadcast_to(cols3[:, None, :], (m, 4, 3))
+    v = np.broadcast_to(rows_c[None, :, :], (m, 4, 3))
+    keep = v != 0.0
+    return r[keep], c[keep], v[keep], 4 * m
+
+
+def build_mpc_problem(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, contact_schedule: np.ndarray,
+                      config: MPCConfig, mass_kg: float, formulation: str = "dense",
+                      layout: DecisionLayout | None = None) -> qpsolvers.Problem:
+    """Build the MPC QP for one step.
+
+    ``dyn`` is the discrete model (A, B for all 16 inputs, c), ``x0`` (12,) the measured state,
+    ``x_ref`` (N, 12) the reference for x_1..x_N, ``contact_schedule`` (N, 4) bool the stance legs
+    of steps 0..N-1. Every array of the returned Problem is float64.
+    """
+    layout = layout or decision_layout(contact_schedule, config, formulation)
+    n = config.horizon
+    if x_ref.shape != (n, 12) or contact_schedule.shape != (n, 4):
+        raise ValueError(f"x_ref must be ({n}, 12) and contact_schedule ({n}, 4)")
+    w = layout.state_w
+    r_diag = layout.r_diag
+    if config.input_cost == "nominal":
+        u_nom = (mass_kg * GRAVITY_M_S2) * layout.fz_share
+    else:
+        u_nom = np.zeros(layout.n_input_var)
+    if formulation == "dense":
+        return _build_dense(dyn, x0, x_ref, w, r_diag, u_nom, layout, layout.lb_u, layout.ub_u)
+    return _build_sparse(dyn, x0, x_ref, w, r_diag, u_nom, layout)
+
+
+#: Structural pattern of A = I + dt A_c: the diagonal, the 3 x 3 theta-omega block (R_z^T: kept
+#: whole so the pattern does not change with yaw) and the p-p_dot diagonal.
+_A_PATTERN = np.eye(12, dtype=bool)
+_A_PATTERN[0:3, 6:9] = True
+_A_PATTERN[3:6, 9:12] |= np.eye(3, dtype=bool)
+_A_ROWS, _A_COLS = np.nonzero(_A_PATTERN)
+
+
+@functools.lru_cache(maxsize=256)
+def _sparse_structure(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """CSC structure of the dynamics equality matrix for a layout, fixed whatever the numbers (so
+    native solvers can update values in place): (order, indices, indptr, b_rows, b_cols), where the
+    COO entries are [+I on x_{k+1}; -A on x_k, k >= 1; -B_k (rows 6..11) on u_k] and ``order``
+    permutes them into CSC order."""
+    n, nx = layout.horizon, 12 * layout.horizon
+    rows = [np.arange(nx)]
+    cols = [np.arange(nx)]
+    for k in range(1, n):
+        rows.append(12 * k + _A_ROWS)
+        cols.append(12 * (k - 1) + _A_COLS)
+    b_rows, b_cols = [], []
+    for k in range(n):
+        active = layout.active_cols[k]
+        rr, cc = np.meshgrid(np.arange(6, 12), np.arange(active.size), indexing="ij")
+        rows.append(12 * k + rr.ravel())
+        cols.append(layout.input_index[k, active][cc.ravel()])
+        b_rows.append(rr.ravel())
+        b_cols.append(np.concatenate(layout.active_cols)[layout.step_slices[k]][cc.ravel()])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((r, c))
+    indptr = np.searchsorted(c[order], np.arange(nx + layout.n_input_var + 1))
+    return order, r[order], indptr, np.concatenate(b_rows), np.concatenate(b_cols)
+
+
+def _build_sparse(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np.ndarray, r_diag: np.ndarray,
+                  u_nom: np.ndarray, layout: DecisionLayout) -> qpsolvers.Problem:
+    """z = [x_1..x_N, u]: separable cost, dynamics x_{k+1} - A x_k - B_k u_k = c as equalities
+    (x_0 known: A x_0 moves to the right-hand side). Matrices are CSC with a pattern fixed per layout."""
+    n, nx, nu = layout.horizon, 12 * layout.horizon, layout.n_input_var
+    p_diag = 2.0 * np.concatenate([w, r_diag])
+    P = sp.csc_matrix((p_diag, np.arange(nx + nu), np.arange(nx + nu + 1)), shape=(nx + nu, nx + nu))
+    q = np.concatenate([-2.0 * w * x_ref.reshape(-1), -2.0 * r_diag * u_nom])
+    order, indices, indptr, b_rows, b_cols = _sparse_structure(layout)
+    values = np.concatenate([np.ones(nx), np.tile(-dyn.A[_A_ROWS, _A_COLS], n - 1), -dyn.B[b_rows, b_cols]])
+    A_eq = sp.csc_matrix((values[order], indices, indptr), shape=(nx, nx + nu))
+    b_eq = np.tile(dyn.c, n)
+    b_eq[:12] += dyn.A @ x0
+    fr, fc, fv, n_fric = layout.friction_coo
+    G = sp.csc_matrix((fv, (fr, fc)), shape=(n_fric, nx + nu))
+    h = np.zeros(n_fric)
+    lb = np.concatenate([np.full(nx, -np.inf), layout.lb_u])
+    ub = np.concatenate([np.full(nx, np.inf), layout.ub_u])
+    return qpsolvers.Problem(P, q, G, h, A_eq, b_eq, lb, ub)
+
+
+def _build_dense(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np.ndarray, r_diag: np.ndarray,
+                 u_nom: np.ndarray, layout: DecisionLayout, lb: np.ndarray,
+                 ub: np.ndarray) -> qpsolvers.Problem:
+    """Condensed QP: X = S_x x0 + S_c + S_u U, with S_u's block (k, j) = A^(k-j) B_j for j <= k."""
+    n = layout.horizon
+    nu = layout.n_input_var
+    a = dyn.A
+    # Stacked powers [A^0; A^1; ...; A^(N-1)] (12 N, 12).
+    powers = np.empty((n, 12, 12))
+    powers[0] = _EYE12
+    for m in range(1, n):
+        powers[m] = a @ powers[m - 1]
+    stacked = powers.reshape(12 * n, 12)
+    s_u = np.zeros((12 * n, nu))
+    b_active = dyn.B[:, np.concatenate(layout.active_cols)]  # (12, nu): each step's B_k side by side
+    for j, sl in enumerate(layout.step_slices):
+        s_u[12 * j:, sl] = stacked[:12 * (n - j)] @ b_active[:, sl]
+    # Free response x_{k+1} = A x_k + c from x0.
+    x_free = np.empty((n, 12))
+    x = x0
+    for k in range(n):
+        x = a @ x + dyn.c
+        x_free[k] = x
+    err = x_free.reshape(-1) - x_ref.reshape(-1)
+    wsu = w[:, None] * s_u
+    P = 2.0 * (s_u.T @ wsu)
+    P.flat[::nu + 1] += 2.0 * r_diag
+    P = 0.5 * (P + P.T)  # exact symmetry: the product above is symmetric only up to rounding
+    q = 2.0 * (wsu.T @ err - r_diag * u_nom)
+    fr, fc, fv, n_fric = layout.friction_coo
+    G = np.zeros((n_fric, nu))
+    G[fr, fc] = fv
+    h = np.zeros(n_fric)
+    return qpsolvers.Problem(P, q, G, h, None, None, lb, ub)

@@ -1,0 +1,79 @@
+"""Solving one MPC QP in the loop: any qpsolvers solver by name, checked, never crashing the sim."""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+from .mpc_qp import DecisionLayout
+from .types import SolveOutcome
+
+__all__ = ["solve_checked", "shift_plan", "primal_violation"]
+
+log = logging.getLogger(__name__)
+
+#: In-loop acceptance: a solution whose constraints are violated by more than this (N, in the
+#: problem's units) is rejected and the fallback used. Loose enough for first-order solvers at
+#: their default tolerances, tight enough to catch a dropped constraint.
+MAX_PRIMAL_VIOLATION = 1e-3
+
+
+def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
+    """Largest violation (inf-norm) of Gx <= h, Ax = b and lb <= x <= ub."""
+    worst = 0.0
+    if problem.G is not None and problem.h is not None and problem.h.size:
+        worst = max(worst, float(np.max(problem.G @ x - problem.h)))
+    if problem.A is not None and problem.b is not None and problem.b.size:
+        worst = max(worst, float(np.max(np.abs(problem.A @ x - problem.b))))
+    if problem.lb is not None:
+        worst = max(worst, float(np.max(problem.lb - x)))
+    if problem.ub is not None:
+        worst = max(worst, float(np.max(x - problem.ub)))
+    return worst
+
+
+def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray | None = None,
+                  settings: dict[str, Any] | None = None) -> SolveOutcome:
+    """Solve through ``qpsolvers.solve_problem`` and check the answer ourselves.
+
+    Returns an outcome whose status is "solved" only if the solver returned a finite x that
+    satisfies the constraints within :data:`MAX_PRIMAL_VIOLATION`. ``used_fallback`` is left False:
+    the caller decides what to apply when the status is not "solved".
+    """
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            # qpsolvers warns on every dense->sparse conversion; the formulations are chosen on purpose.
+            warnings.simplefilter("ignore")
+            sol = qpsolvers.solve_problem(problem, solver, initvals=initvals, **(settings or {}))
+    except Exception as exc:  # noqa: BLE001 - any solver error is an outcome, recorded with its text
+        elapsed = time.perf_counter() - t0
+        log.debug("solver %s raised %s", solver, exc)
+        return SolveOutcome(None, "exception", elapsed, False, f"{type(exc).__name__}: {exc}")
+    elapsed = time.perf_counter() - t0
+    if sol is None or sol.x is None or not sol.found:
+        return SolveOutcome(sol, "failed", elapsed, False, "solver returned no solution")
+    if not np.all(np.isfinite(sol.x)):
+        return SolveOutcome(sol, "nonfinite", elapsed, False, "solution has NaN or inf")
+    viol = primal_violation(problem, sol.x)
+    if viol > MAX_PRIMAL_VIOLATION:
+        return SolveOutcome(sol, "rejected", elapsed, False, f"constraint violation {viol:.2e}")
+    return SolveOutcome(sol, "solved", elapsed, False, None)
+
+
+def shift_plan(inputs_prev: np.ndarray, states_prev: np.ndarray | None, layout: DecisionLayout) -> np.ndarray:
+    """Warm start for the next QP: the previous plan shifted one step (last step repeated), mapped
+    into ``layout``. ``inputs_prev`` (N, 16) and, for the sparse formulation, ``states_prev`` (N, 12)."""
+    u = np.concatenate([inputs_prev[1:], inputs_prev[-1:]])
+    z = np.zeros(layout.n_var)
+    for k in range(layout.horizon):
+        cols = layout.active_cols[k]
+        z[layout.input_index[k, cols]] = u[k, cols]
+    if layout.formulation == "sparse" and states_prev is not None:
+        z[:layout.input_offset] = np.concatenate([states_prev[1:], states_prev[-1:]]).reshape(-1)
+    return z

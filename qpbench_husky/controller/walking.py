@@ -1,0 +1,298 @@
+"""Thrust-aware centroidal MPC walking controller (paper, sections III-IV).
+
+Every ``mpc.dt_s`` it measures the state, updates d_i, r_i and e_i from Pinocchio, builds the MPC QP
+(:func:`~qpbench_husky.controller.mpc_qp.build_mpc_problem`), solves it
+(:func:`~qpbench_husky.controller.solve.solve_checked`), hands (problem, outcome, meta) to its hooks,
+and holds u_0 until the next re-plan. Every simulator step it turns the held forces into joint torques:
+
+- stance legs: tau = -J_i^T u_g,i - K_d qd (J_i = d foot / d q of that leg; the leg pushes on the
+  ground with -u_g,i so that the ground pushes on the robot with u_g,i), plus light damping;
+- swing legs: joint PD (K_p, K_d) to the IK solution of a Bezier swing towards a Raibert target.
+
+The MPC's thrusts drive the simulator's thrusters.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ..robot.kinematics import IKError, Kinematics
+from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
+from ..sim.world import RobotState
+from .centroidal import CentroidalModel
+from .gait import TrotGait, bezier_control_points, bezier_swing_point, raibert_foot_target
+from .mpc_qp import MPCConfig, build_mpc_problem, decision_layout, nominal_inputs
+from .solve import shift_plan, solve_checked
+from .types import SolveOutcome, StepHook, StepMeta
+
+__all__ = ["WalkingConfig", "WalkingController"]
+
+
+@dataclass(frozen=True)
+class WalkingConfig:
+    """Controller settings (SI units). Defaults are those the prototype found to walk."""
+
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    gait: TrotGait = field(default_factory=TrotGait)
+    formulation: str = "dense"
+    solver: str = "quadprog"
+    solver_settings: dict[str, Any] = field(default_factory=dict)
+    warm_start: bool = False
+    v_des_m_s: float = 0.25
+    #: The commanded speed ramps from 0 at the gait start to v_des over this time.
+    speed_ramp_s: float = 0.5
+    swing_height_m: float = 0.06
+    raibert_gain: float = 0.1
+    #: Lateral offset of each foot's nominal position from the path's centre line (m); None = under
+    #: the hip (0.07 m). Narrow-path gaits put the feet closer to the centre line.
+    foot_half_width_m: float | None = None
+    #: Feet targets are clamped to |y - y_path| <= this (m); None = no clamp.
+    foot_y_limit_m: float | None = None
+    path_y_m: float = 0.0
+    terrain_top_z_m: float = 0.0
+    swing_kp: float = 30.0
+    swing_kd: float = 1.0
+    stance_kd: float = 0.3
+    #: Rate of the leg plan (swing IK, J^T f); the joint PD runs every simulator step in between.
+    #: The MPC rate by default: gait events fall on MPC steps, and 1 kHz IK costs 4x the wall time.
+    leg_plan_rate_hz: float = 100.0
+    #: "base": the MPC's CoM is the base origin; "com": Pinocchio's whole-body CoM. The prototype
+    #: found "base" better: feeding the true CoM (4 cm lower) made the robot stand higher and sway.
+    lever_arm_origin: str = "base"
+    #: "trunk" or "composite"; see WalkingController._model_inertia.
+    inertia_model: str = "trunk"
+    scenario: str = "walk"
+    run_id: str = ""
+
+
+class WalkingController:
+    """Implements :class:`~qpbench_husky.controller.base.Controller` for the walking MPC."""
+
+    def __init__(self, config: WalkingConfig, sim_dt_s: float, params: RobotParams = DEFAULT_PARAMS,
+                 kinematics: Kinematics | None = None) -> None:
+        self.config = config if config.run_id else replace(config, run_id=uuid.uuid4().hex[:12])
+        self.params = params
+        self.kin = kinematics or Kinematics(params=params)
+        self.sim_dt_s = sim_dt_s
+        self.replan_every = max(1, int(round(config.mpc.dt_s / sim_dt_s)))
+        q_nom = params.nominal_joint_angles_rad(config.foot_half_width_m)
+        self.kin.update(np.array([0.0, 0.0, params.stand_height_m]), np.array([0.0, 0.0, 0.0, 1.0]), q_nom)
+        # Height of the whole-body CoM above the base origin at the nominal pose (negative: legs hang).
+        self._com_drop_m = float(self.kin.com()[2] - params.stand_height_m)
+        self.model = CentroidalModel(mass_kg=self.kin.mass_kg, inertia_body_kg_m2=self._model_inertia(params))
+        self._hooks: list[StepHook] = []
+        self._step = 0
+        self._mpc_step = 0
+        self._u0 = np.zeros(16)
+        self._plan: np.ndarray | None = None       # (N, 16) inputs of the last accepted plan
+        self._plan_states: np.ndarray | None = None
+        self._plan_age = 0                          # MPC steps since the last accepted plan
+        self._swing_start = np.zeros((4, 3))
+        self._was_stance = np.ones(4, dtype=bool)
+        # Leg plan (refreshed every leg_plan_every simulator steps): feed-forward torque, joint
+        # targets and their rates, and per-joint gains, all (12,).
+        self.leg_plan_every = max(1, int(round(1.0 / (config.leg_plan_rate_hz * sim_dt_s))))
+        self._leg_plan_t_s = 0.0
+        self._tau_ff = np.zeros(12)
+        self._q_des = q_nom.copy()
+        self._qd_des = np.zeros(12)
+        self._kp = np.zeros(12)
+        self._kd = np.zeros(12)
+        self._timing = {"kinematics": 0.0, "qp_build": 0.0, "solve": 0.0, "leg_control": 0.0, "hooks": 0.0}
+        self._counts = {"mpc_steps": 0, "qp_failures": 0, "ik_failures": 0}
+        self.mpc_trace: dict[str, list] = {"t_s": [], "u0": [], "contact": [], "status": []}
+
+    def _model_inertia(self, params: RobotParams) -> np.ndarray:
+        """The MPC's body inertia (3, 3), at the nominal pose.
+
+        "trunk" (default): body + hip links about the base origin. In stance the feet are pinned, so
+        the legs do not turn with the body; the composite inertia of the whole robot (Pinocchio's
+        CCRBA, about diag(0.054, 0.138, 0.127) kg m^2) then overstates what the ground forces act
+        against by about 3x, and the MPC's corrections overshoot by that factor: we measured a
+        period-2 oscillation at the MPC rate and a fall within 0.7-1.2 s of standing.
+        "composite": the whole-body composite inertia about the CoM.
+        """
+        if self.config.inertia_model == "composite":
+            return self.kin.composite_inertia()
+        return self.kin.trunk_inertia(np.array([0.0, 0.0, params.stand_height_m]))
+
+    # -- Controller protocol -------------------------------------------------------------------
+    def add_hook(self, hook: StepHook) -> None:
+        self._hooks.append(hook)
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        return {**self._counts, "timing_s": dict(self._timing)}
+
+    def reset(self, state: RobotState) -> None:
+        self._update_kinematics(state)
+        self._swing_start = self.kin.foot_positions()
+
+    def compute(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        replan = self._step % self.replan_every == 0
+        plan_legs = self._step % self.leg_plan_every == 0
+        if replan or plan_legs:
+            self._update_kinematics(state)
+        if replan:
+            self._replan(state)
+        t0 = time.perf_counter()
+        if plan_legs:
+            self._plan_legs(state)
+        # Joint-level law, every simulator step: tau = tau_ff + Kp (q_d - q) + Kd (qd_d - qd), with
+        # q_d moving along qd_d between leg plans.
+        lag_s = state.t_s - self._leg_plan_t_s
+        tau = (self._tau_ff + self._kp * (self._q_des + self._qd_des * lag_s - state.joint_q_rad)
+               + self._kd * (self._qd_des - state.joint_qd_rad_s))
+        self._timing["leg_control"] += time.perf_counter() - t0
+        self._step += 1
+        return tau, self._u0[12:16].copy()
+
+    # -- internals -----------------------------------------------------------------------------
+    def _update_kinematics(self, state: RobotState) -> None:
+        t0 = time.perf_counter()
+        self.kin.update(state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad)
+        self._timing["kinematics"] += time.perf_counter() - t0
+
+    def _v_des(self, t_s: float) -> float:
+        gait = self.config.gait
+        if t_s < gait.start_s:
+            return 0.0
+        ramp = self.config.speed_ramp_s
+        return self.config.v_des_m_s * (min(1.0, (t_s - gait.start_s) / ramp) if ramp > 0 else 1.0)
+
+    def _mpc_state(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        """x0 (12,) and the lever-arm origin (3,)."""
+        if self.config.lever_arm_origin == "com":
+            origin = self.kin.com()
+        else:
+            origin = state.base_pos_m
+        x0 = np.concatenate([state.rpy_rad, origin, state.base_ang_vel_rad_s, state.base_lin_vel_m_s])
+        return x0, origin
+
+    def _reference(self, x0: np.ndarray, t_s: float) -> np.ndarray:
+        cfg = self.config
+        n, dt = cfg.mpc.horizon, cfg.mpc.dt_s
+        height = cfg.terrain_top_z_m + self.params.stand_height_m
+        if cfg.lever_arm_origin == "com":
+            height += self._com_drop_m
+        x_ref = np.zeros((n, 12))
+        v = np.array([self._v_des(t_s + (k + 1) * dt) for k in range(n)])
+        x_ref[:, 3] = x0[3] + np.cumsum(v) * dt
+        x_ref[:, 4] = cfg.path_y_m
+        x_ref[:, 5] = height
+        x_ref[:, 9] = v
+        return x_ref
+
+    def _replan(self, state: RobotState) -> None:
+        cfg, mpc = self.config, self.config.mpc
+        t_s = state.t_s
+        t0 = time.perf_counter()
+        x0, origin = self._mpc_state(state)
+        d, r, e = self.kin.lever_arms(origin)
+        schedule = cfg.gait.contact_schedule(t_s, mpc.horizon, mpc.dt_s)
+        dyn = self.model.discrete(float(x0[2]), d, r, e, mpc.dt_s)
+        x_ref = self._reference(x0, t_s)
+        layout = decision_layout(schedule, mpc, cfg.formulation)
+        problem = build_mpc_problem(dyn, x0, x_ref, schedule, mpc, self.model.mass_kg, cfg.formulation, layout)
+        initvals = None
+        if cfg.warm_start and self._plan is not None:
+            initvals = shift_plan(self._plan, self._plan_states, layout)
+        self._timing["qp_build"] += time.perf_counter() - t0
+        outcome = solve_checked(problem, cfg.solver, initvals, cfg.solver_settings)
+        self._timing["solve"] += outcome.solve_time_s
+        if outcome.status == "solved":
+            plan = layout.inputs(outcome.solution.x)
+            self._plan = plan
+            self._plan_states = layout.states(outcome.solution.x) if cfg.formulation == "sparse" else None
+            self._plan_age = 0
+            self._u0 = plan[0]
+        else:
+            self._counts["qp_failures"] += 1
+            outcome = SolveOutcome(outcome.solution, outcome.status, outcome.solve_time_s, True, outcome.error)
+            self._plan_age += 1
+            if self._plan is not None and self._plan_age < mpc.horizon:
+                self._u0 = self._plan[self._plan_age]
+            else:  # nothing left to fall back on: carry the weight on the planned stance legs
+                self._u0 = nominal_inputs(schedule[:1], self.model.mass_kg)[0]
+        self._counts["mpc_steps"] += 1
+        tr = self.mpc_trace
+        tr["t_s"].append(t_s)
+        tr["u0"].append(self._u0.copy())
+        tr["contact"].append(schedule[0].copy())
+        tr["status"].append(outcome.status)
+        if self._hooks:
+            t1 = time.perf_counter()
+            meta = StepMeta(run_id=cfg.run_id, scenario=cfg.scenario, formulation=cfg.formulation,
+                            horizon=mpc.horizon, dt_s=mpc.dt_s, step_index=self._mpc_step, t_s=t_s,
+                            contact_schedule=schedule, gait_phase=cfg.gait.gait_phase(t_s), x0=x0,
+                            x_ref=x_ref, solver=cfg.solver, solver_settings=dict(cfg.solver_settings),
+                            first_input_index=layout.first_input_index)
+            for hook in self._hooks:
+                hook(problem, outcome, meta)
+            self._timing["hooks"] += time.perf_counter() - t1
+        self._mpc_step += 1
+
+    def _foot_target(self, leg: int, state: RobotState, t_s: float, remaining_s: float) -> np.ndarray:
+        """Raibert touchdown target for a swing leg (world frame)."""
+        cfg = self.config
+        rot = self.kin.base_rotation()
+        hip_base = self.params.hip_position_m(leg)
+        if cfg.foot_half_width_m is not None:
+            hip_base = hip_base.copy()
+            hip_base[1] = LEG_SIGN_Y[leg] * cfg.foot_half_width_m
+        v = state.base_lin_vel_m_s.copy()
+        v[2] = 0.0
+        # Where the nominal foot position will be at touchdown, projected onto the ground.
+        hip_world = state.base_pos_m + rot @ hip_base + v * remaining_s
+        ground = np.array([hip_world[0], hip_world[1], cfg.terrain_top_z_m + self.params.foot_radius_m])
+        target = raibert_foot_target(ground, v, np.array([self._v_des(t_s), 0.0, 0.0]),
+                                     cfg.gait.stance_duration_s, cfg.raibert_gain)
+        if cfg.foot_y_limit_m is not None:
+            target[1] = np.clip(target[1], cfg.path_y_m - cfg.foot_y_limit_m, cfg.path_y_m + cfg.foot_y_limit_m)
+        return target
+
+    def _plan_legs(self, state: RobotState) -> None:
+        """Refresh the leg plan: stance legs get tau_ff = g(q) - J^T u_g and light damping; swing
+        legs get the IK of their Bezier point as the joint target and J^-1 v as its rate."""
+        cfg = self.config
+        t_s = state.t_s
+        self._leg_plan_t_s = t_s
+        stance = cfg.gait.in_stance(t_s)
+        progress = cfg.gait.swing_progress(t_s)
+        jac = self.kin.foot_jacobians()
+        # The legs are 2.6 kg of the 6.6 kg: without compensating their own weight, -J^T f
+        # over-extends the stance legs (prototype finding 4).
+        tau_gravity = self.kin.joint_gravity_torques()
+        feet = None
+        for leg in range(4):
+            sl = slice(3 * leg, 3 * leg + 3)
+            if stance[leg]:
+                self._tau_ff[sl] = tau_gravity[sl] - jac[leg].T @ self._u0[3 * leg:3 * leg + 3]
+                self._kp[sl] = 0.0
+                self._kd[sl] = cfg.stance_kd
+                self._q_des[sl] = state.joint_q_rad[sl]
+                self._qd_des[sl] = 0.0
+                self._was_stance[leg] = True
+                continue
+            if feet is None:
+                feet = self.kin.foot_positions()
+            if self._was_stance[leg]:
+                self._swing_start[leg] = feet[leg]
+                self._was_stance[leg] = False
+            remaining = (1.0 - progress[leg]) * cfg.gait.swing_duration_s
+            target = self._foot_target(leg, state, t_s, remaining)
+            ctrl = bezier_control_points(self._swing_start[leg], target, cfg.swing_height_m)
+            pos, dpos_ds = bezier_swing_point(ctrl, float(progress[leg]))
+            try:
+                self._q_des[sl] = self.kin.leg_ik(leg, pos, self._q_des[sl], tol_m=1e-4, max_iter=5)
+            except IKError:
+                self._counts["ik_failures"] += 1  # keep the last reachable joint target
+            self._qd_des[sl] = np.linalg.solve(jac[leg] + 1e-6 * np.eye(3), dpos_ds / cfg.gait.swing_duration_s)
+            self._tau_ff[sl] = tau_gravity[sl]
+            self._kp[sl] = cfg.swing_kp
+            self._kd[sl] = cfg.swing_kd

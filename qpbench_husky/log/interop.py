@@ -1,0 +1,252 @@
+"""Exchange with other tools: qpsolvers' ``.npz`` files and qpbenchmark test sets.
+
+- qpsolvers-npz: one ``<name>.npz`` per problem with keys P, q, G, h, A, b, lb, ub, as written by
+  ``qpsolvers.Problem.save``: dense arrays, an absent one stored as a 0-d object array holding
+  None (which ``np.load(allow_pickle=False)`` refuses and ``Problem.load`` maps back to None).
+- qpbenchmark: a Parquet file in qpbenchmark's ``ProblemList`` layout (row-major flattened
+  dense P, G, A; vectors; ``name``) plus a small test-set module next to it, so that
+  ``qpbenchmark DIR/<set_name>.py run`` benchmarks the instances.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import re
+import zipfile
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import qpsolvers
+import scipy.sparse as spa
+
+from ..errors import DatasetError, InputError
+from .atomic import atomic_write, atomic_write_text
+from .format import MATRIX_NAMES
+from .reader import Instance
+from .writer import InstanceLogger
+
+__all__ = ["export_npz", "export_qpbenchmark", "load_npz_problem", "import_npz_dir", "list_npz_files", "ImportReport",
+           "safe_file_stem", "qpbenchmark_class_name", "NPZ_KEYS"]
+
+_log = logging.getLogger(__name__)
+
+NPZ_KEYS: tuple[str, ...] = ("P", "q", "G", "h", "A", "b", "lb", "ub")
+_SET_NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+def safe_file_stem(name: str) -> str:
+    """``name`` with every character outside ``[A-Za-z0-9_.-]`` replaced by '_' (file-name safe)."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", name).lstrip(".")
+    return stem or "_"
+
+
+def _dense(matrix: np.ndarray | spa.spmatrix | None) -> np.ndarray | None:
+    if matrix is None:
+        return None
+    return matrix.toarray() if spa.issparse(matrix) else np.asarray(matrix, dtype=np.float64)
+
+
+# -- qpsolvers npz ------------------------------------------------------------------------------
+
+def _npz_bytes(problem: qpsolvers.Problem) -> bytes:
+    arrays = {key: _dense(getattr(problem, key)) if key in MATRIX_NAMES else getattr(problem, key)
+              for key in NPZ_KEYS}
+    buffer = io.BytesIO()
+    # np.array(None) is the 0-d object array qpsolvers writes for an absent matrix or vector.
+    np.savez(buffer, **{key: np.array(None) if value is None else np.asarray(value)
+                        for key, value in arrays.items()})
+    return buffer.getvalue()
+
+
+def export_npz(instances: Iterable[Instance], out_dir: str | Path) -> Iterator[Path]:
+    """Write each instance as ``out_dir/<instance_id>.npz`` (atomically); yields the paths.
+
+    Sparse matrices are densified (the npz format is dense); values stay bit-exact."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    used: set[str] = set()
+    for instance in instances:
+        stem = safe_file_stem(instance.instance_id)
+        if stem in used:
+            raise DatasetError(f"two instances map to the file name {stem}.npz")
+        used.add(stem)
+        path = out / f"{stem}.npz"
+        data = _npz_bytes(instance.problem)
+        atomic_write(path, lambda tmp, data=data: tmp.write_bytes(data), fsync=False)
+        yield path
+
+
+def load_npz_problem(path: str | Path) -> qpsolvers.Problem:
+    """Read a qpsolvers-npz file without unpickling anything.
+
+    Missing keys and 0-d None entries are absent (None). Integer or float32 arrays are converted
+    to float64. ``DatasetError`` naming the file if it is not a readable npz of a problem.
+    """
+    path = Path(path)
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise DatasetError(f"{path}: not a readable .npz file ({str(exc).splitlines()[0] or type(exc).__name__})") \
+            from None
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise DatasetError(f"{path}: a single .npy array, not an .npz problem")
+    values: dict[str, np.ndarray | None] = {}
+    with archive:
+        for key in NPZ_KEYS:
+            if key not in archive.files:
+                values[key] = None
+                continue
+            try:
+                value = archive[key]
+            except ValueError:  # object array (qpsolvers' 0-d None) refused without pickle
+                values[key] = None
+                continue
+            except (OSError, zipfile.BadZipFile, EOFError) as exc:
+                raise DatasetError(f"{path}: entry {key} is corrupt ({exc})") from None
+            if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_):
+                raise DatasetError(f"{path}: entry {key} has non-numeric dtype {value.dtype}")
+            values[key] = value.astype(np.float64, copy=False)
+    if values["P"] is None or values["q"] is None:
+        raise DatasetError(f"{path}: no P or q: not a qpsolvers problem file")
+    for key in ("q", "h", "b", "lb", "ub"):
+        if values[key] is not None and values[key].ndim != 1:
+            values[key] = values[key].ravel()
+    return qpsolvers.Problem(**values)
+
+
+@dataclass
+class ImportReport:
+    """What :func:`import_npz_dir` did. ``errors`` holds one line per file it could not read."""
+
+    out: Path
+    imported: list[str] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+
+
+def _natural_key(path: Path) -> list[int | str]:
+    # LIPMWALK2 before LIPMWALK10: compare digit runs as numbers.
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+def list_npz_files(src_dir: str | Path) -> list[Path]:
+    """The ``*.npz`` files of a directory in natural order (LIPMWALK2 before LIPMWALK10)."""
+    src = Path(src_dir)
+    if not src.is_dir():
+        raise InputError(f"{src}: not a directory")
+    return sorted((p for p in src.iterdir() if p.suffix == ".npz" and p.is_file()), key=_natural_key)
+
+
+def import_npz_dir(src_dir: str | Path, out: str | Path, *, scenario: str | None = None,
+                   chunk_instances: int = 100, on_file: Callable[[Path], None] | None = None) -> ImportReport:
+    """Turn every ``*.npz`` in ``src_dir`` (natural sort order) into a dataset at ``out``.
+
+    Instances get ``instance_id`` = ``source_name`` = the file stem, ``step_index`` stays null
+    (they are not from a run of ours), and ``scenario`` the given label. Unreadable files are
+    skipped and listed in ``ImportReport.errors``; the readable ones are kept. ``on_file`` is
+    called after each file (progress bars).
+    """
+    src = Path(src_dir)
+    files = list_npz_files(src)
+    if not files:
+        raise InputError(f"{src}: no .npz files")
+    report = ImportReport(Path(out))
+    meta = {"source": "import", "source_dir": str(src.resolve()), "scenario": scenario}
+    with InstanceLogger(out, meta, chunk_instances=chunk_instances, max_chunk_sim_s=None) as logger:
+        for path in files:
+            if on_file is not None:
+                on_file(path)
+            try:
+                problem = load_npz_problem(path)
+                # The scenario label is a per-row column too, so the scenario filter works on imports.
+                logger.append(problem, instance_id=path.stem, source_name=path.stem,
+                              labels=None if scenario is None else {"scenario": scenario})
+            except (DatasetError, InputError) as exc:
+                report.errors.append(str(exc))
+                continue
+            report.imported.append(path.stem)
+    return report
+
+
+# -- qpbenchmark --------------------------------------------------------------------------------
+
+def qpbenchmark_class_name(set_name: str) -> str:
+    """The class name qpbenchmark's loader looks for in ``<set_name>.py``."""
+    return set_name.title().replace("_", "")
+
+
+_TEST_SET_TEMPLATE = '''"""qpbenchmark test set of {count} QP instances exported by qpbench-husky.
+
+Run: qpbenchmark {set_name}.py run   (the problems are in {set_name}.parquet next to this file)
+"""
+
+from pathlib import Path
+
+from qpbenchmark import ParquetTestSet
+
+
+class {class_name}(ParquetTestSet):
+    """QP instances logged from the Husky-beta centroidal MPC (or imported into its format)."""
+
+    @property
+    def description(self) -> str:
+        return {description!r}
+
+    @property
+    def title(self) -> str:
+        return {title!r}
+
+    @property
+    def sparse_only(self) -> bool:
+        return False
+
+    def __init__(self):
+        super().__init__(Path(__file__).with_name("{set_name}.parquet"))
+'''
+
+_QPBENCHMARK_SCHEMA = pa.schema([(key, pa.list_(pa.float64())) for key in NPZ_KEYS] + [("name", pa.string())])
+
+
+def export_qpbenchmark(instances: Iterable[Instance], out_dir: str | Path, set_name: str = "husky_mpc_qps",
+                       *, description: str = "", row_group_instances: int = 100) -> tuple[Path, Path, int]:
+    """Write ``out_dir/<set_name>.parquet`` and ``out_dir/<set_name>.py``; returns both paths and
+    the number of problems. ``set_name`` must be a lowercase identifier (qpbenchmark derives
+    the class name from it). Matrices are densified, as qpbenchmark's Parquet layout is dense."""
+    if not _SET_NAME_RE.match(set_name):
+        raise InputError(f"test-set name {set_name!r} must be a lowercase identifier such as husky_mpc_qps")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    parquet_path = out / f"{set_name}.parquet"
+    count = 0
+
+    def write(tmp: Path) -> None:
+        nonlocal count
+        with pq.ParquetWriter(tmp, _QPBENCHMARK_SCHEMA, compression="zstd") as writer:
+            rows: dict[str, list] = {key: [] for key in _QPBENCHMARK_SCHEMA.names}
+            for instance in instances:
+                problem = instance.problem
+                for key in NPZ_KEYS:
+                    value = getattr(problem, key)
+                    value = _dense(value) if key in MATRIX_NAMES else value
+                    rows[key].append(None if value is None else np.asarray(value, dtype=np.float64).ravel())
+                rows["name"].append(instance.instance_id)
+                count += 1
+                if len(rows["name"]) >= row_group_instances:
+                    writer.write_table(pa.table(rows, schema=_QPBENCHMARK_SCHEMA))
+                    rows = {key: [] for key in _QPBENCHMARK_SCHEMA.names}
+            if rows["name"] or count == 0:
+                writer.write_table(pa.table(rows, schema=_QPBENCHMARK_SCHEMA))
+
+    atomic_write(parquet_path, write, fsync=False)
+    py_path = out / f"{set_name}.py"
+    text = _TEST_SET_TEMPLATE.format(
+        count=count, set_name=set_name, class_name=qpbenchmark_class_name(set_name),
+        description=description or f"{count} QP instances exported by qpbench-husky",
+        title=f"qpbench-husky {set_name}")
+    atomic_write_text(py_path, text, fsync=False)
+    return parquet_path, py_path, count
+

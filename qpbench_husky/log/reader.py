@@ -1,0 +1,283 @@
+"""Lazy reader of QP-instance datasets: one row group in memory at a time.
+
+``open_dataset(path)`` reads only metadata (``_dataset.json``, the manifest and every chunk's
+Parquet footer, which also detects truncated chunks). ``Dataset.iter_instances`` then loads, per
+row group, the few filter columns first and the matrices only of the rows that pass.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Collection, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import qpsolvers
+
+from ..errors import DatasetError, InputError, SchemaVersionError
+from .format import (CHUNK_PREFIX, DATASET_META_FILE, FILTER_COLUMNS, FORMAT_NAME, INSTANCE_SCHEMA,
+                     MANIFEST_FILE, PARQUET_METADATA_KEY, SCHEMA_VERSION, batch_columns, decode_meta,
+                     decode_problem, read_json_file)
+
+__all__ = ["Instance", "Dataset", "open_dataset", "parse_contact_mask", "ContactMaskLike", "RowDecodeError"]
+
+_log = logging.getLogger(__name__)
+
+#: A contact mask given as 4 booleans (FL, FR, RL, RR) or a string such as ``"1001"``.
+ContactMaskLike = Sequence[bool] | np.ndarray | str
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One logged QP: the problem, its metadata (see ``format.decode_meta``) and a unique id."""
+
+    problem: qpsolvers.Problem
+    meta: dict[str, Any]
+    instance_id: str
+
+    @property
+    def solution(self) -> qpsolvers.Solution | None:
+        """The in-loop solver's stored solution, or None if the solve returned nothing."""
+        if self.meta.get("x") is None:
+            return None
+        return qpsolvers.Solution(problem=self.problem, found=self.meta.get("found"), obj=self.meta.get("obj"),
+                                  x=self.meta["x"], y=self.meta.get("y"), z=self.meta.get("z"),
+                                  z_box=self.meta.get("z_box"))
+
+
+class RowDecodeError(DatasetError):
+    """One stored row cannot be turned into a problem (inconsistent arrays)."""
+
+    def __init__(self, path: Path, instance_id: str, reason: str) -> None:
+        super().__init__(f"{path}: instance {instance_id}: {reason}")
+        self.path = path
+        self.instance_id = instance_id
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    path: Path
+    n_rows: int
+    #: per row group: (n_rows, min step_index or None, max step_index or None)
+    row_groups: tuple[tuple[int, int | None, int | None], ...]
+
+
+def parse_contact_mask(mask: ContactMaskLike) -> np.ndarray:
+    """(4,) bool from 4 booleans or a 4-character string of 0/1; ``InputError`` otherwise."""
+    if isinstance(mask, str):
+        if len(mask) != 4 or set(mask) - {"0", "1"}:
+            raise InputError(f"contact mask {mask!r} must be 4 characters of 0/1 (legs FL FR RL RR)")
+        return np.array([c == "1" for c in mask])
+    arr = np.asarray(mask)
+    if arr.shape != (4,):
+        raise InputError(f"contact mask must have 4 entries (FL FR RL RR), got shape {arr.shape}")
+    return arr.astype(bool)
+
+
+def _check_header(header: dict[str, Any], where: Path) -> int:
+    if header.get("format") != FORMAT_NAME:
+        raise DatasetError(f"{where}: not a qpbench-husky instance dataset (format {header.get('format')!r})")
+    version = header.get("schema_version")
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise SchemaVersionError(f"{where}: schema version {version!r} is not an integer")
+    if version > SCHEMA_VERSION or version < 1:
+        raise SchemaVersionError(f"{where}: schema version {version} is not supported "
+                                 f"(this code reads versions 1 to {SCHEMA_VERSION})")
+    return version
+
+
+def _open_chunk(path: Path, expect_header: bool) -> tuple[_Chunk, dict[str, Any]]:
+    """Read a chunk's footer; ``DatasetError`` naming the file if it is empty, truncated, corrupt,
+    foreign or of another schema."""
+    try:
+        parquet = pq.ParquetFile(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise DatasetError(f"{path}: unreadable Parquet file ({str(exc).splitlines()[0]})") from None
+    with parquet:
+        kv = parquet.metadata.metadata or {}
+        if PARQUET_METADATA_KEY not in kv:
+            raise DatasetError(f"{path}: not a qpbench-husky instance file (no {PARQUET_METADATA_KEY.decode()} "
+                               "metadata)")
+        try:
+            header = json.loads(kv[PARQUET_METADATA_KEY])
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise DatasetError(f"{path}: corrupt {PARQUET_METADATA_KEY.decode()} metadata") from None
+        if not isinstance(header, dict):
+            raise DatasetError(f"{path}: corrupt {PARQUET_METADATA_KEY.decode()} metadata")
+        if expect_header:
+            _check_header(header, path)
+        schema = parquet.schema_arrow
+        for field in INSTANCE_SCHEMA:
+            if field.name not in schema.names or not schema.field(field.name).type.equals(field.type):
+                raise DatasetError(f"{path}: column {field.name!r} is missing or has the wrong type")
+        step_col = schema.get_field_index("step_index")
+        groups = []
+        for g in range(parquet.metadata.num_row_groups):
+            rg = parquet.metadata.row_group(g)
+            stats = rg.column(step_col).statistics
+            has = stats is not None and stats.has_min_max
+            groups.append((rg.num_rows, stats.min if has else None, stats.max if has else None))
+        return _Chunk(path, parquet.metadata.num_rows, tuple(groups)), header
+
+
+class Dataset:
+    """A dataset opened by :func:`open_dataset`. Iterating never holds more than one row group
+    (one chunk of the writer, 100 instances by default) of matrices in memory."""
+
+    def __init__(self, path: Path, metadata: dict[str, Any], chunks: list[_Chunk],
+                 manifest: dict[str, Any] | None) -> None:
+        self.path = path
+        #: ``_dataset.json`` content: format, schema_version, dataset (run metadata), environment.
+        self.metadata = metadata
+        #: ``_manifest.json`` content, None if the writer never closed (killed or still running).
+        self.manifest = manifest
+        self._chunks = chunks
+
+    @property
+    def schema_version(self) -> int:
+        return int(self.metadata["schema_version"])
+
+    @property
+    def complete(self) -> bool:
+        """True if the writer closed cleanly (the manifest exists)."""
+        return self.manifest is not None
+
+    @property
+    def files(self) -> list[Path]:
+        """The chunk files, in write order."""
+        return [chunk.path for chunk in self._chunks]
+
+    def __len__(self) -> int:
+        return sum(chunk.n_rows for chunk in self._chunks)
+
+    def __repr__(self) -> str:
+        return f"Dataset({str(self.path)!r}, {len(self)} instances, complete={self.complete})"
+
+    def __iter__(self) -> Iterator[Instance]:
+        return self.iter_instances()
+
+    def iter_instances(self, scenario: str | Collection[str] | None = None,
+                       step_range: tuple[int | None, int | None] | None = None,
+                       contact_mask: ContactMaskLike | None = None) -> Iterator[Instance]:
+        """Yield the instances that match every given filter, in write order, lazily.
+
+        ``scenario``: a name or a collection of names. ``step_range``: ``(start, stop)``, half-open
+        ``start <= step_index < stop``, either end None for open. ``contact_mask``: the current
+        step's stance legs must equal it. Rows lacking a filtered field (imported problems have no
+        step index or mask) do not match. A row whose arrays are inconsistent raises
+        ``DatasetError`` naming it.
+        """
+        for item in self._iter_decoded(scenario, step_range, contact_mask):
+            if isinstance(item, DatasetError):
+                raise item
+            yield item
+
+    def _iter_decoded(self, scenario: str | Collection[str] | None = None,
+                      step_range: tuple[int | None, int | None] | None = None,
+                      contact_mask: ContactMaskLike | None = None) -> Iterator[Instance | DatasetError]:
+        """Like ``iter_instances`` but yields a ``DatasetError`` in place of each undecodable row
+        and carries on (the validator reports them one by one)."""
+        scenarios = None if scenario is None else ({scenario} if isinstance(scenario, str) else set(scenario))
+        start, stop = step_range if step_range is not None else (None, None)
+        mask = None if contact_mask is None else parse_contact_mask(contact_mask)
+        filtering = scenarios is not None or step_range is not None or mask is not None
+        for chunk in self._chunks:
+            try:
+                parquet = pq.ParquetFile(chunk.path)
+            except (OSError, pa.ArrowException) as exc:
+                yield DatasetError(f"{chunk.path}: unreadable Parquet file ({str(exc).splitlines()[0]})")
+                continue
+            with parquet:
+                for g, (_, lo, hi) in enumerate(chunk.row_groups):
+                    if (start is not None and hi is not None and hi < start) or (
+                            stop is not None and lo is not None and lo >= stop):
+                        continue  # the footer statistics rule the whole row group out
+                    try:
+                        rows = self._select_rows(parquet, g, scenarios, start, stop, mask) if filtering else None
+                        if rows is not None and len(rows) == 0:
+                            continue
+                        table = parquet.read_row_group(g)
+                    except (OSError, pa.ArrowException) as exc:
+                        yield DatasetError(f"{chunk.path}: row group {g} unreadable "
+                                           f"({str(exc).splitlines()[0]})")
+                        continue
+                    if rows is not None:
+                        table = table.take(pa.array(rows))
+                    yield from self._decode_table(table, chunk.path)
+                    del table  # drop this row group before reading the next
+
+    @staticmethod
+    def _select_rows(parquet: pq.ParquetFile, group: int, scenarios: set[str] | None, start: int | None,
+                     stop: int | None, mask: np.ndarray | None) -> np.ndarray:
+        cols = parquet.read_row_group(group, columns=list(FILTER_COLUMNS))
+        keep = np.ones(cols.num_rows, dtype=bool)
+        if scenarios is not None:
+            keep &= np.array([s in scenarios for s in cols.column("scenario").to_pylist()], dtype=bool)
+        if start is not None or stop is not None:
+            steps = cols.column("step_index").to_pylist()
+            keep &= np.array([s is not None and (start is None or s >= start) and (stop is None or s < stop)
+                              for s in steps], dtype=bool)
+        if mask is not None:
+            masks = cols.column("contact_mask").to_pylist()
+            keep &= np.array([m is not None and len(m) == 4 and bool(np.array_equal(m, mask)) for m in masks],
+                             dtype=bool)
+        return np.flatnonzero(keep)
+
+    @staticmethod
+    def _decode_table(table: pa.Table, path: Path) -> Iterator[Instance | DatasetError]:
+        for batch in table.to_batches():
+            cols = batch_columns(batch)
+            ids = cols["instance_id"]
+            for i in range(batch.num_rows):
+                try:
+                    problem = decode_problem(cols, i)
+                    meta = decode_meta(cols, i)
+                except (ValueError, TypeError) as exc:  # ours, scipy's or json's refusal of the data
+                    yield RowDecodeError(path, ids[i], str(exc))
+                    continue
+                yield Instance(problem=problem, meta=meta, instance_id=ids[i])
+
+
+def open_dataset(path: str | Path) -> Dataset:
+    """Open a dataset directory (``_dataset.json`` plus ``chunk-*.parquet``) or one chunk file.
+
+    Raises ``DatasetError`` naming the file if anything is missing, empty, truncated, corrupt or
+    not ours, and ``SchemaVersionError`` for a schema version this code cannot read.
+    """
+    path = Path(path)
+    if path.is_dir():
+        return _open_directory(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file or directory")
+    chunk, header = _open_chunk(path, expect_header=True)
+    metadata = {"format": header["format"], "schema_version": header["schema_version"],
+                "dataset": header.get("dataset", {})}
+    return Dataset(path, metadata, [chunk], manifest={"complete": True, "single_file": True})
+
+
+def _open_directory(path: Path) -> Dataset:
+    meta_path = path / DATASET_META_FILE
+    if not meta_path.is_file():
+        raise DatasetError(f"{path}: not a qpbench-husky dataset (no {DATASET_META_FILE})")
+    metadata = read_json_file(meta_path)
+    _check_header(metadata, meta_path)
+    manifest = read_json_file(path / MANIFEST_FILE) if (path / MANIFEST_FILE).exists() else None
+    files = sorted(p for p in path.iterdir() if p.name.startswith(CHUNK_PREFIX) and p.suffix == ".parquet")
+    if manifest is not None:
+        listed = [c.get("file") for c in manifest.get("chunks", []) if isinstance(c, dict)]
+        missing = sorted(set(listed) - {p.name for p in files})
+        if missing:
+            raise DatasetError(f"{path / missing[0]}: listed in {MANIFEST_FILE} but missing")
+    chunks = [_open_chunk(p, expect_header=True)[0] for p in files]
+    if manifest is not None and manifest.get("n_instances") not in (None, sum(c.n_rows for c in chunks)):
+        raise DatasetError(f"{path / MANIFEST_FILE}: lists {manifest.get('n_instances')} instances, "
+                           f"chunks hold {sum(c.n_rows for c in chunks)}")
+    if manifest is None:
+        _log.info("%s: no %s: the writer did not close (crashed or still running)", path, MANIFEST_FILE)
+    return Dataset(path, metadata, chunks, manifest)

@@ -1,0 +1,207 @@
+"""Crash-safe streaming writer of QP instances: the controller's per-step hook.
+
+Instances are buffered in memory and written as one Parquet file per chunk (``chunk_instances``
+rows, 100 = 1 s of sim time at 100 Hz; a chunk is also closed once it spans ``max_chunk_sim_s``
+of sim time). Each chunk is written to a hidden temporary file and renamed into place, so a
+SIGKILL at any moment leaves every earlier chunk intact and loses at most the chunk in memory.
+The dataset-level metadata is written (atomically) when the logger opens; ``close()`` adds a
+manifest, whose absence tells a reader the run did not end cleanly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import pyarrow.parquet as pq
+import qpsolvers
+
+from ..controller.types import SolveOutcome, StepMeta
+from ..envinfo import environment_metadata
+from ..errors import DatasetError, InputError, QpbenchError
+from .atomic import atomic_write, atomic_write_text
+from .format import (DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
+                     SCHEMA_VERSION, RowBuffer, chunk_file_name, to_jsonable)
+
+__all__ = ["InstanceLogger", "logger_for_run", "DEFAULT_CHUNK_INSTANCES"]
+
+_log = logging.getLogger(__name__)
+
+#: 100 MPC steps = 1 s of sim time at the MPC's 100 Hz: what a crash may lose at most.
+DEFAULT_CHUNK_INSTANCES = 100
+
+# String columns repeat the same few values in a chunk: dictionary-encode those only. Float
+# columns are MPC matrices, mostly distinct values, where a dictionary only costs time.
+_DICTIONARY_COLUMNS = ["source_name", "run_id", "scenario", "formulation", "solver", "solver_settings_json",
+                       "status", "error", "P_layout", "G_layout", "A_layout"]
+
+
+class InstanceLogger:
+    """Append every MPC QP of one closed-loop run to the dataset directory ``out_dir``.
+
+    Use as a ``StepHook`` (``logger(problem, outcome, meta)``), then ``close()`` it, or use it as
+    a context manager. ``dataset_meta`` (robot and controller parameters, seed, scenario...) must
+    be JSON-serialisable after :func:`~qpbench_husky.log.format.to_jsonable`; the logger adds the
+    schema version and :func:`~qpbench_husky.envinfo.environment_metadata`.
+
+    ``out_dir`` must not exist or be empty: one dataset per directory. ``compression`` is a
+    Parquet codec name; ``fsync=False`` skips the flushes to disk that protect against power
+    loss (a SIGKILL is survived either way, since the kernel still holds the written pages).
+    """
+
+    def __init__(self, out_dir: str | Path, dataset_meta: dict[str, Any],
+                 chunk_instances: int = DEFAULT_CHUNK_INSTANCES, *, max_chunk_sim_s: float | None = 1.0,
+                 compression: str = "zstd", fsync: bool = True) -> None:
+        if chunk_instances < 1:
+            raise InputError(f"chunk_instances must be at least 1, got {chunk_instances}")
+        self.out_dir = Path(out_dir)
+        self.chunk_instances = int(chunk_instances)
+        self.max_chunk_sim_s = max_chunk_sim_s
+        self.compression = compression
+        self.fsync = fsync
+        self._buffer = RowBuffer()
+        self._chunks: list[dict[str, Any]] = []
+        self._chunk_t0_s: float | None = None
+        self._n_written = 0
+        self._closed = False
+        self._write_time_s = 0.0
+        self._prepare_directory()
+        try:
+            meta_json = to_jsonable(dataset_meta)
+        except TypeError as exc:
+            raise InputError(f"dataset metadata: {exc}") from None
+        self.metadata: dict[str, Any] = {
+            "format": FORMAT_NAME,
+            "schema_version": SCHEMA_VERSION,
+            "created_unix_s": time.time(),
+            "chunk_instances": self.chunk_instances,
+            "dataset": meta_json,
+            "environment": environment_metadata(),
+        }
+        atomic_write_text(self.out_dir / DATASET_META_FILE,
+                          json.dumps(self.metadata, indent=1, sort_keys=True), fsync=fsync)
+        # Each chunk carries the schema version and the dataset block too, so one chunk file is a
+        # readable dataset on its own (e.g. when copied elsewhere).
+        self._parquet_kv = {PARQUET_METADATA_KEY: json.dumps(
+            {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "dataset": meta_json},
+            sort_keys=True).encode()}
+
+    def _prepare_directory(self) -> None:
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"{self.out_dir}: cannot create log directory ({exc.strerror})") from None
+        if not self.out_dir.is_dir():
+            raise InputError(f"{self.out_dir}: not a directory")
+        if any(self.out_dir.iterdir()):
+            raise InputError(f"{self.out_dir}: log directory is not empty (one dataset per directory)")
+
+    # -- the hook -------------------------------------------------------------------------------
+
+    def __call__(self, problem: qpsolvers.Problem, outcome: SolveOutcome, meta: StepMeta) -> None:
+        """Log one MPC step (the ``StepHook`` signature). The id is ``<run_id>-<step:06d>``."""
+        self.append(problem, outcome, meta, instance_id=f"{meta.run_id}-{meta.step_index:06d}")
+
+    def append(self, problem: qpsolvers.Problem, outcome: SolveOutcome | None = None,
+               meta: StepMeta | None = None, *, instance_id: str, source_name: str | None = None,
+               labels: Mapping[str, Any] | None = None) -> None:
+        """Log one instance; ``outcome`` and ``meta`` may be None (e.g. imported foreign problems),
+        ``labels`` sets metadata columns directly (e.g. ``{"scenario": "lipm"}`` for an import)."""
+        if self._closed:
+            raise QpbenchError(f"{self.out_dir}: instance logger is closed")
+        t_s = meta.t_s if meta is not None else None
+        # The buffer never spans max_chunk_sim_s of sim time: close the chunk before this instance
+        # if it would (e.g. at 50 Hz, 50 instances per chunk rather than 100).
+        if (self.max_chunk_sim_s is not None and t_s is not None and self._chunk_t0_s is not None
+                and t_s - self._chunk_t0_s >= self.max_chunk_sim_s - 1e-9):
+            self.flush()
+        try:
+            self._buffer.append(instance_id, problem, outcome, meta, source_name, labels)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"instance {instance_id}: cannot log problem ({exc})") from None
+        if t_s is not None and self._chunk_t0_s is None:
+            self._chunk_t0_s = t_s
+        if len(self._buffer) >= self.chunk_instances:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered instances as one chunk file (nothing if the buffer is empty)."""
+        if len(self._buffer) == 0:
+            return
+        start = time.perf_counter()
+        table = self._buffer.to_table().replace_schema_metadata(self._parquet_kv)
+        name = chunk_file_name(len(self._chunks))
+
+        def write(tmp: Path) -> None:
+            # One row group per chunk: the reader's unit of lazy loading.
+            pq.write_table(table, tmp, row_group_size=table.num_rows, compression=self.compression,
+                           use_dictionary=_DICTIONARY_COLUMNS, write_statistics=["step_index", "t_s"])
+
+        try:
+            atomic_write(self.out_dir / name, write, fsync=self.fsync)
+        except OSError as exc:
+            raise DatasetError(f"{self.out_dir / name}: cannot write chunk ({exc})") from exc
+        steps = table.column("step_index").drop_null()
+        self._chunks.append({"file": name, "n_instances": table.num_rows,
+                             "first_step": steps[0].as_py() if len(steps) else None,
+                             "last_step": steps[-1].as_py() if len(steps) else None})
+        self._n_written += table.num_rows
+        self._buffer.clear()
+        self._chunk_t0_s = None
+        self._write_time_s += time.perf_counter() - start
+        _log.debug("%s: wrote %s (%d instances)", self.out_dir, name, table.num_rows)
+
+    def close(self, error: str | None = None) -> None:
+        """Flush and write the manifest. Idempotent. ``error`` records why a run ended early."""
+        if self._closed:
+            return
+        self.flush()
+        self._closed = True
+        manifest = {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": True,
+                    "n_instances": self._n_written, "chunks": self._chunks, "closed_unix_s": time.time(),
+                    "ended_with_error": error, "write_time_s": self._write_time_s}
+        atomic_write_text(self.out_dir / MANIFEST_FILE, json.dumps(manifest, indent=1), fsync=self.fsync)
+        _log.info("%s: %d instances in %d chunks, %.3f s spent writing", self.out_dir, self._n_written,
+                  len(self._chunks), self._write_time_s)
+
+    # -- bookkeeping ----------------------------------------------------------------------------
+
+    @property
+    def n_logged(self) -> int:
+        """Instances accepted so far (written or buffered)."""
+        return self._n_written + len(self._buffer)
+
+    @property
+    def write_time_s(self) -> float:
+        """Wall time spent encoding and writing chunks, seconds (excludes per-step copying)."""
+        return self._write_time_s
+
+    def __enter__(self) -> InstanceLogger:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        # The instances logged before an exception are valid data: keep them.
+        self.close(error=None if exc is None else f"{exc_type.__name__ if exc_type else ''}: {exc}")
+
+
+def logger_for_run(options: Any, dataset_meta: dict[str, Any], **kwargs: Any) -> InstanceLogger:
+    """The logger for a closed-loop run: dataset directory ``options.log_dir``, with the run's
+    options (a dataclass such as ``RunOptions``) stored under ``dataset_meta["run_options"]``.
+
+    ``kwargs`` go to :class:`InstanceLogger` (e.g. ``chunk_instances``).
+    """
+    log_dir = getattr(options, "log_dir", None)
+    if log_dir is None:
+        raise InputError("no log directory given (RunOptions.log_dir is None)")
+    meta = dict(dataset_meta)
+    if dataclasses.is_dataclass(options) and not isinstance(options, type):
+        meta.setdefault("run_options", to_jsonable(options))
+    return InstanceLogger(Path(log_dir), meta, **kwargs)
+

@@ -1,0 +1,366 @@
+"""Run one scenario: build the world and the controller, step at the world's rate, judge, summarise.
+
+Failure rule (checked on the measured state before every step, and on the final state):
+
+* the base origin is lower than ``0.5 x`` the nominal standing height above the surface the robot
+  started on (ground, or the beam's top): it collapsed;
+* ``|roll|`` or ``|pitch|`` exceeds 0.8 rad: it tipped over;
+* on the beam only: a foot-sphere centre is more than 0.02 m below the beam's top surface, i.e. a
+  foot slipped off the beam (a foot standing on the beam has its centre one radius above it).
+
+A run ends at the first failure. Trace samples are taken every 10 ms of simulated time; sample
+``k`` holds the state measured at ``t_s[k]`` and the thrust applied and contact forces PyBullet
+solved over the step that follows.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from .controller.base import Controller
+from .controller.types import StepHook
+from .scenarios import RunOptions, ScenarioSpec, check_options
+from .sim.world import BEAM_HEIGHT_M, RobotState, World, WorldConfig
+from .threads import limit_threads
+
+__all__ = ["RunResult", "run_scenario", "failure_reason", "summary_table", "roll_pitch_yaw_rad",
+           "MIN_HEIGHT_FRACTION", "MAX_TILT_RAD", "FOOT_DROP_M", "TRACE_PERIOD_S", "STANCE_MIN_NORMAL_N"]
+
+_log = logging.getLogger(__name__)
+
+#: Fail when the base is below this fraction of the nominal height above the terrain top.
+MIN_HEIGHT_FRACTION = 0.5
+#: Fail when |roll| or |pitch| exceeds this (rad).
+MAX_TILT_RAD = 0.8
+#: On the beam, fail when a foot-sphere centre is this far below the beam's top surface (m).
+FOOT_DROP_M = 0.02
+#: Trace sampling period (s of simulated time).
+TRACE_PERIOD_S = 0.01
+#: A foot counts as in stance for the friction ratio when its normal force exceeds this (N).
+STANCE_MIN_NORMAL_N = 5.0
+
+
+def roll_pitch_yaw_rad(quat_xyzw: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rad) of a unit quaternion (x, y, z, w), the same convention as
+    ``pybullet.getEulerFromQuaternion`` (R = Rz(yaw) Ry(pitch) Rx(roll)); scalar math, since the
+    run loop calls it every step."""
+    x, y, z, w = (float(v) for v in quat_xyzw)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """``summary``: JSON-serialisable dict (the ``--json`` output). ``trace``: per-sample arrays,
+    see :func:`run_scenario`."""
+
+    summary: dict[str, Any]
+    trace: dict[str, np.ndarray]
+
+
+def failure_reason(state: RobotState, world: World,
+                   roll_pitch_rad: tuple[float, float] | None = None) -> str | None:
+    """The failure rule of this module applied to ``state``; None while the robot is fine.
+    ``roll_pitch_rad`` saves recomputing the angles when the caller has them already."""
+    cfg = world.config
+    top_z = cfg.ground_top_z_m
+    min_height = MIN_HEIGHT_FRACTION * cfg.params.stand_height_m
+    height = float(state.base_pos_m[2]) - top_z
+    if height < min_height:
+        return f"base height {height:.3f} m above the terrain is below {min_height:.3f} m"
+    if roll_pitch_rad is None:
+        roll, pitch, _ = roll_pitch_yaw_rad(state.base_quat_xyzw)
+    else:
+        roll, pitch = roll_pitch_rad
+    if abs(roll) > MAX_TILT_RAD:
+        return f"|roll| {abs(roll):.3f} rad exceeds {MAX_TILT_RAD} rad"
+    if abs(pitch) > MAX_TILT_RAD:
+        return f"|pitch| {abs(pitch):.3f} rad exceeds {MAX_TILT_RAD} rad"
+    if cfg.terrain == "beam":
+        foot_z = world.foot_positions()[:, 2]
+        limit = BEAM_HEIGHT_M - FOOT_DROP_M
+        low = np.flatnonzero(foot_z < limit)
+        if low.size:
+            leg = int(low[0])
+            return (f"foot {leg} slipped off the beam (centre at z = {foot_z[leg]:.3f} m, "
+                    f"below {limit:.3f} m)")
+    return None
+
+
+class _Trace:
+    """Preallocated per-sample arrays, trimmed when the run ends."""
+
+    def __init__(self, n_max: int) -> None:
+        self.n = 0
+        self.t_s = np.empty(n_max)
+        self.base_pos_m = np.empty((n_max, 3))
+        self.rpy_rad = np.empty((n_max, 3))
+        self.thrust_n = np.empty((n_max, 4))
+        self.contact_force_n = np.empty((n_max, 4, 3))
+        self.foot_pos_m = np.empty((n_max, 4, 3))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        n = self.n
+        return {"t_s": self.t_s[:n], "base_pos_m": self.base_pos_m[:n], "rpy_rad": self.rpy_rad[:n],
+                "thrust_n": self.thrust_n[:n], "contact_force_n": self.contact_force_n[:n],
+                "foot_pos_m": self.foot_pos_m[:n]}
+
+
+def _max_friction_ratio(contact_force_n: np.ndarray) -> float | None:
+    """max sqrt(fx^2 + fy^2) / fz over samples and legs with fz > STANCE_MIN_NORMAL_N; None if none."""
+    fz = contact_force_n[..., 2]
+    stance = fz > STANCE_MIN_NORMAL_N
+    if not stance.any():
+        return None
+    tangential = np.hypot(contact_force_n[..., 0], contact_force_n[..., 1])
+    return float(np.max(tangential[stance] / fz[stance]))
+
+
+def _controller_trace(controller: Controller) -> dict[str, np.ndarray]:
+    """The controller's optional per-MPC-step trace as arrays, keys prefixed ``controller/``."""
+    raw = getattr(controller, "trace", None) or getattr(controller, "mpc_trace", None)
+    out: dict[str, np.ndarray] = {}
+    if not isinstance(raw, dict):
+        return out
+    for key, values in raw.items():
+        try:
+            out[f"controller/{key}"] = np.asarray(values)
+        except ValueError:
+            _log.warning("controller trace %r is ragged; left out of the run trace", key)
+    return out
+
+
+def _open_log(options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig) -> StepHook | None:
+    if options.log_dir is None:
+        return None
+    from .log.writer import logger_for_run  # only runs that log need pyarrow
+
+    meta = {"scenario": spec.name, "description": spec.description, "terrain": spec.terrain,
+            "world_config": world_config}
+    return logger_for_run(options, meta)
+
+
+def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResult:
+    """Simulate ``options.scenario`` and return its summary and trace.
+
+    ``hooks`` are attached to the controller (if it has ``add_hook``); with ``options.log_dir``
+    set, an instance logger is attached too. Options are validated first (:func:`check_options`).
+
+    Summary keys: scenario, solver, formulation, horizon, seed, thrust_enabled, survived, t_end_s,
+    t_fail_s (None if survived), fail_reason, final_height_m (base above the terrain top),
+    final_roll_rad, final_pitch_rad, rms_lateral_m (RMS of base y over samples), rms_height_err_m
+    (RMS of base z - terrain top - nominal height over samples), max_abs_roll_rad,
+    max_abs_pitch_rad (over every step), peak_thrust_n (4, over every step), max_friction_ratio
+    (see :func:`_max_friction_ratio`, over samples), qp_failures, wall_s (wall time of the stepping
+    loop), sim_steps, real_time_factor (simulated / wall seconds), steps_per_s, and timing_s:
+    physics (``World.state`` + ``World.step``), controller (``compute``), record, rest (the loop's
+    own bookkeeping: failure checks, trace samples, progress), setup (world, controller, logger;
+    not part of wall_s), plus the controller's own ``stats["timing_s"]`` entries (e.g.
+    kinematics, qp_build, solve), which are parts of "controller".
+
+    Trace (n samples, every 10 ms): t_s (n,), base_pos_m (n, 3) URDF root, rpy_rad (n, 3),
+    thrust_n (n, 4) applied, contact_force_n (n, 4, 3) ground reaction per foot, world frame,
+    foot_pos_m (n, 4, 3) foot-sphere centres; plus ``controller/<key>`` arrays from the
+    controller's ``trace`` when it has one.
+    """
+    spec = check_options(options)
+    threads_limit = limit_threads()  # noqa: F841 -- keep alive for the whole run
+    t_setup0 = time.perf_counter()
+    world_config = spec.world_config(options)
+    duration_s = spec.duration_s(options)
+    dt = world_config.timestep_s
+    n_steps = int(round(duration_s / dt))
+    sample_every = max(1, int(round(TRACE_PERIOD_S / dt)))
+    logger = _open_log(options, spec, world_config)
+    world = World(world_config)
+    recorder = None
+    try:
+        controller = spec.make_controller(options, world_config)
+        all_hooks = [*hooks, *([logger] if logger is not None else [])]
+        if all_hooks:
+            if hasattr(controller, "add_hook"):
+                for hook in all_hooks:
+                    controller.add_hook(hook)
+            else:
+                _log.warning("scenario %r: controller %s solves no QP; hooks are not called", spec.name,
+                             type(controller).__name__)
+        if options.record_path is not None:
+            from .sim.record import Recorder  # imageio only when recording
+
+            recorder = Recorder(world, options.record_path, fps=options.record_fps)
+        state = world.state()
+        controller.reset(state)
+        setup_s = time.perf_counter() - t_setup0
+
+        trace = _Trace(n_steps // sample_every + 2)
+        zero_thrust = np.zeros(4)
+        peak_thrust = np.zeros(4)
+        max_roll = max_pitch = 0.0
+        t_physics = t_controller = t_record = 0.0
+        fail: str | None = None
+        t_fail: float | None = None
+        nominal_z = world_config.ground_top_z_m + world_config.params.stand_height_m
+        bar = tqdm(total=n_steps, unit="step", desc=spec.name, file=sys.stderr, disable=not options.progress,
+                   mininterval=0.5, leave=False)
+        t_loop0 = time.perf_counter()
+        steps_done = 0
+        for k in range(n_steps):
+            t0 = time.perf_counter()
+            state = world.state()
+            t1 = time.perf_counter()
+            roll, pitch, yaw = roll_pitch_yaw_rad(state.base_quat_xyzw)
+            fail = failure_reason(state, world, (roll, pitch))
+            if fail is not None:
+                t_physics += t1 - t0
+                t_fail = state.t_s
+                break
+            max_roll = max(max_roll, abs(roll))
+            max_pitch = max(max_pitch, abs(pitch))
+            sample = k % sample_every == 0
+            if sample:
+                i = trace.n
+                trace.t_s[i] = state.t_s
+                trace.base_pos_m[i] = state.base_pos_m
+                trace.rpy_rad[i] = (roll, pitch, yaw)
+                trace.foot_pos_m[i] = world.foot_positions()
+            t2 = time.perf_counter()
+            torque, thrust = controller.compute(state)
+            if not options.thrust:
+                thrust = zero_thrust
+            t3 = time.perf_counter()
+            world.step(torque, thrust)
+            t4 = time.perf_counter()
+            np.maximum(peak_thrust, world.last_thrust_n, out=peak_thrust)
+            if sample:
+                trace.thrust_n[i] = world.last_thrust_n
+                trace.contact_force_n[i] = world.contact_forces()
+                trace.n += 1
+            if recorder is not None:
+                t5 = time.perf_counter()
+                recorder.capture(world.t_s)
+                t_record += time.perf_counter() - t5
+            t_physics += (t1 - t0) + (t4 - t3)
+            t_controller += t3 - t2
+            steps_done += 1
+            if options.progress and steps_done % 100 == 0:
+                bar.update(100)
+        else:
+            state = world.state()
+            fail = failure_reason(state, world)
+            if fail is not None:
+                t_fail = state.t_s
+        wall_s = time.perf_counter() - t_loop0
+        bar.update(steps_done - bar.n)
+        bar.close()
+        if fail is not None:
+            _log.info("scenario %r failed at t = %.3f s: %s", spec.name, t_fail, fail)
+        if recorder is not None:
+            t5 = time.perf_counter()
+            recorder.close()
+            t_record += time.perf_counter() - t5
+            recorder = None
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    finally:
+        if logger is not None:
+            logger.close()  # type: ignore[attr-defined]
+        world.close()
+
+    arrays = trace.arrays()
+    arrays.update(_controller_trace(controller))
+    stats = dict(getattr(controller, "stats", {}) or {})
+    roll_end, pitch_end, _ = roll_pitch_yaw_rad(state.base_quat_xyzw)
+    base = arrays["base_pos_m"]
+    timing = {"physics": t_physics, "controller": t_controller, "record": t_record,
+              "rest": max(0.0, wall_s - t_physics - t_controller - t_record), "setup": setup_s}
+    for key, value in (stats.get("timing_s") or {}).items():
+        timing.setdefault(str(key), float(value))
+    t_end = state.t_s
+    summary: dict[str, Any] = {
+        "scenario": spec.name,
+        "solver": options.solver,
+        "formulation": options.formulation,
+        "horizon": options.horizon,
+        "seed": options.seed,
+        "thrust_enabled": bool(options.thrust),
+        "survived": fail is None,
+        "t_end_s": round(t_end, 6),
+        "t_fail_s": None if t_fail is None else round(t_fail, 6),
+        "fail_reason": fail,
+        "final_height_m": round(float(state.base_pos_m[2]) - world_config.ground_top_z_m, 6),
+        "final_roll_rad": round(roll_end, 6),
+        "final_pitch_rad": round(pitch_end, 6),
+        "rms_lateral_m": _round_or_none(_rms(base[:, 1])),
+        "rms_height_err_m": _round_or_none(_rms(base[:, 2] - nominal_z)),
+        "max_abs_roll_rad": round(max_roll, 6),
+        "max_abs_pitch_rad": round(max_pitch, 6),
+        "peak_thrust_n": [round(float(v), 4) for v in peak_thrust],
+        "max_friction_ratio": _round_or_none(_max_friction_ratio(arrays["contact_force_n"])),
+        "qp_failures": int(stats.get("qp_failures", 0)),
+        "wall_s": round(wall_s, 4),
+        "sim_steps": steps_done,
+        "real_time_factor": round(t_end / wall_s, 2) if wall_s > 0 else None,
+        "steps_per_s": round(steps_done / wall_s, 1) if wall_s > 0 else None,
+        "timing_s": {k: round(v, 4) for k, v in timing.items()},
+    }
+    if options.record_path is not None:
+        summary["record_path"] = str(options.record_path)
+    result = RunResult(summary=summary, trace=arrays)
+    if options.plot_dir is not None:
+        from .report.plots import plot_run  # the report module needs matplotlib
+
+        plot_run(result, Path(options.plot_dir))
+    return result
+
+
+def _rms(values: np.ndarray) -> float | None:
+    return float(math.sqrt(np.mean(np.square(values)))) if values.size else None
+
+
+def _round_or_none(value: float | None, digits: int = 6) -> float | None:
+    return None if value is None else round(value, digits)
+
+
+#: (summary key, label, unit) rows of the human-readable table.
+_TABLE_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("scenario", "scenario", ""), ("survived", "survived", ""), ("fail_reason", "failure", ""),
+    ("t_end_s", "simulated", "s"), ("final_height_m", "final height", "m"),
+    ("final_roll_rad", "final roll", "rad"), ("final_pitch_rad", "final pitch", "rad"),
+    ("rms_lateral_m", "RMS lateral", "m"), ("rms_height_err_m", "RMS height error", "m"),
+    ("max_abs_roll_rad", "max |roll|", "rad"), ("max_abs_pitch_rad", "max |pitch|", "rad"),
+    ("peak_thrust_n", "peak thrust", "N"), ("max_friction_ratio", "max friction ratio", ""),
+    ("qp_failures", "QP failures", ""), ("wall_s", "wall time", "s"),
+    ("real_time_factor", "real-time factor", "x"), ("steps_per_s", "steps per second", "1/s"),
+)
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """The summary as a short aligned two-column table (for humans; ``--json`` for machines)."""
+    rows = []
+    for key, label, unit in _TABLE_ROWS:
+        if key == "fail_reason" and summary.get(key) is None:
+            continue
+        value = summary.get(key)
+        if isinstance(value, list):
+            text = ", ".join(f"{v:g}" for v in value)
+        elif isinstance(value, float):
+            text = f"{value:.0f}" if abs(value) >= 1e4 else f"{value:.4g}"
+        else:
+            text = str(value)
+        rows.append((label, f"{text} {unit}".rstrip()))
+    width = max(len(label) for label, _ in rows)
+    return "\n".join(f"{label:<{width}}  {text}" for label, text in rows)

@@ -1,0 +1,105 @@
+"""Registry of the QP solvers qpsolvers can call on this machine.
+
+Each entry says which installed distribution provides the solver, its version, and whether the
+solver takes dense matrices, sparse (CSC) matrices, or both, as qpsolvers reports in
+``qpsolvers.dense_solvers`` / ``qpsolvers.sparse_solvers``.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from dataclasses import dataclass
+from functools import cache
+
+import qpsolvers
+import qpsolvers.solvers
+
+from .errors import InputError
+
+__all__ = ["SolverInfo", "available_solvers", "solver_info", "check_solver", "SOLVER_MODULES"]
+
+#: qpsolvers solver name -> the top-level module its backend imports, where the two differ.
+#: (Every other solver imports a module of its own name.)
+SOLVER_MODULES: dict[str, str] = {
+    "copt": "coptpy",
+    "gurobi": "gurobipy",
+    "highs": "highspy",
+    "hpipm": "hpipm_python",
+    "jaxopt_osqp": "jaxopt",
+    "proxqp": "proxsuite",
+    "qpswift": "qpSWIFT",
+    "sip": "sip_qp_python",
+}
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """One solver: ``name`` as qpsolvers spells it, the ``distribution`` that provides it and its
+    ``version`` (None when the installed metadata does not say), and the matrix formats it takes."""
+
+    name: str
+    distribution: str | None
+    version: str | None
+    dense: bool
+    sparse: bool
+
+    @property
+    def matrix_format(self) -> str:
+        """``"dense"``, ``"sparse"`` or ``"dense+sparse"``."""
+        return "+".join(kind for kind, ok in (("dense", self.dense), ("sparse", self.sparse)) if ok)
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-serialisable form (used by ``qpbench-husky solvers --json``)."""
+        return {"name": self.name, "distribution": self.distribution, "version": self.version,
+                "dense": self.dense, "sparse": self.sparse, "matrix_format": self.matrix_format}
+
+
+def _distribution_of(module: str) -> tuple[str | None, str | None]:
+    """(distribution name, version) of the installed distribution providing ``module``."""
+    # Wheels built with cmeel (proxsuite, pin) install under a prefix directory, so their files do
+    # not map back to the module name; their distribution is named after the module instead.
+    candidates = [*importlib.metadata.packages_distributions().get(module, []), module]
+    for dist in candidates:
+        try:
+            return dist, importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return None, None
+
+
+def _supported_by_qpsolvers(name: str) -> bool:
+    """True if qpsolvers has an interface for ``name`` (installed or not)."""
+    # qpsolvers.solvers defines ``<name>_solve_qp`` for every solver it supports (None when the
+    # backend failed to import).
+    return hasattr(qpsolvers.solvers, f"{name}_solve_qp")
+
+
+@cache
+def available_solvers() -> tuple[SolverInfo, ...]:
+    """Every solver in ``qpsolvers.available_solvers``, sorted by name."""
+    out = []
+    for name in sorted(qpsolvers.available_solvers):
+        dist, version = _distribution_of(SOLVER_MODULES.get(name, name))
+        out.append(SolverInfo(name=name, distribution=dist, version=version,
+                              dense=name in qpsolvers.dense_solvers,
+                              sparse=name in qpsolvers.sparse_solvers))
+    return tuple(out)
+
+
+def check_solver(name: str) -> str:
+    """Return ``name`` if qpsolvers can call it here, else raise :class:`InputError` naming it and
+    listing the solvers that are available."""
+    if name in qpsolvers.available_solvers:
+        return name
+    known = ", ".join(sorted(qpsolvers.available_solvers))
+    # qpsolvers knows more solvers than are installed; say which case this is.
+    if _supported_by_qpsolvers(name):
+        raise InputError(f"solver {name!r} is supported by qpsolvers but not installed here "
+                         f"(available: {known})")
+    raise InputError(f"unknown solver {name!r} (available: {known})")
+
+
+def solver_info(name: str) -> SolverInfo:
+    """The :class:`SolverInfo` of one available solver; :class:`InputError` if unknown."""
+    check_solver(name)
+    return next(info for info in available_solvers() if info.name == name)

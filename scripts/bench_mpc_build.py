@@ -1,0 +1,64 @@
+"""Benchmark: wall time of one MPC QP build (model discretisation + Problem), dense and sparse.
+
+Usage: python scripts/bench_mpc_build.py [--horizon 5] [--repeats 2000] [--json]
+Threads are pinned to 1. Reports the median and p90 over repeats, measured on the states of a real
+beam-walk schedule (two legs in stance for part of the horizon) so the layout cache behaves as in
+the loop. Target (issue 3): dense, horizon 5, <= 100 us per step on one core here.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from qpbench_husky.controller.centroidal import CentroidalModel  # noqa: E402
+from qpbench_husky.controller.gait import TrotGait  # noqa: E402
+from qpbench_husky.controller.mpc_qp import MPCConfig, build_mpc_problem, decision_layout  # noqa: E402
+from qpbench_husky.robot import DEFAULT_PARAMS, Kinematics  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--horizon", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=2000)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    kin = Kinematics()
+    kin.update(np.array([0, 0, 0.38]), np.array([0, 0, 0, 1.0]), DEFAULT_PARAMS.nominal_joint_angles_rad(0.03))
+    model = CentroidalModel(kin.mass_kg, kin.trunk_inertia(np.array([0, 0, 0.38])))
+    cfg = MPCConfig(horizon=args.horizon)
+    gait = TrotGait()
+    x0 = np.zeros(12)
+    x0[5] = 0.38
+    x_ref = np.tile(x0, (cfg.horizon, 1))
+    out = {}
+    for formulation in ("dense", "sparse"):
+        times = []
+        for i in range(args.repeats):
+            t_s = 0.3 + 0.01 * (i % 30)
+            t0 = time.perf_counter()
+            d, r, e = kin.lever_arms(np.array([0, 0, 0.38]))
+            schedule = gait.contact_schedule(t_s, cfg.horizon, cfg.dt_s)
+            dyn = model.discrete(0.0, d, r, e, cfg.dt_s)
+            layout = decision_layout(schedule, cfg, formulation)
+            build_mpc_problem(dyn, x0, x_ref, schedule, cfg, model.mass_kg, formulation, layout)
+            times.append(time.perf_counter() - t0)
+        t = np.array(times[len(times) // 10:]) * 1e6  # drop the first 10 % (cache warm-up)
+        out[formulation] = {"median_us": round(float(np.median(t)), 1), "p90_us": round(float(np.percentile(t, 90)), 1)}
+    if args.json:
+        print(json.dumps({"horizon": cfg.horizon, **out}))
+    else:
+        for k, v in out.items():
+            print(f"{k:7s} horizon {cfg.horizon}: median {v['median_us']:7.1f} us   p90 {v['p90_us']:7.1f} us")
+
+
+if __name__ == "__main__":
+    main()

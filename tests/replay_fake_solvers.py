@@ -1,0 +1,60 @@
+"""Misbehaving solvers for the replay-harness tests, addressed as "replay_fake_solvers:NAME".
+
+Each has the harness's test-solver signature ``f(problem, initvals=None, **kwargs) -> Solution``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import time
+from typing import Any
+
+import numpy as np
+import qpsolvers
+
+__all__ = ["segfault", "hang", "wrong_but_found", "nan_but_found", "quadprog_exact", "echo_initvals"]
+
+
+def segfault(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """Dies of SIGSEGV, as a native solver with a memory bug would."""
+    os.kill(os.getpid(), signal.SIGSEGV)
+    ctypes.string_at(0)  # in case the signal is blocked
+    raise AssertionError("unreachable")
+
+
+def hang(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """Never returns (a solver stuck in a loop)."""
+    while True:
+        time.sleep(0.05)
+
+
+def wrong_but_found(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """Returns the true solution plus 0.1 in every entry, and says it found it."""
+    sol = qpsolvers.solve_problem(problem, "quadprog")
+    sol.x = sol.x + 0.1
+    sol.found = True
+    return sol
+
+
+def nan_but_found(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """Returns a solution with one NaN entry flagged found."""
+    sol = qpsolvers.solve_problem(problem, "quadprog")
+    sol.x = sol.x.copy()
+    sol.x[0] = np.nan
+    sol.found = True
+    return sol
+
+
+def quadprog_exact(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """quadprog through qpsolvers (a well-behaved test solver name)."""
+    return qpsolvers.solve_problem(problem, "quadprog")
+
+
+def echo_initvals(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """Solves with quadprog and records the warm start it was given in ``extras['initvals']``... as
+    ``status`` text, so tests can see exactly what the harness passed."""
+    sol = qpsolvers.solve_problem(problem, "quadprog")
+    sol.extras = {"status": "none" if initvals is None else ",".join(f"{v:.6g}" for v in initvals)}
+    return sol
