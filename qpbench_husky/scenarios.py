@@ -12,9 +12,11 @@ from __future__ import annotations
 import math
 import tempfile
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .controller.base import Controller
 from .errors import InputError
@@ -48,6 +50,13 @@ class RunOptions:
     plot_dir: Path | None = None
     log_dir: Path | None = None
     progress: bool = False
+    #: Magnitude (N) of the scenario's pushes, keeping their direction and timing; None = default.
+    push_force_n: float | None = None
+    #: Warm-start each MPC solve with the previous plan shifted one step.
+    warm_start: bool = False
+    #: Narrow-path scenarios: touchdown targets are clamped to this distance from the centre line
+    #: (m); None = the scenario's default (0.03 m: the foot sphere stays on the 0.1 m beam).
+    path_half_width_m: float | None = None
 
 
 #: ``make_controller(options, world_config) -> Controller``.
@@ -70,8 +79,15 @@ class ScenarioSpec:
 
     def world_config(self, options: RunOptions) -> WorldConfig:
         """The :class:`WorldConfig` of a run of this scenario with ``options``."""
-        return WorldConfig(terrain=self.terrain, pushes=self.pushes, seed=options.seed,
-                           **dict(self.world_options))
+        pushes = self.pushes
+        if options.push_force_n is not None:
+            pushes = tuple(replace(p, force_n=tuple(float(v) for v in np.asarray(p.force_n) * (
+                options.push_force_n / max(float(np.linalg.norm(p.force_n)), 1e-12)))) for p in pushes)
+        world_options = dict(self.world_options)
+        if options.path_half_width_m is not None and "initial_foot_half_width_m" in world_options:
+            world_options["initial_foot_half_width_m"] = min(world_options["initial_foot_half_width_m"],
+                                                             options.path_half_width_m)
+        return WorldConfig(terrain=self.terrain, pushes=pushes, seed=options.seed, **world_options)
 
     def duration_s(self, options: RunOptions) -> float:
         """Simulated seconds to run: the option if given, else the scenario default."""
@@ -163,6 +179,14 @@ def check_options(options: RunOptions) -> ScenarioSpec:
         raise InputError(f"unknown formulation {options.formulation!r} (known: {', '.join(FORMULATIONS)})")
     if not isinstance(options.horizon, int) or options.horizon < 1:
         raise InputError(f"horizon must be an integer >= 1, got {options.horizon}")
+    if options.path_half_width_m is not None and not (
+            math.isfinite(options.path_half_width_m) and 0.0 < options.path_half_width_m <= 0.15):
+        raise InputError(f"path half-width must be in (0, 0.15] m, got {options.path_half_width_m}")
+    if options.push_force_n is not None:
+        if not spec.pushes:
+            raise InputError(f"scenario {spec.name!r} has no push to set a force for")
+        if not (math.isfinite(options.push_force_n) and options.push_force_n >= 0):
+            raise InputError(f"push force must be a non-negative number of newtons, got {options.push_force_n}")
     if options.record_path is not None:
         _check_record_path(Path(options.record_path), options.record_fps)
     if options.plot_dir is not None:
@@ -171,3 +195,7 @@ def check_options(options: RunOptions) -> ScenarioSpec:
         _check_creatable_dir("log directory", Path(options.log_dir))
     return spec
 
+
+
+# The walking scenarios (trot, beam, push) register themselves on import.
+from . import scenarios_walking  # noqa: E402,F401

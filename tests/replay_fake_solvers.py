@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-__all__ = ["segfault", "hang", "wrong_but_found", "nan_but_found", "quadprog_exact", "echo_initvals"]
+__all__ = ["segfault", "hang", "wrong_but_found", "nan_but_found", "quadprog_exact", "echo_initvals", "raises",
+           "thread_probe", "slow_quadprog"]
 
 
 def segfault(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
@@ -53,8 +54,30 @@ def quadprog_exact(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: A
 
 
 def echo_initvals(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
-    """Solves with quadprog and records the warm start it was given in ``extras['initvals']``... as
-    ``status`` text, so tests can see exactly what the harness passed."""
+    """Solves with quadprog and reports the warm start it was given as its status text, so tests can
+    see exactly what the harness passed."""
     sol = qpsolvers.solve_problem(problem, "quadprog")
     sol.extras = {"status": "none" if initvals is None else ",".join(f"{v:.6g}" for v in initvals)}
     return sol
+
+
+def raises(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """Raises a Python exception (a solver refusing the problem)."""
+    raise ValueError("matrix G is not positive definite")
+
+
+def thread_probe(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """Solves with quadprog and reports, as status text, OMP_NUM_THREADS and the largest thread
+    count of any loaded BLAS/OpenMP pool in the worker."""
+    from threadpoolctl import threadpool_info
+
+    sol = qpsolvers.solve_problem(problem, "quadprog")
+    pools = max((p["num_threads"] for p in threadpool_info()), default=1)
+    sol.extras = {"status": f"{os.environ.get('OMP_NUM_THREADS')},{pools}"}
+    return sol
+
+
+def slow_quadprog(problem: qpsolvers.Problem, initvals: Any = None, **kwargs: Any) -> qpsolvers.Solution:
+    """quadprog after a 20 ms sleep (to make a campaign last long enough to be killed mid-way)."""
+    time.sleep(0.02)
+    return qpsolvers.solve_problem(problem, "quadprog")

@@ -209,11 +209,11 @@ def _evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply, reference: 
     from .kkt import kkt_residuals
 
     problem = task.instance.problem
-    tolerance = PROFILES[cell.profile].tolerance
+    tolerance = PROFILES[cell.profile].tolerance  # classify() applies the same value by profile name
     x = None if reply.x is None else np.asarray(reply.x, dtype=float)
     kkt = kkt_residuals(problem, x, reply.y, reply.z, reply.z_box) if x is not None else None
     infeasible = reported_infeasible(reply.status_text, reply.exception)
-    outcome = classify(bool(reply.found), x, kkt, reference, tolerance, reply.exception, infeasible)
+    outcome = classify(bool(reply.found), x, kkt, reference, cell.profile, reply.exception, infeasible)
     row: dict[str, Any] = {"outcome": outcome, "found": reply.found, "reported_infeasible": infeasible,
                            "tolerance": tolerance}
     if kkt is not None:
@@ -222,14 +222,18 @@ def _evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply, reference: 
             row[name] = float(getattr(kkt, name))
         row["duals_estimated"] = bool(kkt.duals_estimated)
     if reference is not None:
-        row["reference_cost"] = float(reference.cost)
-        row["reference_solvers"] = ",".join(reference.solvers)
+        row["reference_status"] = reference.status
+        row["reference_cost"] = _finite_or_none(reference.cost)
+        row["reference_solvers"] = ",".join(reference.solvers_agreeing)
         row["reference_disagreement"] = bool(reference.disagreement)
-        if kkt is not None and np.isfinite(kkt.cost):
-            row["cost_error"] = float(kkt.cost - reference.cost)
-        index = task.instance.meta.get("first_input_index")
-        if x is not None and index is not None and reference.x is not None:
-            row["first_input_error_n"] = _finite_or_none(first_input_error_n(x, reference.x, np.asarray(index)))
+        # Cost and first-input errors only against a reference at least two solvers agree on.
+        if reference.reliable and reference.cost is not None:
+            if kkt is not None and np.isfinite(kkt.cost):
+                row["cost_error"] = float(kkt.cost - reference.cost)
+            index = task.instance.meta.get("first_input_index")
+            if x is not None and index is not None and reference.x is not None:
+                row["first_input_error_n"] = _finite_or_none(
+                    first_input_error_n(x, reference.x, np.asarray(index, dtype=np.int64)))
     return row
 
 

@@ -132,7 +132,12 @@ def _inf_norm(v: np.ndarray) -> float:
 
 def _max_pos(v: np.ndarray) -> float:
     """max(v)^+ propagating NaN (0 for an empty vector); -inf entries count as 0."""
-    return max(float(np.max(v)), 0.0) if v.size else 0.0
+    return _max_of(float(np.max(v)), 0.0) if v.size else 0.0
+
+
+def _max_of(*values: float) -> float:
+    """Largest value, NaN if any is NaN (Python's max() would depend on the argument order)."""
+    return float(np.max(values))
 
 
 def _clean(value: float) -> float:
@@ -141,7 +146,7 @@ def _clean(value: float) -> float:
 
 
 def _scaled(residual: float, *terms: float) -> float:
-    scale = max(terms) if terms else 0.0
+    scale = _max_of(*terms) if terms else 0.0
     if not np.isfinite(scale):
         return np.inf
     # residual <= (number of terms) * scale, so scale == 0 means residual == 0 as well.
@@ -191,9 +196,9 @@ def _report(data: ProblemData, x: np.ndarray, y: np.ndarray, z: np.ndarray, z_bo
     finite_lb = np.isfinite(data.lb)
     finite_ub = np.isfinite(data.ub)
 
-    primal = max(_inf_norm(Ax - data.b), _max_pos(Gx - data.h),
+    primal = _max_of(_inf_norm(Ax - data.b), _max_pos(Gx - data.h),
                  _max_pos(data.lb[finite_lb] - x[finite_lb]), _max_pos(x[finite_ub] - data.ub[finite_ub]))
-    bounds_norm = max(_inf_norm(data.lb[finite_lb]), _inf_norm(data.ub[finite_ub]))
+    bounds_norm = _max_of(_inf_norm(data.lb[finite_lb]), _inf_norm(data.ub[finite_ub]))
     primal_scale = (_inf_norm(Ax), _inf_norm(data.b), _inf_norm(Gx), _inf_norm(data.h[np.isfinite(data.h)]),
                     _inf_norm(x) if data.has_box else 0.0, bounds_norm)
 
@@ -205,7 +210,7 @@ def _report(data: ProblemData, x: np.ndarray, y: np.ndarray, z: np.ndarray, z_bo
     z_box_neg = np.minimum(z_box, 0.0)
     z_box_pos = np.maximum(z_box, 0.0)
     # Multipliers on constraints that do not exist (infinite bounds, infinite h) must be zero.
-    dual_infeasibility = max(_max_pos(-z), _inf_norm(z_box_neg[~finite_lb]), _inf_norm(z_box_pos[~finite_ub]),
+    dual_infeasibility = _max_of(_max_pos(-z), _inf_norm(z_box_neg[~finite_lb]), _inf_norm(z_box_pos[~finite_ub]),
                              _inf_norm(z[~np.isfinite(data.h)]) if z.size else 0.0)
 
     finite_h = np.isfinite(data.h)

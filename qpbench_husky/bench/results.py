@@ -76,7 +76,8 @@ RESULTS_SCHEMA = pa.schema([
     ("dual_infeasibility", _F64), ("primal_residual_scaled", _F64), ("dual_residual_scaled", _F64),
     ("duality_gap_scaled", _F64), ("duals_estimated", _BOOL), ("cost", _F64),
     ("cost_error", _F64), ("first_input_error_n", _F64),
-    ("reference_cost", _F64), ("reference_solvers", _STR), ("reference_disagreement", _BOOL),
+    ("reference_status", _STR), ("reference_cost", _F64), ("reference_solvers", _STR),
+    ("reference_disagreement", _BOOL),
     # warm start
     ("warm_start", _STR), ("warm_from_instance", _STR),
     # execution

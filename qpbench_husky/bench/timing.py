@@ -11,7 +11,6 @@ solver's own cost) and the median (typical cost) of the repeats.
 from __future__ import annotations
 
 import gc
-import math
 import statistics
 import time
 from collections.abc import Callable, Iterator
@@ -20,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 __all__ = ["RepeatPolicy", "Timing", "gc_disabled", "time_call", "timer_resolution_s",
-           "harness_overhead_s", "planned_repeats"]
+           "harness_overhead_s"]
 
 T = TypeVar("T")
 
@@ -74,34 +73,17 @@ def gc_disabled() -> Iterator[None]:
             gc.enable()
 
 
-def planned_repeats(policy: RepeatPolicy, first_call_s: float) -> int:
-    """Number of timed repeats the policy asks for, given the duration of one call in seconds."""
-    per_call = max(first_call_s, 1e-9)
-    wanted = max(policy.min_repeats, math.ceil(policy.min_total_s / per_call))
-    return min(policy.max_repeats, wanted)
-
-
-def time_call(fn: Callable[[], T], policy: RepeatPolicy, first_call_s: float | None = None) -> Timing:
-    """Time ``fn()`` under ``policy``. The loop is sized from the warm-up call's duration, or from
-    ``first_call_s`` (an earlier call's duration, seconds) when the policy has no warm-up.
-
-    The loop stops early once ``min_repeats`` calls are done and the total reaches ``min_total_s``,
-    so a first-call estimate that was too pessimistic does not waste time.
-    """
-    warm_s: float | None = None
+def time_call(fn: Callable[[], T], policy: RepeatPolicy) -> Timing:
+    """Time ``fn()`` under ``policy``: warm-up calls, then timed calls until both ``min_repeats``
+    were made and their total reaches ``min_total_s``, at most ``max_repeats``."""
     for _ in range(policy.warmup):
-        t0 = time.perf_counter()
         fn()
-        warm_s = time.perf_counter() - t0
-    # Size the loop from the warm-up call when there is one: a cold first call overestimates.
-    estimate = warm_s if warm_s is not None else first_call_s
-    budget = planned_repeats(policy, estimate) if estimate is not None else policy.max_repeats
     times: list[float] = []
     total = 0.0
     result: Any = None
     clock = time.perf_counter
     with gc_disabled():
-        for i in range(budget):
+        for i in range(policy.max_repeats):
             t0 = clock()
             result = fn()
             dt = clock() - t0

@@ -388,7 +388,7 @@ def _solve_qpsolvers(req: SolveRequest, send: Any) -> SolveReply:
             collected.append(out)
             return out
 
-        times = time_call(timed, req.policy, first_call_s=first).times_s
+        times = time_call(timed, req.policy).times_s
         builds = [getattr(s, "build_time", None) for s in collected[req.policy.warmup:]]
         solves = [getattr(s, "solve_time", None) for s in collected[req.policy.warmup:]]
     if sol is None:
@@ -437,7 +437,7 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Any) -> Solve
             collected.append(out)
             return out
 
-        times = time_call(timed, req.policy, first_call_s=first).times_s
+        times = time_call(timed, req.policy).times_s
         solves = [r.solve_time_s for r in collected[req.policy.warmup:]]
         updates = [r.update_time_s + r.convert_time_s for r in collected[req.policy.warmup:]]
     return SolveReply(found=bool(res.found), x=res.x, y=res.y, z=res.z, z_box=res.z_box,

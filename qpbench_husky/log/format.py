@@ -27,7 +27,7 @@ from ..errors import DatasetError
 __all__ = [
     "FORMAT_NAME", "SCHEMA_VERSION", "PARQUET_METADATA_KEY", "DATASET_META_FILE", "MANIFEST_FILE",
     "CHUNK_PREFIX", "MATRIX_NAMES", "VECTOR_NAMES", "INSTANCE_SCHEMA", "FILTER_COLUMNS",
-    "RowBuffer", "ListColumn", "batch_columns", "decode_problem", "decode_meta", "to_jsonable",
+    "BINARY_DTYPES", "RowBuffer", "ListColumn", "BinaryColumn", "batch_columns", "decode_problem", "decode_meta", "to_jsonable",
     "chunk_file_name", "read_json_file",
 ]
 
@@ -85,10 +85,17 @@ _META_FIELDS: list[tuple[str, pa.DataType]] = [
     ("n_ineq", pa.int32()),
     ("n_eq", pa.int32()),
 ]
+# Matrix arrays are raw little-endian bytes (float64 data, int32 indices): Parquet writes a binary
+# value with one memcpy, but a list<double> with repetition/definition levels per element, which
+# made logging 2x slower (scripts/bench_logging.py). ``np.frombuffer(v, "<f8")`` reads them anywhere.
 _MATRIX_FIELDS: list[tuple[str, pa.DataType]] = [
     field for m in MATRIX_NAMES for field in (
         (f"{m}_layout", pa.string()), (f"{m}_rows", pa.int32()), (f"{m}_cols", pa.int32()),
-        (f"{m}_data", _F64_LIST), (f"{m}_indices", _I32_LIST), (f"{m}_indptr", _I32_LIST))]
+        (f"{m}_data", pa.binary()), (f"{m}_indices", pa.binary()), (f"{m}_indptr", pa.binary()))]
+#: dtype of each binary column's bytes.
+BINARY_DTYPES: dict[str, np.dtype] = {
+    f"{m}_{part}": np.dtype("<f8") if part == "data" else np.dtype("<i4")
+    for m in MATRIX_NAMES for part in ("data", "indices", "indptr")}
 _VECTOR_FIELDS: list[tuple[str, pa.DataType]] = [(v, _F64_LIST) for v in VECTOR_NAMES]
 
 INSTANCE_SCHEMA: pa.Schema = pa.schema(
@@ -203,9 +210,9 @@ class RowBuffer:
             if csc.nnz >= 2**31:
                 raise ValueError(f"{name} has {csc.nnz} non-zeros, more than int32 indices hold")
             row[f"{name}_layout"] = "csc"
-            row[f"{name}_data"] = _as_float64(name, csc.data).copy()
-            row[f"{name}_indices"] = csc.indices.astype(np.int32)  # astype copies
-            row[f"{name}_indptr"] = csc.indptr.astype(np.int32)
+            row[f"{name}_data"] = _as_float64(name, csc.data).astype("<f8").tobytes()
+            row[f"{name}_indices"] = csc.indices.astype("<i4").tobytes()
+            row[f"{name}_indptr"] = csc.indptr.astype("<i4").tobytes()
             rows, cols = csc.shape
         else:
             dense = _as_float64(name, matrix)
@@ -214,7 +221,7 @@ class RowBuffer:
             if dense.ndim != 2:
                 raise ValueError(f"{name} must be 2-D, got shape {dense.shape}")
             row[f"{name}_layout"] = "dense"
-            row[f"{name}_data"] = np.ravel(dense, order="C").copy()
+            row[f"{name}_data"] = np.ascontiguousarray(dense, dtype="<f8").tobytes(order="C")
             rows, cols = dense.shape
         row[f"{name}_rows"] = int(rows)
         row[f"{name}_cols"] = int(cols)
@@ -258,7 +265,7 @@ def _to_arrow(values: list[Any], typ: pa.DataType) -> pa.Array:
     """Build a column; list columns from one concatenated buffer plus offsets (fast, no Python
     loop over elements)."""
     if typ not in _LIST_DTYPES:
-        return pa.array(values, type=typ)
+        return pa.array(values, type=typ)  # scalars, strings, and bytes (binary columns)
     dtype = _LIST_DTYPES[typ]
     lengths = np.fromiter((0 if v is None else len(v) for v in values), dtype=np.int64, count=len(values))
     offsets = np.zeros(len(values) + 1, dtype=np.int32)
@@ -291,12 +298,38 @@ class ListColumn:
         return np.array(self._values[self._offsets[i]:self._offsets[i + 1]], copy=True)
 
 
+class BinaryColumn:
+    """Zero-copy view of a binary column holding arrays of ``dtype``; ``row(i)`` copies one out."""
+
+    def __init__(self, column: pa.Array, dtype: np.dtype) -> None:
+        self._dtype = dtype
+        self._valid = ~np.asarray(column.is_null().to_numpy(zero_copy_only=False), dtype=bool)
+        _, offsets, data = column.buffers()
+        self._offsets = np.frombuffer(offsets, dtype=np.int32)[column.offset:column.offset + len(column) + 1]
+        self._data = np.frombuffer(data, dtype=np.uint8) if data is not None else np.empty(0, np.uint8)
+
+    def row(self, i: int) -> np.ndarray | None:
+        if not self._valid[i]:
+            return None
+        raw = self._data[self._offsets[i]:self._offsets[i + 1]]
+        if raw.size % self._dtype.itemsize:
+            raise ValueError(f"binary value of {raw.size} bytes is not a whole number of {self._dtype} items")
+        # astype to native order makes the writable copy (and byte-swaps on big-endian hosts).
+        return raw.view(self._dtype).astype(self._dtype.newbyteorder("="), copy=True)
+
+
 def batch_columns(batch: pa.RecordBatch) -> dict[str, Any]:
-    """Column name -> ``ListColumn`` for list columns, Python list for scalar columns."""
+    """Column name -> ``ListColumn`` / ``BinaryColumn`` for array columns, a Python list for
+    scalar columns."""
     out: dict[str, Any] = {}
     for name in batch.schema.names:
         column = batch.column(name)
-        out[name] = ListColumn(column) if pa.types.is_list(column.type) else column.to_pylist()
+        if pa.types.is_list(column.type):
+            out[name] = ListColumn(column)
+        elif name in BINARY_DTYPES:
+            out[name] = BinaryColumn(column, BINARY_DTYPES[name])
+        else:
+            out[name] = column.to_pylist()
     return out
 
 

@@ -7,7 +7,9 @@ Not a model of the robot: the values are random, only the structure is the MPC's
   rows per leg and step plus 8 further rows per step (4 N 5 + 8 N rows in all, as in the issue's
   sizing); box bounds on every variable.
 - ``sparse``: n = 12 N + 16 N variables; P diagonal, A (12 N, n) dynamics-like banded
-  equalities, G the friction rows; all three ``scipy.sparse.csc_matrix``.
+  equalities, G the friction rows (on inputs only); all three ``scipy.sparse.csc_matrix``.
+
+Every problem is feasible (zero inputs satisfy all inequalities) and strictly convex.
 """
 
 from __future__ import annotations
@@ -55,7 +57,9 @@ def mpc_shaped_problem(rng: np.random.Generator, formulation: str = "dense", hor
             cols.append(n_x + N_INPUT * k + c)
             vals.append(rng.standard_normal(40))
         A = spa.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_x, n))
-        G = spa.random(n_fric, n, density=0.03, format="csc", random_state=rng)
+        # Friction rows act on the inputs only (as the MPC's do), so u = 0 is feasible.
+        G = spa.hstack([spa.csc_matrix((n_fric, n_x)),
+                        spa.random(n_fric, n_u, density=0.05, format="csc", random_state=rng)], format="csc")
         lb = np.concatenate([np.full(n_x, -np.inf), np.zeros(n_u)])
         ub = np.concatenate([np.full(n_x, np.inf), np.full(n_u, 150.0)])
         return qpsolvers.Problem(P, rng.standard_normal(n), G, np.ones(n_fric), A,

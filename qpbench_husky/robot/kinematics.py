@@ -19,6 +19,9 @@ from .urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
 __all__ = ["Kinematics", "IKError"]
 
 
+_EYE3 = np.eye(3)
+
+
 class IKError(RuntimeError):
     """Raised when leg inverse kinematics does not converge to the requested tolerance."""
 
@@ -159,13 +162,14 @@ class Kinematics:
         q[iq] = q_start_rad
         err_norm = np.inf
         for _ in range(max_iter):
-            pin.forwardKinematics(self.model, data, q)
+            # computeFrameJacobian also updates the placements of the foot's supporting joints,
+            # so one call serves both the error and the Jacobian (about half the cost of full FK
+            # plus computeJointJacobians).
+            jac = pin.computeFrameJacobian(self.model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3, iv]
             pin.updateFramePlacement(self.model, data, fid)
             err = foot_target_m - data.oMf[fid].translation
-            err_norm = float(np.linalg.norm(err))
+            err_norm = float(np.sqrt(err @ err))
             if err_norm < tol_m:
                 return q[iq].copy()
-            pin.computeJointJacobians(self.model, data, q)
-            jac = pin.getFrameJacobian(self.model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3, iv]
-            q[iq] += jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(3), err)
+            q[iq] += jac.T @ np.linalg.solve(jac @ jac.T + damping * _EYE3, err)
         raise IKError(f"leg {leg}: foot target {foot_target_m} not reached (error {err_norm:.2e} m)")

@@ -2,8 +2,9 @@
 
 :class:`Recorder` grabs a frame whenever simulated time passes the next frame time (``fps`` frames
 per simulated second) and writes a GIF (Pillow) or MP4 (ffmpeg via imageio-ffmpeg) when closed.
-The file appears atomically: frames go to a hidden temporary file in the same directory, renamed
-into place on success and deleted on failure, so a crash never leaves half a video.
+The file appears atomically (:func:`~qpbench_husky.log.atomic.atomic_write`): the video is encoded
+into a hidden temporary file in the same directory and renamed into place when complete, so a
+crash never leaves half a video.
 
 The world has no visual ground (only a collision plane), so the recorder adds a visual-only
 checkered floor; it has no collision shape and so does not change the physics.
@@ -12,18 +13,17 @@ checkered floor; it has no collision shape and so does not change the physics.
 from __future__ import annotations
 
 import logging
-import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
 
-import imageio.v2 as imageio_v2
 import imageio.v3 as iio
+import imageio_ffmpeg
 import numpy as np
 import pybullet
 
+from ..log.atomic import atomic_write
 from .world import World
 
 __all__ = ["Recorder", "CameraSettings"]
@@ -57,8 +57,9 @@ class Recorder:
     """Renders ``world`` to ``path`` (.gif or .mp4) at ``fps`` frames per simulated second.
 
     Call :meth:`capture` after every simulator step (cheap unless a frame is due) and
-    :meth:`close` at the end (or use as a context manager). GIF frames are kept in memory until
-    close (about 0.23 MB per 320 x 240 frame); MP4 frames stream to the encoder.
+    :meth:`close` at the end (or use as a context manager). Frames are kept in memory until
+    close (about 0.23 MB per 320 x 240 frame: 35 MB for 5 s at 30 fps), then encoded into a
+    temporary file that replaces ``path`` only when complete.
     """
 
     #: Half-size of the checkered floor (m): 64 squares of 0.5 m.
@@ -83,15 +84,6 @@ class Recorder:
         self._projection = pybullet.computeProjectionMatrixFOV(
             cam.fov_deg, cam.width_px / cam.height_px, 0.05, 30.0)
         self._add_floor()
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=f".tmp{self.suffix}",
-                                   dir=self.path.absolute().parent)
-        os.close(fd)
-        self._tmp_path = Path(tmp)
-        self._writer: Any = None
-        if self.suffix == ".mp4":
-            # 320 x 240 is a multiple of ffmpeg's 16-pixel macro block, so no rescaling happens.
-            self._writer = imageio_v2.get_writer(self._tmp_path, format="FFMPEG", fps=self.fps,
-                                                 codec="libx264", quality=7, macro_block_size=16)
 
     def _add_floor(self) -> None:
         cid = self.world.client._client
@@ -123,14 +115,29 @@ class Recorder:
         """Grab a frame if one is due at simulated time ``t_s``; True if it did."""
         if t_s + 1e-9 < self._next_frame_t_s:
             return False
-        frame = self.render()
-        if self._writer is not None:
-            self._writer.append_data(frame)
-        else:
-            self._frames.append(frame)
+        self._frames.append(self.render())
         self.n_frames += 1
         self._next_frame_t_s = self.n_frames / self.fps
         return True
+
+    def _encode(self, tmp: Path) -> None:
+        frames = np.stack(self._frames)
+        if self.suffix == ".gif":
+            # GIF frame durations are in milliseconds; loop=0 repeats forever.
+            iio.imwrite(tmp, frames, extension=".gif", duration=1000.0 / self.fps, loop=0)
+        else:
+            # The temporary name does not end in .mp4, so name the container for ffmpeg. 320 x 240
+            # is a multiple of its 16-pixel macro block, so no rescaling happens.
+            height, width = frames.shape[1:3]
+            writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=self.fps, codec="libx264",
+                                                 quality=7, macro_block_size=16,
+                                                 output_params=["-f", "mp4"])
+            writer.send(None)  # start the ffmpeg process
+            try:
+                for frame in frames:
+                    writer.send(frame)
+            finally:
+                writer.close()
 
     def close(self) -> Path | None:
         """Encode and move the video into place; returns its path (None if no frame was taken)."""
@@ -138,20 +145,10 @@ class Recorder:
             return self.path if self.path.exists() else None
         self._closed = True
         try:
-            if self._writer is not None:
-                self._writer.close()
-            elif self._frames:
-                # GIF frame durations are in milliseconds; loop=0 repeats forever.
-                iio.imwrite(self._tmp_path, np.stack(self._frames), extension=".gif",
-                            duration=1000.0 / self.fps, loop=0)
             if self.n_frames == 0:
-                self._tmp_path.unlink(missing_ok=True)
                 _log.warning("no frame recorded; %s not written", self.path)
                 return None
-            os.replace(self._tmp_path, self.path)
-        except BaseException:
-            self._tmp_path.unlink(missing_ok=True)
-            raise
+            atomic_write(self.path, self._encode)
         finally:
             self._frames = []
         _log.info("wrote %s (%d frames at %d fps)", self.path, self.n_frames, self.fps)
@@ -159,13 +156,8 @@ class Recorder:
 
     def abort(self) -> None:
         """Drop the recording without writing the file."""
-        if self._closed:
-            return
         self._closed = True
-        if self._writer is not None:
-            self._writer.close()
         self._frames = []
-        self._tmp_path.unlink(missing_ok=True)
 
     def __enter__(self) -> Recorder:
         return self

@@ -34,7 +34,7 @@ import scipy.sparse as spa
 
 from ...errors import InputError
 
-__all__ = ["NativeResult", "NativeBackend", "QPData", "PROFILE_EPS_ABS", "UnknownProfileError",
+__all__ = ["NativeResult", "NativeBackend", "QPData", "PROFILE_EPS_ABS", "UnknownProfileError", "UnknownNativeBackendError",
            "NeedsResetup", "unpack_qp"]
 
 _LOG = logging.getLogger(__name__)
@@ -46,6 +46,10 @@ PROFILE_EPS_ABS: dict[str, float | None] = {
 
 class UnknownProfileError(InputError):
     """A settings profile name that is not one of :data:`PROFILE_EPS_ABS`."""
+
+
+class UnknownNativeBackendError(InputError):
+    """A solver name without a native backend."""
 
 
 class NeedsResetup(Exception):
@@ -258,10 +262,6 @@ class NativeBackend(abc.ABC):
         self._pending_convert_s = convert_s + (total - setup_s)
         self._pending_kind = "setup"
         return setup_s
-
-    @staticmethod
-    def _finite_or_none(v: Any) -> np.ndarray | None:
-        return None if v is None else np.asarray(v, dtype=float).reshape(-1).copy()
 
     # -- to implement ---------------------------------------------------------------------------
     @abc.abstractmethod

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as spa
@@ -78,11 +79,11 @@ class StackedCSC:
     it is the upper triangle of ``(M + M')/2`` (the form OSQP and Clarabel take); with
     ``symmetric="full"`` the whole of ``(M + M')/2`` (ProxQP, PIQP read both triangles).
 
-    ``blocks`` are source matrices (dense or sparse) or ``("select", columns)`` tuples meaning rows of the
-    identity (row ``k`` has a 1 in column ``columns[k]``), used for bound constraints.
+    ``blocks`` are source matrices (dense or sparse) or ``("select", columns[, value])`` tuples meaning rows
+    of a scaled identity (row ``k`` has ``value``, default 1, in column ``columns[k]``), used for bounds.
     """
 
-    def __init__(self, blocks: Sequence[Matrix | tuple[str, np.ndarray]], n_cols: int,
+    def __init__(self, blocks: Sequence[Any], n_cols: int,
                  symmetric: str | None = None) -> None:
         if symmetric not in (None, "upper", "full"):
             raise ValueError(f"symmetric must be None, 'upper' or 'full', not {symmetric!r}")
@@ -94,7 +95,8 @@ class StackedCSC:
             if isinstance(block, tuple):
                 columns = np.asarray(block[1], dtype=np.int64)
                 rows = np.arange(columns.shape[0], dtype=np.int64)
-                self._blocks.append(_Block(None, rows, columns, np.ones(columns.shape[0])))
+                value = float(block[2]) if len(block) > 2 else 1.0
+                self._blocks.append(_Block(None, rows, columns, np.full(columns.shape[0], value)))
                 n_rows = columns.shape[0]
             else:
                 pattern = BlockPattern(block)

@@ -1,0 +1,125 @@
+"""DAQP through ``daqp.Model``: ``setup`` once (workspace allocated, LDP form of the QP built),
+``update`` per step, ``solve``.
+
+"Stateful" means here: the workspace is allocated once and no heap allocation happens in ``solve``;
+the factorisation of ``H`` and the transformed constraints are kept and only refreshed by ``update``;
+and the working (active) set of the last solve is kept as well. DAQP therefore warm-starts
+*implicitly* from the previous instance's active set unless told otherwise, so this backend passes
+an explicit ``sense`` on every solve: a cold solve resets the working set to empty (equalities stay
+equalities), a warm one marks active the constraints the guess makes active (multiplier guesses with
+the right sign when given, else constraints with slack <= 1e-9 * max(1, |bound|) at ``initvals``).
+
+Layout, as qpsolvers builds it: simple bounds first (``blower``/``bupper`` entries not backed by rows
+of ``A``), then rows ``[G; A]`` with ``sense = 5`` (equality) on the ``A`` rows; ``lam`` splits into
+``z_box``, ``z``, ``y``. Infinite bounds are passed as +-1e30, DAQP's "no bound".
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import daqp
+import numpy as np
+
+from .base import NativeBackend, QPData, _Raw
+
+__all__ = ["DAQPBackend"]
+
+#: DAQP's value for an absent bound.
+DAQP_INF = 1e30
+#: DAQP sense bits: the constraint is in the working set / it is active at its lower side / equality.
+_ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
+#: Slack below which a constraint counts as active at a primal guess (relative to max(1, |bound|)).
+_ACTIVE_SLACK = 1e-9
+
+
+class DAQPBackend(NativeBackend):
+    """DAQP workspace set up once, updated per instance (dual active set; warm start by working set)."""
+
+    name = "daqp"
+    supports_warm_start = True
+    warm_start_note = "working set: constraints active at the guess start in the working set (sense flags)"
+
+    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+        return {"primal_tol": eps_abs, "dual_tol": eps_abs}
+
+    def _arrays(self, data: QPData) -> dict[str, Any]:
+        ms = data.n if data.has_box else 0
+        rows = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
+        A = np.vstack(rows) if rows else np.zeros((0, data.n))
+        upper = np.concatenate([data.ub_or_inf()[:ms], data.h if data.m_in else [], data.b if data.m_eq else []])
+        lower = np.concatenate([data.lb_or_inf()[:ms], np.full(data.m_in, -np.inf), data.b if data.m_eq else []])
+        return {"H": data.P_sym_dense(), "f": data.q, "A": A,
+                "bupper": np.clip(upper, -DAQP_INF, DAQP_INF), "blower": np.clip(lower, -DAQP_INF, DAQP_INF)}
+
+    def _setup(self, data: QPData) -> float:
+        arrays = self._arrays(data)
+        self._last = arrays
+        self._base_sense = np.zeros(arrays["bupper"].shape[0], dtype=np.int32)
+        self._base_sense[arrays["bupper"].shape[0] - data.m_eq:] = _EQUALITY
+        self._model = daqp.Model()
+        for key, value in self.options.items():
+            self._model.settings[key] = value
+        start = time.perf_counter()
+        exitflag = self._model.setup(arrays["H"], arrays["f"], arrays["A"], arrays["bupper"], arrays["blower"],
+                                     self._base_sense.copy())
+        elapsed = time.perf_counter() - start
+        self._setup_flag = exitflag[0] if isinstance(exitflag, tuple) else exitflag
+        return elapsed
+
+    def _update(self, data: QPData) -> tuple[str, float]:
+        arrays = self._arrays(data)
+        kwargs = {"f": arrays["f"], "bupper": arrays["bupper"], "blower": arrays["blower"]}
+        kind = "vectors"
+        for key in ("H", "A"):
+            if not np.array_equal(arrays[key], self._last[key]):
+                kwargs[key] = arrays[key]
+                kind = "matrices"
+        self._last = arrays
+        start = time.perf_counter()
+        self._model.update(**kwargs)
+        return kind, time.perf_counter() - start
+
+    def _warm_sense(self, x0: np.ndarray, z0: np.ndarray | None, z_box0: np.ndarray | None) -> np.ndarray:
+        """Working set implied by a guess, as DAQP sense flags."""
+        data = self.data
+        assert data is not None
+        sense = self._base_sense.copy()
+        ms = data.n if data.has_box else 0
+        upper, lower = self._last["bupper"], self._last["blower"]
+        if z_box0 is not None and ms:
+            sense[:ms][z_box0 > 0] |= _ACTIVE
+            sense[:ms][z_box0 < 0] |= _ACTIVE | _LOWER
+        elif ms:
+            sense[:ms][upper[:ms] - x0 <= _ACTIVE_SLACK * np.maximum(1.0, np.abs(upper[:ms]))] |= _ACTIVE
+            at_lower = x0 - lower[:ms] <= _ACTIVE_SLACK * np.maximum(1.0, np.abs(lower[:ms]))
+            sense[:ms][at_lower] |= _ACTIVE | _LOWER
+        if data.m_in:
+            rows = slice(ms, ms + data.m_in)
+            if z0 is not None:
+                active = np.asarray(z0) > 0
+            else:
+                slack = upper[rows] - self._last["A"][:data.m_in] @ x0
+                active = slack <= _ACTIVE_SLACK * np.maximum(1.0, np.abs(upper[rows]))
+            sense[rows][active] |= _ACTIVE
+        return sense
+
+    def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
+               z_box0: np.ndarray | None) -> _Raw:
+        data = self.data
+        assert data is not None
+        warm = x0 is not None
+        sense = self._warm_sense(np.asarray(x0, dtype=float), z0, z_box0) if warm else self._base_sense.copy()
+        start = time.perf_counter()
+        # Setting the working set is part of solving: without it DAQP reuses the previous one.
+        self._model.update(sense=sense)
+        x, _fval, exitflag, info = self._model.solve()
+        solve_s = time.perf_counter() - start
+        found = exitflag > 0
+        ms = data.n if data.has_box else 0
+        lam = np.asarray(info["lam"], dtype=float)
+        return _Raw(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(), z=lam[ms:ms + data.m_in].copy(),
+                    z_box=lam[:ms].copy() if data.has_box else None, found=bool(found),
+                    status=f"exitflag {exitflag}", iterations=int(info["iterations"]), solve_time_s=solve_s,
+                    warm_started=warm)

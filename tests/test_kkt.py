@@ -1,0 +1,153 @@
+"""KKT residuals on QPs whose solutions and multipliers are known by hand."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import qpsolvers
+import scipy.sparse as spa
+
+from qpbench_husky.bench.kkt import estimate_duals, kkt_residuals
+
+FOREIGN_DIR = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
+
+
+def box_qp() -> qpsolvers.Problem:
+    """min 0.5 x' diag(2, 4, 1) x + q'x, -1 <= x <= ub. Unconstrained minimiser (1, 2, -3) is clipped
+    to x* = (0.5, 1, -1): upper bounds active on x0, x1, lower on x2. Gradient at x* is (-1, -4, 2),
+    so z_box* = (1, 4, -2) (positive = upper active, qpsolvers' convention)."""
+    return qpsolvers.Problem(np.diag([2.0, 4.0, 1.0]), np.array([-2.0, -8.0, 3.0]),
+                             lb=np.array([-1.0, -1.0, -1.0]), ub=np.array([0.5, 1.0, 1.0]))
+
+
+BOX_X = np.array([0.5, 1.0, -1.0])
+BOX_Z_BOX = np.array([1.0, 4.0, -2.0])
+
+
+def equality_qp() -> qpsolvers.Problem:
+    """min 0.5 (x1^2 + x2^2) s.t. x1 + x2 = 1: x* = (0.5, 0.5), y* = -0.5 (x + A'y = 0)."""
+    return qpsolvers.Problem(np.eye(2), np.zeros(2), A=np.array([[1.0, 1.0]]), b=np.array([1.0]))
+
+
+def test_box_qp_exact_solution_has_zero_residuals() -> None:
+    report = kkt_residuals(box_qp(), BOX_X, z_box=BOX_Z_BOX)
+    assert report.x_finite and not report.duals_estimated
+    assert report.primal_residual == 0.0
+    assert report.dual_residual == pytest.approx(0.0, abs=1e-15)
+    assert report.duality_gap == pytest.approx(0.0, abs=1e-14)
+    assert report.dual_infeasibility == 0.0
+    # cost = 0.5 * (2*0.25 + 4*1 + 1*1) + (-1 - 8 - 3)
+    assert report.cost == pytest.approx(0.5 * 5.5 - 12.0)
+
+
+def test_box_qp_residuals_measure_the_perturbation() -> None:
+    x = BOX_X + np.array([0.1, 0.0, 0.0])  # violates ub_0 by 0.1
+    report = kkt_residuals(box_qp(), x, z_box=BOX_Z_BOX)
+    assert report.primal_residual == pytest.approx(0.1)
+    assert report.dual_residual == pytest.approx(0.2)  # P_00 * 0.1
+    # gap: x'Px changes by 2*(0.6^2 - 0.5^2) = 0.22, q'x by -0.2
+    assert report.duality_gap == pytest.approx(0.02)
+
+
+def test_equality_qp_by_hand() -> None:
+    report = kkt_residuals(equality_qp(), np.array([0.5, 0.5]), y=np.array([-0.5]))
+    assert report.primal_residual == 0.0 and report.dual_residual == 0.0 and report.duality_gap == 0.0
+    wrong = kkt_residuals(equality_qp(), np.array([0.5, 0.5]), y=np.array([0.5]))
+    assert wrong.dual_residual == pytest.approx(1.0)
+    assert wrong.duality_gap == pytest.approx(1.0)  # 0.5 + 1 * 0.5
+
+
+def test_missing_duals_are_estimated_from_the_active_set() -> None:
+    y, z, z_box = estimate_duals(box_qp(), BOX_X)
+    assert y.shape == (0,) and z.shape == (0,)
+    np.testing.assert_allclose(z_box, BOX_Z_BOX, atol=1e-12)
+    report = kkt_residuals(box_qp(), BOX_X)
+    assert report.duals_estimated
+    assert report.dual_residual < 1e-12 and report.duality_gap < 1e-12
+    eq = kkt_residuals(equality_qp(), np.array([0.5, 0.5]))
+    assert eq.duals_estimated and eq.dual_residual < 1e-12
+
+
+def test_estimated_duals_cannot_hide_a_wrong_point() -> None:
+    # x0 = 0 is strictly inside its bounds but the gradient there is -2: no multiplier can help.
+    report = kkt_residuals(box_qp(), np.array([0.0, 1.0, -1.0]))
+    assert report.duals_estimated and report.dual_residual == pytest.approx(2.0)
+
+
+def test_p_is_symmetrised_first() -> None:
+    # (P + P')/2 = 2 I; minimiser of x'Ix - 2(1,1)'x is (1, 1). The raw P would give Px + q = (1, -1).
+    problem = qpsolvers.Problem(np.array([[2.0, 1.0], [-1.0, 2.0]]), np.array([-2.0, -2.0]))
+    report = kkt_residuals(problem, np.array([1.0, 1.0]))
+    assert report.dual_residual == 0.0
+    assert report.cost == pytest.approx(-2.0)
+
+
+@pytest.mark.parametrize("bad_x", [np.array([np.nan, 1.0, -1.0]), np.array([0.5, np.inf, -1.0]),
+                                   np.array([0.5, 1.0]), None])
+def test_nan_inf_or_wrong_shape_x_is_never_small(bad_x: np.ndarray | None) -> None:
+    report = kkt_residuals(box_qp(), bad_x, z_box=BOX_Z_BOX)
+    assert not report.x_finite
+    assert report.primal_residual == np.inf and report.dual_residual == np.inf and report.duality_gap == np.inf
+
+
+def test_nan_row_in_problem_gives_infinite_residual() -> None:
+    G = np.array([[1.0, 0.0], [np.nan, np.nan]])
+    problem = qpsolvers.Problem(np.eye(2), np.zeros(2), G=G, h=np.array([1.0, 1.0]))
+    report = kkt_residuals(problem, np.zeros(2), z=np.zeros(2))
+    assert report.primal_residual == np.inf
+
+
+def test_wrong_sign_multiplier_is_caught() -> None:
+    # min 0.5 (x - 1)^2 s.t. x <= 2: optimum x = 1 (inactive). x = 2 with z = -1 zeroes primal, dual and
+    # gap residuals; only the sign check sees that z < 0 is not a valid multiplier.
+    problem = qpsolvers.Problem(np.eye(1), np.array([-1.0]), G=np.eye(1), h=np.array([2.0]))
+    report = kkt_residuals(problem, np.array([2.0]), z=np.array([-1.0]))
+    assert report.primal_residual == 0.0 and report.dual_residual == 0.0 and report.duality_gap == 0.0
+    assert report.dual_infeasibility == 1.0
+
+
+def test_multiplier_on_infinite_bound_is_dual_infeasible() -> None:
+    problem = qpsolvers.Problem(np.eye(2), np.array([1.0, 0.0]), lb=np.array([-np.inf, 0.0]),
+                                ub=np.array([np.inf, 1.0]))
+    # True optimum (-1, 0) with z_box = 0; claim instead x0 "at" its infinite lower bound.
+    report = kkt_residuals(problem, np.array([-0.5, 0.0]), z_box=np.array([-0.5, 0.0]))
+    assert report.primal_residual == 0.0 and report.dual_residual == 0.0
+    assert report.dual_infeasibility == 0.5
+
+
+def test_sparse_and_dense_problems_give_the_same_report() -> None:
+    dense = box_qp()
+    sparse = qpsolvers.Problem(spa.csc_matrix(dense.P), dense.q, lb=dense.lb, ub=dense.ub)
+    x = BOX_X + 0.01
+    assert kkt_residuals(dense, x, z_box=BOX_Z_BOX) == kkt_residuals(sparse, x, z_box=BOX_Z_BOX)
+
+
+def test_scaled_residuals_are_invariant_to_problem_scaling() -> None:
+    rng = np.random.default_rng(3)
+    M = rng.standard_normal((4, 4))
+    P, q, G, h = M @ M.T + np.eye(4), rng.standard_normal(4), rng.standard_normal((3, 4)), rng.random(3)
+    x, z = rng.standard_normal(4), rng.random(3)
+    base = kkt_residuals(qpsolvers.Problem(P, q, G, h), x, z=z)
+    scaled = kkt_residuals(qpsolvers.Problem(1e3 * P, 1e3 * q, 1e3 * G, 1e3 * h), x, z=z)
+    # Every term scales by 1e3 (G'z too, since G does): absolute figures scale, scaled ones do not.
+    for name in ("primal_residual", "dual_residual", "duality_gap"):
+        assert getattr(scaled, name) == pytest.approx(1e3 * getattr(base, name), rel=1e-9)
+        assert getattr(scaled, name + "_scaled") == pytest.approx(getattr(base, name + "_scaled"), rel=1e-9)
+    assert 0.0 < base.primal_residual_scaled <= 2.0 and 0.0 < base.dual_residual_scaled <= 5.0
+
+
+@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="foreign problems absent")
+@pytest.mark.parametrize("solver", ["quadprog", "clarabel", "osqp", "proxqp"])
+def test_matches_qpsolvers_residuals_on_foreign_problems(solver: str) -> None:
+    for path in sorted(FOREIGN_DIR.glob("LIPMWALK*.npz"))[:5]:
+        problem = qpsolvers.Problem.load(str(path))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sol = qpsolvers.solve_problem(problem, solver=solver)
+        report = kkt_residuals(problem, sol.x, sol.y, sol.z, sol.z_box)
+        assert report.primal_residual == pytest.approx(sol.primal_residual(), rel=1e-9, abs=1e-15)
+        assert report.dual_residual == pytest.approx(sol.dual_residual(), rel=1e-9, abs=1e-15)
+        assert report.duality_gap == pytest.approx(sol.duality_gap(), rel=1e-9, abs=1e-14)

@@ -1,0 +1,263 @@
+"""Replay campaigns end to end: outcomes, residuals, validation first, warm vs cold, resume, scale-out."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import qpsolvers
+from replay_support import FOREIGN_DIR, box_qp, env_with_fakes, fake, run_cli, write_npz_run
+
+from qpbench_husky.bench.campaign import CampaignConfig
+from qpbench_husky.bench.replay import replay
+from qpbench_husky.bench.results import KEY_COLUMNS, read_results
+from qpbench_husky.bench.timing import RepeatPolicy
+
+FAST = RepeatPolicy(min_repeats=3, min_total_s=0.0, max_repeats=3)
+C_VECTORS = [np.array([0.5, 2.0, -1.0]), np.array([3.0, 0.2, 0.9]), np.array([-0.4, 1.5, 1.5])]
+
+
+@pytest.fixture(autouse=True)
+def _fakes_importable(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PYTHONPATH", env_with_fakes()["PYTHONPATH"])
+
+
+@pytest.fixture
+def box_run(tmp_path: Path) -> Path:
+    return write_npz_run(tmp_path / "box", [box_qp(c)[0] for c in C_VECTORS])
+
+
+def _config(solvers: tuple[str, ...], **kw: object) -> CampaignConfig:
+    return CampaignConfig(solvers=solvers, policy=FAST, **kw)  # type: ignore[arg-type]
+
+
+def test_outcomes_and_residuals_on_qps_with_known_solutions(box_run: Path, tmp_path: Path) -> None:
+    solvers = ("quadprog", fake("wrong_but_found"), fake("nan_but_found"), fake("segfault"), fake("hang"))
+    # low_accuracy (tolerance 1e-3): at the default profile's tolerance of 1 an error of 0.1 passes
+    report = replay([box_run], _config(solvers, timeout_s=0.5, profiles=("low_accuracy",)), tmp_path / "r.parquet")
+    df, sessions = read_results(tmp_path / "r.parquet")
+    assert len(df) == 3 * len(solvers) and report.n_rows_written == len(df)
+    by = {(r.instance_id, r.solver): r for r in df.itertuples()}
+    for k, c in enumerate(C_VECTORS):
+        _, x_star, _ = box_qp(c)
+        exact = by[(f"STEP{k}", "quadprog")]
+        assert exact.outcome == "solved" and exact.found
+        np.testing.assert_allclose(exact.x, x_star, atol=1e-12)
+        assert exact.primal_residual < 1e-12 and exact.dual_residual < 1e-12 and exact.duality_gap < 1e-12
+        assert exact.cost == pytest.approx(0.5 * x_star @ x_star - c @ x_star, abs=1e-12)
+        assert exact.reference_cost == pytest.approx(exact.cost, abs=1e-7)
+        assert abs(exact.cost_error) < 1e-7
+        assert exact.repeats == 3 and exact.runtime_min_s <= exact.runtime_median_s
+        wrong = by[(f"STEP{k}", fake("wrong_but_found"))]
+        assert wrong.found and wrong.outcome == "inaccurate" and wrong.primal_residual > 0.05
+        nan = by[(f"STEP{k}", fake("nan_but_found"))]
+        assert nan.found and nan.outcome in ("inaccurate", "failed")
+        crash = by[(f"STEP{k}", fake("segfault"))]
+        assert crash.outcome == "crashed" and "SIGSEGV" in crash.error
+        hang = by[(f"STEP{k}", fake("hang"))]
+        assert hang.outcome == "timeout"
+    # environment and execution are recorded
+    (session,) = sessions
+    assert session["environment"]["packages"]["qpsolvers"] == qpsolvers.__version__
+    assert session["execution"] == {"backend": "local", "n_workers": 1, "scheduler": None, "timing": True}
+    assert session["timer"]["min_step_s"] > 0 and session["timer"]["harness_overhead_s"] >= 0
+    assert set(df["backend"]) == {"local"}
+    # cells of one instance ran in a random, seeded order, not solver after solver
+    orders = [tuple(df[df.instance_id == f"STEP{k}"].sort_values("order_in_instance")["solver"]) for k in range(3)]
+    assert len(set(orders)) > 1
+
+
+def test_invalid_instances_are_recorded_and_never_sent_to_a_solver(tmp_path: Path) -> None:
+    good, _, _ = box_qp(C_VECTORS[0])
+    bad = qpsolvers.Problem(np.array([[1.0, 2.0], [0.0, 1.0]]), np.array([1.0, np.nan]))  # asymmetric, NaN
+    run = write_npz_run(tmp_path / "mixed", [good, bad])
+    replay([run], _config((fake("segfault"),), reference=False), tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    rows = df.set_index("instance_id")
+    assert rows.loc["STEP0", "outcome"] == "crashed"  # valid: it reached the (crashing) solver
+    assert rows.loc["STEP1", "outcome"] == "invalid-input"  # invalid: the solver never ran
+    assert "symmetric" in rows.loc["STEP1", "validation_errors"]
+    assert "q has 1 non-finite" in rows.loc["STEP1", "validation_errors"]
+
+
+def test_warm_start_is_the_previous_solution_and_changes_nothing_else(tmp_path: Path) -> None:
+    run = write_npz_run(tmp_path / "box", [box_qp(c)[0] for c in C_VECTORS])
+    replay([run], _config(("quadprog", fake("echo_initvals")), modes=("cold", "warm"), reference=False),
+           tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    rows = {(r.instance_id, r.solver, r.mode): r for r in df.itertuples()}
+    for k in range(3):
+        cold, warm = rows[(f"STEP{k}", "quadprog", "cold")], rows[(f"STEP{k}", "quadprog", "warm")]
+        assert cold.warm_start == "none"
+        assert warm.warm_start == ("cold-no-previous" if k == 0 else "unshifted-layout-unknown")
+        # quadprog ignores initvals: the answers must be bit-identical
+        np.testing.assert_array_equal(cold.x, warm.x)
+        echo_cold = rows[(f"STEP{k}", fake("echo_initvals"), "cold")]
+        echo_warm = rows[(f"STEP{k}", fake("echo_initvals"), "warm")]
+        assert echo_cold.status_text == "none"
+        if k == 0:
+            assert echo_warm.status_text == "none"
+        else:
+            prev = rows[(f"STEP{k - 1}", fake("echo_initvals"), "warm")].x
+            assert echo_warm.status_text == ",".join(f"{v:.6g}" for v in prev)
+            assert echo_warm.warm_from_instance == f"STEP{k - 1}"
+
+
+def test_shifted_warm_start_on_a_logged_dataset(tmp_path: Path) -> None:
+    from qpbench_husky.log.synthetic import mpc_shaped_problem, mpc_step_meta, solved_outcome
+    from qpbench_husky.log.writer import InstanceLogger
+
+    rng = np.random.default_rng(5)
+    with InstanceLogger(tmp_path / "ds", {"seed": 5}, fsync=False) as logger:
+        for k in range(4):
+            problem = mpc_shaped_problem(rng, "dense")
+            # all legs in stance, thrust on: u_k occupies entries 16k..16k+15 (n = 80), as the
+            # controller's layout says for this schedule
+            meta = dataclasses.replace(mpc_step_meta(rng, k, run_id="r1"), contact_schedule=np.ones((5, 4), bool),
+                                       first_input_index=np.arange(16))
+            logger(problem, solved_outcome(problem, rng), meta)
+    replay([tmp_path / "ds"], _config(("quadprog", "osqp"), modes=("cold", "warm")), tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert set(df["outcome"]) == {"solved"}
+    warm = df[(df["mode"] == "warm")].sort_values("step_index")
+    assert list(warm[warm.solver == "osqp"]["warm_start"]) == ["cold-no-previous"] + ["shifted"] * 3
+    assert set(df["run_id"]) == {"r1"} and set(df["contact_mask"]) == {"1111"}
+    # |delta u_0| against the reference is in newtons and tiny for an exact solver
+    assert (df[df.solver == "quadprog"]["first_input_error_n"] < 1e-5).all()
+    cold = df[df["mode"] == "cold"].set_index(["instance_id", "solver"])
+    for r in warm.itertuples():
+        np.testing.assert_allclose(r.x, cold.loc[(r.instance_id, r.solver), "x"], atol=1e-2)
+
+
+def test_rerun_resumes_and_skips_finished_cells(box_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "r.parquet"
+    first = replay([box_run], _config(("quadprog",), reference=False), out)
+    assert first.n_rows_written == 3
+    again = replay([box_run], _config(("quadprog",), reference=False), out)
+    assert again.n_rows_written == 0 and again.n_cells_skipped == 3
+    more = replay([box_run], _config(("quadprog", "daqp"), reference=False), out)
+    assert more.n_rows_written == 3  # only daqp's cells are new
+    df, sessions = read_results(out)
+    assert len(df) == 6 and len(sessions) == 3
+    assert not df.duplicated(list(KEY_COLUMNS)).any()
+
+
+def test_resume_after_sigkill_of_the_replay_process(tmp_path: Path) -> None:
+    n = 150
+    run = write_npz_run(tmp_path / "many", [box_qp(np.array([0.1 * k, 2.0]))[0] for k in range(n)])
+    out = tmp_path / "r.parquet"
+    args = ["replay", str(run), "--solvers", fake("slow_quadprog"), "--out", str(out), "--no-timing", "--no-reference",
+            "--no-progress"]
+    code = "from qpbench_husky.cli.main import main; main()"
+    proc = subprocess.Popen([sys.executable, "-c", code, *args], env=env_with_fakes(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    parts = out.with_name(out.name + ".parts")
+    deadline = time.monotonic() + 60
+    while not (parts.is_dir() and any(parts.glob("part-*.parquet"))):
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        assert time.monotonic() < deadline, "no part file written within 60 s"
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    df_partial, _ = read_results(out)
+    assert 0 < len(df_partial) < n  # killed mid-way, with some rows safely on disk
+    done = run_cli(*args)
+    assert done.returncode == 0, done.stderr
+    df, sessions = read_results(out)
+    assert len(df) == n and not df.duplicated(list(KEY_COLUMNS)).any()
+    assert set(df["outcome"]) == {"solved"}
+    assert len(set(df["session_id"])) == 2 and len(sessions) == 2
+    assert not list(tmp_path.glob(".*.tmp")) and not parts.exists()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--solvers", "nosuch"], "'nosuch' is not installed"),
+    (["--settings", "fast"], "unknown profile 'fast'"),
+    (["--modes", "lukewarm"], "unknown mode 'lukewarm'"),
+    (["--paths", "cuda"], "unknown path 'cuda'"),
+    (["--timeout", "-1"], "--timeout must be a positive"),
+    (["--workers", "0"], "--workers must be >= 1"),
+])
+def test_bad_input_is_one_line_exit_2(box_run: Path, tmp_path: Path, args: list[str], message: str) -> None:
+    res = run_cli("replay", str(box_run), "--out", str(tmp_path / "r.parquet"), *args)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in res.stderr
+
+
+def test_missing_dataset_is_one_line_exit_2(tmp_path: Path) -> None:
+    res = run_cli("replay", str(tmp_path / "nope"), "--out", str(tmp_path / "r.parquet"))
+    assert res.returncode == 2 and "no such file or directory" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_cli_json_summary(box_run: Path, tmp_path: Path) -> None:
+    res = run_cli("replay", str(box_run), "--solvers", "quadprog,daqp", "--settings", "default,high_accuracy",
+                  "--out", str(tmp_path / "r.parquet"), "--json", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["n_rows_written"] == 12 and doc["sgm_shift_s"] == 1e-5
+    entries = {(e["solver"], e["profile"]): e for e in doc["solvers"]}
+    assert set(entries) == {(s, p) for s in ("quadprog", "daqp") for p in ("default", "high_accuracy")}
+    for e in entries.values():
+        assert e["outcomes"]["solved"] == 3 and e["success_rate"] == 1.0
+        rt = e["runtime_s"]
+        assert 0 < rt["median"] <= rt["p90"] <= rt["p99"] <= rt["max"] < 0.1
+
+
+def test_parallel_workers_give_the_same_answers(tmp_path: Path) -> None:
+    run = write_npz_run(tmp_path / "box", [box_qp(np.array([0.3 * k, 2.0, -0.5]))[0] for k in range(12)])
+    cfg = CampaignConfig(solvers=("quadprog", "osqp"), timing=False, chunk_size=3, reference=False)
+    replay([run], cfg, tmp_path / "serial.parquet")
+    report = replay([run], cfg, tmp_path / "parallel.parquet", n_workers=2)
+    assert report.session["execution"]["n_workers"] == 2
+    a, _ = read_results(tmp_path / "serial.parquet")
+    b, _ = read_results(tmp_path / "parallel.parquet")
+    a = a.set_index(["instance_id", "solver"]).sort_index()
+    b = b.set_index(["instance_id", "solver"]).sort_index()
+    assert list(a.index) == list(b.index) and list(a["outcome"]) == list(b["outcome"])
+    for x_a, x_b in zip(a["x"], b["x"]):
+        np.testing.assert_array_equal(x_a, x_b)
+    assert b["worker_pid"].nunique() == 2 and set(b["timed"]) == {False}
+
+
+def test_dask_scheduler_runs_the_same_work(box_run: Path, tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
+        report = replay([box_run], _config(("quadprog", fake("segfault")), timing=False), tmp_path / "r.parquet",
+                        scheduler=cl.scheduler_address)
+    df, sessions = read_results(tmp_path / "r.parquet")
+    assert len(df) == 6 and set(df["backend"]) == {"dask"}
+    assert set(df[df.solver == "quadprog"]["outcome"]) == {"solved"}
+    assert set(df[df.solver != "quadprog"]["outcome"]) == {"crashed"}  # contained on the Dask worker too
+    assert sessions[0]["execution"]["scheduler"] == cl.scheduler_address
+    assert report.session["execution"]["n_dask_workers"] == 1
+
+
+def test_unreachable_scheduler_is_one_line_exit_2(box_run: Path, tmp_path: Path) -> None:
+    res = run_cli("replay", str(box_run), "--solvers", "quadprog", "--out", str(tmp_path / "r.parquet"),
+                  "--scheduler", "tcp://127.0.0.1:9", "--no-progress")
+    assert res.returncode == 2 and "cannot connect" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="../shared/foreign/ not present")
+def test_foreign_problems_replay(tmp_path: Path) -> None:
+    solvers = tuple(qpsolvers.available_solvers)
+    report = replay([FOREIGN_DIR], CampaignConfig(solvers=solvers, timing=False), tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert len(df) == 30 * len(solvers) and report.n_cells_planned == len(df)
+    assert df["reference_cost"].notna().all()
+    assert df["first_input_error_n"].isna().all()  # no input layout in foreign files
+    for solver in ("quadprog", "proxqp", "clarabel", "daqp"):
+        rows = df[df.solver == solver]
+        assert (rows["outcome"] == "solved").all(), rows[["instance_id", "outcome"]]
+        assert (rows["cost_error"].abs() < 1e-6).all()

@@ -1,0 +1,92 @@
+"""Worker processes contain segfaults and hangs, restart, and run with threads pinned to one."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from replay_support import box_qp, env_with_fakes, fake
+
+from qpbench_husky.bench.timing import RepeatPolicy
+from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
+
+
+@pytest.fixture(autouse=True)
+def _fakes_importable(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PYTHONPATH", env_with_fakes()["PYTHONPATH"])
+
+
+def _request(solver: str, timing: bool = False, initvals: np.ndarray | None = None) -> SolveRequest:
+    problem, _, _ = box_qp(np.array([0.5, 2.0, -1.0]))
+    return SolveRequest(solver=solver, profile="default", path="qpsolvers", problem=problem, initvals=initvals,
+                        kwargs={}, timing=timing, policy=RepeatPolicy(min_repeats=5, min_total_s=0.0))
+
+
+def test_segfault_becomes_crashed_and_the_worker_restarts() -> None:
+    with SolverWorker(timeout_s=2.0) as worker:
+        before = worker.solve(_request("quadprog"))
+        assert isinstance(before, SolveReply) and before.found
+        crash = worker.solve(_request(fake("segfault")))
+        assert isinstance(crash, WorkerFailure)
+        assert crash.outcome == "crashed" and "SIGSEGV" in crash.error
+        after = worker.solve(_request("quadprog", timing=True))
+        assert isinstance(after, SolveReply) and after.found
+        assert after.worker_pid != before.worker_pid  # a fresh child
+        np.testing.assert_allclose(after.x, [0.5, 1.0, -1.0], atol=1e-12)
+        assert len(after.times_s) == 5
+
+
+def test_hang_becomes_timeout_after_the_timeout() -> None:
+    with SolverWorker(timeout_s=0.5) as worker:
+        worker.solve(_request("quadprog"))  # start-up is not charged to the timeout
+        t0 = time.monotonic()
+        hang = worker.solve(_request(fake("hang")))
+        elapsed = time.monotonic() - t0
+        assert isinstance(hang, WorkerFailure) and hang.outcome == "timeout"
+        assert 0.5 <= elapsed < 2.5
+        after = worker.solve(_request("daqp"))
+        assert isinstance(after, SolveReply) and after.found
+
+
+def test_python_exception_is_recorded_and_the_worker_survives() -> None:
+    with SolverWorker(timeout_s=2.0) as worker:
+        first = worker.solve(_request("quadprog"))
+        err = worker.solve(_request(fake("raises")))
+        assert isinstance(err, SolveReply) and err.found is False
+        assert err.exception == "ValueError: matrix G is not positive definite"
+        again = worker.solve(_request("quadprog"))
+        assert isinstance(again, SolveReply) and again.worker_pid == first.worker_pid
+
+
+def test_solver_printing_to_stdout_does_not_corrupt_the_protocol() -> None:
+    # HiGHS prints a banner from C code on its first call.
+    with SolverWorker(timeout_s=5.0) as worker:
+        reply = worker.solve(_request("highs", timing=True))
+        assert isinstance(reply, SolveReply) and reply.found
+        np.testing.assert_allclose(reply.x, [0.5, 1.0, -1.0], atol=1e-6)
+
+
+def test_worker_threads_are_pinned_to_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OMP_NUM_THREADS", "4")  # the child must override what the parent has
+    with SolverWorker(timeout_s=5.0) as worker:
+        reply = worker.solve(_request(fake("thread_probe")))
+    assert isinstance(reply, SolveReply)
+    assert reply.status_text == "1,1"
+
+
+def test_warm_start_reaches_the_solver_only_when_given() -> None:
+    with SolverWorker(timeout_s=2.0) as worker:
+        cold = worker.solve(_request(fake("echo_initvals")))
+        warm = worker.solve(_request(fake("echo_initvals"), initvals=np.array([0.25, 0.5, 0.75])))
+    assert cold.status_text == "none"
+    assert warm.status_text == "0.25,0.5,0.75"
+    np.testing.assert_array_equal(cold.x, warm.x)
+
+
+def test_qpsolvers_build_solve_split_is_reported() -> None:
+    with SolverWorker(timeout_s=2.0) as worker:
+        reply = worker.solve(_request("osqp", timing=True))
+    assert isinstance(reply, SolveReply)
+    assert reply.build_time_s is not None and reply.solve_time_s is not None
+    assert 0 < reply.build_time_s + reply.solve_time_s <= np.median(reply.times_s) * 1.5

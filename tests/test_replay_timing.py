@@ -1,0 +1,122 @@
+"""Timing machinery, settings profiles and the per-solver summary of the replay harness."""
+
+from __future__ import annotations
+
+import gc
+import time
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+import qpsolvers
+
+from qpbench_husky.bench.kkt import kkt_residuals
+from qpbench_husky.bench.profiles import PROFILES, parse_profiles, solver_kwargs
+from qpbench_husky.bench.summary import SGM_SHIFT_S, shifted_geometric_mean, summarize
+from qpbench_husky.bench.timing import (RepeatPolicy, gc_disabled, harness_overhead_s, time_call,
+                                        timer_resolution_s)
+from qpbench_husky.errors import InputError
+
+
+def test_repeats_policy_minimum_count_and_minimum_total() -> None:
+    calls = []
+    timing = time_call(lambda: calls.append(1), RepeatPolicy(min_repeats=7, min_total_s=0.0, max_repeats=50))
+    assert len(timing.times_s) == 7 and len(calls) == 8  # one warm-up call, untimed
+    # a 1 ms call with a 10 ms minimum total needs about 10 repeats (more than min_repeats=3)
+    timing = time_call(lambda: time.sleep(1e-3), RepeatPolicy(min_repeats=3, min_total_s=10e-3, max_repeats=100))
+    assert 5 <= len(timing.times_s) <= 11
+    assert sum(timing.times_s) >= 10e-3 and sum(timing.times_s[:-1]) < 10e-3  # stops as soon as reached
+    assert timing.min_s <= timing.median_s
+    # capped by max_repeats however fast the call is
+    timing = time_call(lambda: None, RepeatPolicy(min_repeats=2, min_total_s=1.0, max_repeats=9))
+    assert len(timing.times_s) == 9
+
+
+def test_gc_is_off_while_timing_and_restored_after() -> None:
+    seen = []
+    assert gc.isenabled()
+    time_call(lambda: seen.append(gc.isenabled()), RepeatPolicy(min_repeats=3, min_total_s=0.0, warmup=0))
+    assert seen == [False, False, False]
+    assert gc.isenabled()
+    with pytest.raises(RuntimeError):
+        with gc_disabled():
+            raise RuntimeError("boom")
+    assert gc.isenabled()
+
+
+def test_timer_resolution_and_overhead_are_measured_and_small() -> None:
+    res = timer_resolution_s(2000)
+    assert 0 < res["min_step_s"] < 1e-5
+    assert res["declared_s"] > 0
+    overhead = harness_overhead_s(rounds=20)
+    assert 0 <= overhead < 5e-6  # a no-op through the timing loop: clock reads plus one call
+
+
+def test_shifted_geometric_mean() -> None:
+    v = np.array([10e-6, 20e-6, 40e-6])
+    expected = np.exp(np.mean(np.log(v + 10e-6))) - 10e-6
+    assert shifted_geometric_mean(v) == pytest.approx(expected, rel=1e-12)
+    assert shifted_geometric_mean(np.full(4, 3e-6)) == pytest.approx(3e-6, rel=1e-9)
+    # less sensitive to one outlier than the arithmetic mean
+    assert shifted_geometric_mean(np.array([1e-5, 1e-5, 1e-5, 1e-2])) < np.mean([1e-5, 1e-5, 1e-5, 1e-2]) / 10
+    assert SGM_SHIFT_S == 10e-6
+    with pytest.raises(ValueError):
+        shifted_geometric_mean(np.array([-1.0]))
+
+
+def test_summary_statistics_over_per_instance_medians() -> None:
+    medians = np.arange(1, 101) * 1e-6
+    df = pd.DataFrame({"solver": "s", "profile": "default", "mode": "cold", "path": "qpsolvers",
+                       "outcome": ["solved"] * 98 + ["crashed", "invalid-input"],
+                       "timed": True, "runtime_median_s": medians, "first_call_s": medians,
+                       "build_time_s": np.nan, "solve_time_s": np.nan, "setup_time_s": np.nan,
+                       "primal_residual": 1e-9, "dual_residual": 1e-9, "duality_gap": 1e-9,
+                       "cost_error": 0.0, "first_input_error_n": 0.5})
+    (entry,) = summarize(df)
+    assert entry["outcomes"]["solved"] == 98 and entry["outcomes"]["crashed"] == 1
+    assert entry["success_rate"] == pytest.approx(98 / 99)  # invalid inputs are not the solver's fault
+    rt = entry["runtime_s"]
+    answered = medians[:98]
+    assert rt["median"] == pytest.approx(np.median(answered))
+    assert rt["p90"] == pytest.approx(np.quantile(answered, 0.9))
+    assert rt["p99"] == pytest.approx(np.quantile(answered, 0.99))
+    assert rt["max"] == pytest.approx(98e-6)
+    assert rt["shifted_geometric_mean"] == pytest.approx(shifted_geometric_mean(answered))
+
+
+def test_profiles_match_qpbenchmark_meaning() -> None:
+    assert {name: p.tolerance for name, p in PROFILES.items()} == {
+        "default": 1.0, "low_accuracy": 1e-3, "mid_accuracy": 1e-6, "high_accuracy": 1e-9}
+    assert solver_kwargs("osqp", "default") == {}
+    assert solver_kwargs("osqp", "mid_accuracy") == {"eps_abs": 1e-6, "eps_rel": 0.0}
+    assert solver_kwargs("proxqp", "high_accuracy") == {
+        "eps_abs": 1e-9, "eps_duality_gap_abs": 1e-9, "eps_rel": 0.0, "eps_duality_gap_rel": 0.0,
+        "check_duality_gap": True}
+    assert solver_kwargs("quadprog", "high_accuracy") == {}
+    assert parse_profiles("default,high_accuracy") == ["default", "high_accuracy"]
+    assert parse_profiles("all") == list(PROFILES)
+    with pytest.raises(InputError, match="unknown profile 'fast'"):
+        parse_profiles("default,fast")
+
+
+def _box_qp() -> tuple[qpsolvers.Problem, np.ndarray]:
+    # min 1/2 |x - c|^2 s.t. x <= u, sum(x) = 1 ... known solution by construction below
+    c = np.array([0.3, 2.0, -1.0, 0.5])
+    G = np.eye(4)
+    h = np.array([1.0, 1.0, 1.0, 1.0])
+    return qpsolvers.Problem(np.eye(4), -c, G, h), np.minimum(c, h)
+
+
+@pytest.mark.parametrize("solver", qpsolvers.available_solvers)
+@pytest.mark.parametrize("profile", ["low_accuracy", "high_accuracy"])
+def test_every_installed_solver_accepts_its_profile_settings(solver: str, profile: str) -> None:
+    problem, x_star = _box_qp()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = qpsolvers.solve_problem(problem, solver, **solver_kwargs(solver, profile))
+    assert sol.found
+    report = kkt_residuals(problem, sol.x, sol.y, sol.z, sol.z_box)
+    # the requested tolerance is what the solver aims at; allow its own scaling a factor of 1e3
+    assert np.max(np.abs(sol.x - x_star)) < max(1e3 * PROFILES[profile].tolerance, 1e-5)
+    assert report.primal_residual < max(1e3 * PROFILES[profile].tolerance, 1e-5)
