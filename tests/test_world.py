@@ -179,3 +179,16 @@ def test_contact_forces_carry_the_weight_when_standing() -> None:
         assert world.state().foot_contact.all()
     assert forces[:, 2].sum() == pytest.approx(MASS_KG * 9.81, rel=0.02)
     assert np.all(forces[:, 2] > 0)
+
+
+def test_state_reports_the_urdf_root_velocity() -> None:
+    # The base's inertial frame is 1 cm below the URDF root, so a spinning base moves the root
+    # differently from the point PyBullet reports; compare with a finite difference of the root.
+    with _floating_world() as world:
+        world.client.resetBaseVelocity(world.robot_id, [0.3, -0.2, 0.1], [2.0, -1.5, 1.0])
+        before = world.state()
+        world.step(_hold_pose_torque(world))
+        after = world.state()
+    finite_difference = (after.base_pos_m - before.base_pos_m) / 1e-3
+    np.testing.assert_allclose(before.base_lin_vel_m_s, finite_difference, atol=2e-3)
+    np.testing.assert_allclose(after.base_ang_vel_rad_s, [2.0, -1.5, 1.0], atol=0.05)

@@ -61,9 +61,12 @@ class WalkingConfig:
     #: Rate of the leg plan (swing IK, J^T f); the joint PD runs every simulator step in between.
     #: The MPC rate by default: gait events fall on MPC steps, and 1 kHz IK costs 4x the wall time.
     leg_plan_rate_hz: float = 100.0
-    #: "base": the MPC's CoM is the base origin; "com": Pinocchio's whole-body CoM. The prototype
-    #: found "base" better: feeding the true CoM (4 cm lower) made the robot stand higher and sway.
-    lever_arm_origin: str = "base"
+    #: "com" (the paper): d_i, r_i and the state's position are taken from Pinocchio's whole-body
+    #: CoM, which sits 2.7 cm behind and 4.6 cm below the base origin here (knees point back).
+    #: "base": the base origin. The prototype preferred "base"; in our model "base" stands with a
+    #: steady 0.09 rad pitch error (the MPC balances the wrong point) and uses twice the thrust on
+    #: the beam, so we follow the paper.
+    lever_arm_origin: str = "com"
     #: "trunk" or "composite"; see WalkingController._model_inertia.
     inertia_model: str = "trunk"
     scenario: str = "walk"

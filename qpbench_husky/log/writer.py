@@ -19,8 +19,11 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import qpsolvers
+import scipy.sparse as spa
 
 from ..controller.types import SolveOutcome, StepMeta
 from ..envinfo import environment_metadata
@@ -87,6 +90,17 @@ class InstanceLogger:
         self._parquet_kv = {PARQUET_METADATA_KEY: json.dumps(
             {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "dataset": meta_json},
             sort_keys=True).encode()}
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Encode and write one throw-away row in memory now, at setup: pyarrow imports pandas and
+        initialises its codec on first use (~0.15 s here), which would otherwise stall the first
+        chunk flush in the middle of the closed loop."""
+        rng = np.random.default_rng(0)
+        probe = RowBuffer()
+        probe.append("warm-up", qpsolvers.Problem(np.eye(2), rng.standard_normal(2), G=spa.eye(1, 2, format="csc"),
+                                                  h=np.ones(1)))
+        self._write_parquet(probe.to_table(), pa.BufferOutputStream())
 
     def _prepare_directory(self) -> None:
         try:
@@ -131,18 +145,11 @@ class InstanceLogger:
         if len(self._buffer) == 0:
             return
         start = time.perf_counter()
-        table = self._buffer.to_table().replace_schema_metadata(self._parquet_kv)
+        table = self._buffer.to_table()
         name = chunk_file_name(len(self._chunks))
 
-        def write(tmp: Path) -> None:
-            # One row group per chunk: the reader's unit of lazy loading.
-            # No dictionary encoding: measured slower and larger on MPC matrices. Statistics only
-            # where the reader uses them (skipping row groups by step range).
-            pq.write_table(table, tmp, row_group_size=table.num_rows, compression=self.compression,
-                           use_dictionary=False, write_statistics=["step_index", "t_s"])
-
         try:
-            atomic_write(self.out_dir / name, write, fsync=self.fsync)
+            atomic_write(self.out_dir / name, lambda tmp: self._write_parquet(table, tmp), fsync=self.fsync)
         except OSError as exc:
             raise DatasetError(f"{self.out_dir / name}: cannot write chunk ({exc})") from exc
         steps = table.column("step_index").drop_null()
@@ -154,6 +161,13 @@ class InstanceLogger:
         self._chunk_t0_s = None
         self._write_time_s += time.perf_counter() - start
         _log.debug("%s: wrote %s (%d instances)", self.out_dir, name, table.num_rows)
+
+    def _write_parquet(self, table: pa.Table, where: Path | pa.NativeFile) -> None:
+        # One row group per chunk: the reader's unit of lazy loading. No dictionary encoding:
+        # measured slower and larger on MPC matrices. Statistics only where the reader uses them
+        # (skipping row groups by step range).
+        pq.write_table(table.replace_schema_metadata(self._parquet_kv), where, row_group_size=max(1, table.num_rows),
+                       compression=self.compression, use_dictionary=False, write_statistics=["step_index", "t_s"])
 
     def close(self, error: str | None = None) -> None:
         """Flush and write the manifest. Idempotent. ``error`` records why a run ended early."""

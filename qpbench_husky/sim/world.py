@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from types import ModuleType
 
 import numpy as np
 
 
-def _import_pybullet_quietly():  # type: ignore[no-untyped-def]
+def _import_pybullet_quietly() -> ModuleType:
     """Import pybullet with file descriptor 2 silenced: its C module prints its build time on
     stderr at import, which would be an extra line before every one-line CLI error."""
     import sys

@@ -22,7 +22,7 @@ from typing import Any
 import daqp
 import numpy as np
 
-from .base import NativeBackend, QPData, _Raw
+from .base import NativeBackend, NeedsResetup, QPData, _Raw
 
 __all__ = ["DAQPBackend"]
 
@@ -65,7 +65,9 @@ class DAQPBackend(NativeBackend):
         exitflag = self._model.setup(arrays["H"], arrays["f"], arrays["A"], arrays["bupper"], arrays["blower"],
                                      self._base_sense.copy())
         elapsed = time.perf_counter() - start
-        self._setup_flag = exitflag[0] if isinstance(exitflag, tuple) else exitflag
+        flag = int(exitflag[0] if isinstance(exitflag, tuple) else exitflag)
+        # A rejected setup/update (e.g. lb > ub) leaves no model or the previous one: never solve it.
+        self._data_error = None if flag >= 0 else f"setup rejected the data (exitflag {flag})"
         return elapsed
 
     def _update(self, data: QPData) -> tuple[str, float]:
@@ -78,8 +80,12 @@ class DAQPBackend(NativeBackend):
                 kind = "matrices"
         self._last = arrays
         start = time.perf_counter()
-        self._model.update(**kwargs)
-        return kind, time.perf_counter() - start
+        flag = self._model.update(**kwargs)
+        elapsed = time.perf_counter() - start
+        if self._data_error is not None and flag >= 0:
+            raise NeedsResetup("previous setup was rejected")
+        self._data_error = None if flag >= 0 else f"update rejected the data (exitflag {flag})"
+        return kind, elapsed
 
     def _warm_sense(self, x0: np.ndarray, z0: np.ndarray | None, z_box0: np.ndarray | None) -> np.ndarray:
         """Working set implied by a guess, as DAQP sense flags."""
@@ -110,6 +116,8 @@ class DAQPBackend(NativeBackend):
         data = self.data
         assert data is not None
         warm = x0 is not None
+        if self._data_error is not None:
+            return _Raw(None, None, None, None, False, self._data_error, None, 0.0, warm)
         sense = self._warm_sense(np.asarray(x0, dtype=float), z0, z_box0) if warm else self._base_sense.copy()
         start = time.perf_counter()
         # Setting the working set is part of solving: without it DAQP reuses the previous one.

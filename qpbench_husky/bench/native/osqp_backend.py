@@ -5,7 +5,10 @@ Layout, as qpsolvers builds it: constraint rows ``[G; A; I]`` with ``l = [-inf; 
 (its sign convention is qpsolvers': positive on an active upper side). New matrix values are written
 with ``Px``/``Ax`` when the sparsity pattern is unchanged (OSQP then refactors its KKT matrix);
 a new pattern needs a new setup. Warm start: ``warm_start(x, y)``; a cold solve resets both to zero,
-because OSQP would otherwise start from the previous instance's solution.
+because OSQP would otherwise start from the previous instance's solution. The step size rho that
+OSQP adapted during earlier solves (and the factorisation that goes with it) is kept, as in an
+embedded loop, so a cold solve after an update can take a different number of iterations than a
+solve on a freshly set-up solver.
 """
 
 from __future__ import annotations

@@ -61,11 +61,13 @@ class QuadprogBackend(NativeBackend):
         return self._factorise(data.P_sym_dense())
 
     def _update(self, data: QPData) -> tuple[str, float]:
+        old_C = self._C
         self._constraints(data)
         P_sym = data.P_sym_dense()
-        if np.array_equal(P_sym, self._P):
-            return "vectors", 0.0
-        return "matrices", self._factorise(P_sym)
+        if not np.array_equal(P_sym, self._P):
+            return "matrices", self._factorise(P_sym)
+        # New constraint matrix values need no solver work (quadprog keeps no state) but are "matrices".
+        return ("vectors" if np.array_equal(old_C, self._C) else "matrices"), 0.0
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
                z_box0: np.ndarray | None) -> _Raw:

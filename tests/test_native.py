@@ -1,0 +1,226 @@
+"""Native (set up once, update per step) backends: same answers as qpsolvers, updates, warm start."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import qpsolvers
+import scipy.sparse as spa
+
+from qpbench_husky.bench.kkt import kkt_residuals
+from qpbench_husky.bench.native import (NATIVE_BACKENDS, UnknownNativeBackendError, UnknownProfileError,
+                                        native_backend)
+from qpbench_husky.bench.native.layout import StackedCSC
+from qpbench_husky.bench.reference import reference_solution
+
+FOREIGN_DIR = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
+DENSE_ONLY = ("daqp", "quadprog")
+WARM_STARTING = ("daqp", "osqp", "proxqp")
+CASES = [(name, sparse) for name in sorted(NATIVE_BACKENDS) for sparse in (False, True)
+         if not (sparse and name in DENSE_ONLY)]
+
+
+def mpc_like_qp(seed: int, horizon: int = 3, sparse: bool = False, a_scale: float = 0.1) -> qpsolvers.Problem:
+    """A small MPC-shaped QP: decision ``[u_0, x_1, u_1, x_2, ...]`` (3 inputs, 4 states per step),
+    dynamics ``x_{k+1} = A_d x_k + B_d u_k`` as equalities, friction-pyramid rows ``|u_t| <= 0.6 u_n``,
+    normal force ``0 <= u_n <= 150`` N and every other variable unbounded (infinite bounds).
+    ``seed`` draws the initial state and target (vectors only); ``a_scale`` changes A_d's values."""
+    rng = np.random.default_rng(seed)
+    dynamics_rng = np.random.default_rng(1000)  # same A_d pattern for every seed
+    nx, nu, mu = 4, 3, 0.6
+    Ad = np.eye(nx) + a_scale * dynamics_rng.standard_normal((nx, nx))
+    Bd = 0.1 * dynamics_rng.standard_normal((nx, nu))
+    x0, x_ref = rng.standard_normal(nx), rng.standard_normal(nx)
+    block = nx + nu
+    n = horizon * block
+    P, q = np.zeros((n, n)), np.zeros(n)
+    A, b = np.zeros((horizon * nx, n)), np.zeros(horizon * nx)
+    G, h = np.zeros((4 * horizon, n)), np.zeros(4 * horizon)
+    lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+    for k in range(horizon):
+        u, x = slice(k * block, k * block + nu), slice(k * block + nu, (k + 1) * block)
+        rows = slice(k * nx, (k + 1) * nx)
+        P[u, u], P[x, x], q[x] = 1e-3 * np.eye(nu), 10.0 * np.eye(nx), -10.0 * x_ref
+        A[rows, x], A[rows, u] = np.eye(nx), -Bd
+        if k == 0:
+            b[rows] = Ad @ x0
+        else:
+            A[rows, (k - 1) * block + nu:k * block] = -Ad
+        for r, (axis, sign) in enumerate([(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)]):
+            G[4 * k + r, k * block + axis], G[4 * k + r, k * block + 2] = sign, -mu
+        lb[k * block + 2], ub[k * block + 2] = 0.0, 150.0
+    if sparse:
+        P, A, G = spa.csc_matrix(P), spa.csc_matrix(A), spa.csc_matrix(G)
+    return qpsolvers.Problem(P, q, G, h, A, b, lb, ub)
+
+
+def assert_close_x(x: np.ndarray, x_ref: np.ndarray, rtol: float) -> None:
+    scale = max(1.0, float(np.max(np.abs(x_ref))))
+    assert float(np.max(np.abs(x - x_ref))) <= rtol * scale
+
+
+def qpsolvers_solve(problem: qpsolvers.Problem, solver: str, options: dict) -> qpsolvers.Solution:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return qpsolvers.solve_problem(problem, solver=solver, **options)
+
+
+@pytest.mark.parametrize("name, sparse", CASES)
+def test_native_agrees_with_qpsolvers_on_mpc_like_qp(name: str, sparse: bool) -> None:
+    problem = mpc_like_qp(0, sparse=sparse)
+    backend = native_backend(name)
+    backend.setup(problem, "high_accuracy")
+    result = backend.solve()
+    expected = qpsolvers_solve(problem, name, backend.options)  # same native options through qpsolvers
+    assert result.found == bool(expected.found) and result.found
+    assert_close_x(result.x, expected.x, 1e-7)
+    report = kkt_residuals(problem, result.x, result.y, result.z, result.z_box)
+    assert not report.duals_estimated  # every backend maps its multipliers back
+    assert report.max_residual() < 1e-7
+    assert result.update_kind == "setup" and result.setup_time_s > 0.0 and result.solve_time_s > 0.0
+
+
+@pytest.mark.parametrize("name, sparse", CASES)
+def test_update_kinds_and_answers_along_a_sequence(name: str, sparse: bool) -> None:
+    backend = native_backend(name)
+    backend.setup(mpc_like_qp(0, sparse=sparse), "high_accuracy")
+    backend.solve()
+    steps = [(mpc_like_qp(1, sparse=sparse), "vectors"), (mpc_like_qp(2, sparse=sparse), "vectors"),
+             (mpc_like_qp(3, sparse=sparse, a_scale=0.2), "matrices"),
+             (mpc_like_qp(4, horizon=4, sparse=sparse), "resetup")]
+    for problem, expected_kind in steps:
+        assert backend.update(problem) == expected_kind
+        result = backend.solve()
+        assert result.update_kind == expected_kind
+        assert (result.setup_time_s > 0.0) == (expected_kind == "resetup")
+        reference = reference_solution(problem)
+        assert reference.reliable
+        assert result.found
+        assert_close_x(result.x, reference.x, 1e-6)
+
+
+@pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
+def test_warm_start_changes_iterations_not_the_answer(name: str) -> None:
+    problem = mpc_like_qp(5)
+    reference = reference_solution(problem)
+    backend = native_backend(name)
+    backend.setup(mpc_like_qp(4), "high_accuracy")
+    backend.solve()
+    backend.update(problem)
+    cold = backend.solve()
+    warm = backend.solve(reference.x, y=reference.y, z=reference.z, z_box=reference.z_box)
+    assert cold.found and warm.found and not cold.warm_started
+    assert_close_x(cold.x, reference.x, 1e-6)
+    assert_close_x(warm.x, reference.x, 1e-6)
+    if name in WARM_STARTING:
+        assert warm.warm_started
+        assert warm.iterations < cold.iterations
+    else:  # no warm start: the guess is ignored and the solve is the cold one
+        assert not warm.warm_started and type(backend).supports_warm_start is False
+        assert warm.iterations == cold.iterations
+        np.testing.assert_array_equal(warm.x, cold.x)
+
+
+@pytest.mark.parametrize("name", ["daqp", "proxqp"])
+def test_cold_solve_does_not_reuse_the_previous_solution(name: str) -> None:
+    """After an update, a cold solve must do the work a fresh solver does (no hidden warm start)."""
+    updated = native_backend(name)
+    updated.setup(mpc_like_qp(6), "high_accuracy")
+    updated.solve()
+    updated.update(mpc_like_qp(7))
+    fresh = native_backend(name)
+    fresh.setup(mpc_like_qp(7), "high_accuracy")
+    a, b = updated.solve(), fresh.solve()
+    assert a.iterations == b.iterations
+    assert_close_x(a.x, b.x, 1e-9)
+    # and solving the same data cold again takes the same work again
+    assert updated.solve().iterations == a.iterations
+
+
+def test_osqp_cold_solve_resets_iterates() -> None:
+    """OSQP keeps its adapted rho across solves (documented), but a cold solve restarts from zero:
+    it needs more iterations than a warm start from the exact solution."""
+    backend = native_backend("osqp")
+    problem = mpc_like_qp(8)
+    reference = reference_solution(problem)
+    backend.setup(problem, "high_accuracy")
+    first = backend.solve()
+    again = backend.solve()  # would stop at the first check if the previous solution were reused
+    warm = backend.solve(reference.x, y=reference.y, z=reference.z, z_box=reference.z_box)
+    assert warm.iterations < again.iterations <= first.iterations
+
+
+@pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
+def test_infeasible_instance_is_not_found_and_does_not_crash(name: str) -> None:
+    problem = mpc_like_qp(0)
+    backend = native_backend(name)
+    backend.setup(problem, "mid_accuracy")
+    backend.solve()
+    infeasible = mpc_like_qp(0)
+    infeasible.lb = infeasible.lb.copy()
+    infeasible.lb[2] = 200.0  # normal force >= 200 N but <= 150 N
+    backend.update(infeasible)
+    result = backend.solve()
+    assert not result.found
+
+
+@pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
+def test_every_profile_maps_to_native_options(name: str) -> None:
+    problem = mpc_like_qp(9)
+    reference = reference_solution(problem)
+    for profile, rtol in (("default", 1e-1), ("low_accuracy", 1e-1), ("mid_accuracy", 1e-3),
+                          ("high_accuracy", 1e-6)):
+        backend = native_backend(name)
+        backend.setup(problem, profile)
+        result = backend.solve()
+        assert result.found, (profile, result.status)
+        assert_close_x(result.x, reference.x, rtol)
+    with pytest.raises(UnknownProfileError, match="unknown settings profile 'fast'"):
+        native_backend(name).setup(problem, "fast")
+    with pytest.raises(UnknownNativeBackendError, match="no native backend for solver 'gurobi'"):
+        native_backend("gurobi")
+
+
+@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="foreign problems absent")
+@pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
+def test_native_agrees_with_qpsolvers_on_foreign_problems(name: str) -> None:
+    paths = sorted(FOREIGN_DIR.glob("LIPMWALK*.npz"), key=lambda p: int(p.stem.removeprefix("LIPMWALK")))
+    backend = native_backend(name)
+    for i, path in enumerate(paths):
+        problem = qpsolvers.Problem.load(str(path))
+        if i == 0:
+            backend.setup(problem, "high_accuracy")
+        else:
+            assert backend.update(problem) in ("vectors", "matrices")
+        result = backend.solve()
+        expected = qpsolvers_solve(problem, name, backend.options)
+        assert result.found == bool(expected.found), (path.name, result.status)
+        if result.found:
+            assert_close_x(result.x, expected.x, 1e-6)
+            report = kkt_residuals(problem, result.x, result.y, result.z, result.z_box)
+            assert report.max_residual() < 1e-6, (path.name, report)
+
+
+def test_stacked_csc_matches_scipy_and_detects_new_patterns() -> None:
+    rng = np.random.default_rng(11)
+    P = rng.standard_normal((5, 5)) * (rng.random((5, 5)) < 0.5) + np.diag(np.arange(1.0, 6.0))
+    G = spa.csc_matrix(rng.standard_normal((3, 5)) * (rng.random((3, 5)) < 0.5))
+    upper = StackedCSC([P], 5, symmetric="upper")
+    expected_upper = spa.triu(0.5 * (P + P.T)).toarray()
+    np.testing.assert_allclose(upper.matrix(upper.data([P])).toarray(), expected_upper)
+    full = StackedCSC([P], 5, symmetric="full")
+    np.testing.assert_allclose(full.matrix(full.data([P])).toarray(), 0.5 * (P + P.T))
+    stack = StackedCSC([G, ("select", np.array([4, 0]), -1.0)], 5)
+    expected = np.vstack([G.toarray(), -np.eye(5)[[4, 0]]])
+    np.testing.assert_allclose(stack.matrix(stack.data([G, None])).toarray(), expected)
+    # New values in the same pattern are accepted; an entry outside the pattern is not.
+    G2 = G.copy()
+    G2.data = G2.data * 3.0
+    np.testing.assert_allclose(stack.matrix(stack.data([G2, None])).toarray()[:3], 3.0 * G.toarray())
+    dense_new = P.copy()
+    dense_new[P == 0.0] = 1.0
+    assert upper.data([dense_new]) is None
+    assert stack.data([spa.csc_matrix(np.ones((3, 5))), None]) is None
