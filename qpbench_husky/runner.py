@@ -20,7 +20,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -152,6 +152,96 @@ def _open_log(options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig
     return logger_for_run(options, meta)
 
 
+def _attach_hooks(controller: Controller, hooks: Sequence[StepHook], scenario: str) -> None:
+    if not hooks:
+        return
+    add_hook = getattr(controller, "add_hook", None)
+    if add_hook is None:
+        _log.warning("scenario %r: controller %s solves no QP; hooks are not called", scenario,
+                     type(controller).__name__)
+        return
+    for hook in hooks:
+        add_hook(hook)
+
+
+@dataclass
+class _LoopOutcome:
+    """What the stepping loop measured (wall seconds per part, extremes, the last state)."""
+
+    state: RobotState
+    trace: _Trace
+    steps_done: int = 0
+    fail: str | None = None
+    t_fail_s: float | None = None
+    wall_s: float = 0.0
+    physics_s: float = 0.0
+    controller_s: float = 0.0
+    record_s: float = 0.0
+    max_abs_roll_rad: float = 0.0
+    max_abs_pitch_rad: float = 0.0
+    peak_thrust_n: np.ndarray = field(default_factory=lambda: np.zeros(4))
+
+
+def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int, options: RunOptions,
+               desc: str) -> _LoopOutcome:
+    """Step ``n_steps`` times or until the failure rule fires. Hot path: locals, few allocations."""
+    sample_every = max(1, int(round(TRACE_PERIOD_S / world.config.timestep_s)))
+    out = _LoopOutcome(state=world.state(), trace=_Trace(n_steps // sample_every + 2))
+    trace, peak_thrust = out.trace, out.peak_thrust_n
+    zero_thrust = np.zeros(4)
+    max_roll = max_pitch = t_physics = t_controller = t_record = 0.0
+    bar = tqdm(total=n_steps, unit="step", desc=desc, file=sys.stderr, disable=not options.progress,
+               mininterval=0.5, leave=False)
+    t_loop0 = time.perf_counter()
+    for k in range(n_steps + 1):
+        t0 = time.perf_counter()
+        state = world.state()
+        t1 = time.perf_counter()
+        t_physics += t1 - t0
+        roll, pitch, yaw = roll_pitch_yaw_rad(state.base_quat_xyzw)
+        max_roll = max(max_roll, abs(roll))
+        max_pitch = max(max_pitch, abs(pitch))
+        out.fail = failure_reason(state, world, (roll, pitch))
+        if out.fail is not None or k == n_steps:  # the state after the last step is judged too
+            break
+        sample = k % sample_every == 0
+        if sample:
+            i = trace.n
+            trace.t_s[i] = state.t_s
+            trace.base_pos_m[i] = state.base_pos_m
+            trace.rpy_rad[i] = (roll, pitch, yaw)
+            trace.foot_pos_m[i] = world.foot_positions()
+        t2 = time.perf_counter()
+        torque, thrust = controller.compute(state)
+        if not options.thrust:
+            thrust = zero_thrust
+        t3 = time.perf_counter()
+        world.step(torque, thrust)
+        t4 = time.perf_counter()
+        t_physics += t4 - t3
+        t_controller += t3 - t2
+        np.maximum(peak_thrust, world.last_thrust_n, out=peak_thrust)
+        if sample:
+            trace.thrust_n[i] = world.last_thrust_n
+            trace.contact_force_n[i] = world.contact_forces()
+            trace.n += 1
+        if recorder is not None:
+            recorder.capture(world.t_s)
+            t_record += time.perf_counter() - t4
+        if options.progress and k % 100 == 99:
+            bar.update(100)
+    out.wall_s = time.perf_counter() - t_loop0
+    bar.update(k - bar.n)
+    bar.close()
+    out.state, out.steps_done = state, k
+    if out.fail is not None:
+        out.t_fail_s = state.t_s
+        _log.info("%s failed at t = %.3f s: %s", desc, state.t_s, out.fail)
+    out.physics_s, out.controller_s, out.record_s = t_physics, t_controller, t_record
+    out.max_abs_roll_rad, out.max_abs_pitch_rad = max_roll, max_pitch
+    return out
+
+
 def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResult:
     """Simulate ``options.scenario`` and return its summary and trace.
 
@@ -165,7 +255,8 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResu
     max_abs_pitch_rad (over every step), peak_thrust_n (4, over every step), max_friction_ratio
     (see :func:`_max_friction_ratio`, over samples), qp_failures, wall_s (wall time of the stepping
     loop), sim_steps, real_time_factor (simulated / wall seconds), steps_per_s, and timing_s:
-    physics (``World.state`` + ``World.step``), controller (``compute``), record, rest (the loop's
+    physics (``World.state`` + ``World.step``), controller (``compute``), record (rendering frames
+    in the loop, plus encoding the video after it, which is not part of wall_s), rest (the loop's
     own bookkeeping: failure checks, trace samples, progress), setup (world, controller, logger;
     not part of wall_s), plus the controller's own ``stats["timing_s"]`` entries (e.g.
     kinematics, qp_build, solve), which are parts of "controller".
@@ -179,97 +270,25 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResu
     threads_limit = limit_threads()  # noqa: F841 -- keep alive for the whole run
     t_setup0 = time.perf_counter()
     world_config = spec.world_config(options)
-    duration_s = spec.duration_s(options)
-    dt = world_config.timestep_s
-    n_steps = int(round(duration_s / dt))
-    sample_every = max(1, int(round(TRACE_PERIOD_S / dt)))
+    n_steps = int(round(spec.duration_s(options) / world_config.timestep_s))
     logger = _open_log(options, spec, world_config)
-    world = World(world_config)
-    recorder = None
+    world = recorder = None
     try:
+        world = World(world_config)
         controller = spec.make_controller(options, world_config)
-        all_hooks = [*hooks, *([logger] if logger is not None else [])]
-        if all_hooks:
-            if hasattr(controller, "add_hook"):
-                for hook in all_hooks:
-                    controller.add_hook(hook)
-            else:
-                _log.warning("scenario %r: controller %s solves no QP; hooks are not called", spec.name,
-                             type(controller).__name__)
+        _attach_hooks(controller, [*hooks, *([logger] if logger is not None else [])], spec.name)
         if options.record_path is not None:
             from .sim.record import Recorder  # imageio only when recording
 
             recorder = Recorder(world, options.record_path, fps=options.record_fps)
-        state = world.state()
-        controller.reset(state)
+        controller.reset(world.state())
         setup_s = time.perf_counter() - t_setup0
-
-        trace = _Trace(n_steps // sample_every + 2)
-        zero_thrust = np.zeros(4)
-        peak_thrust = np.zeros(4)
-        max_roll = max_pitch = 0.0
-        t_physics = t_controller = t_record = 0.0
-        fail: str | None = None
-        t_fail: float | None = None
-        nominal_z = world_config.ground_top_z_m + world_config.params.stand_height_m
-        bar = tqdm(total=n_steps, unit="step", desc=spec.name, file=sys.stderr, disable=not options.progress,
-                   mininterval=0.5, leave=False)
-        t_loop0 = time.perf_counter()
-        steps_done = 0
-        for k in range(n_steps):
-            t0 = time.perf_counter()
-            state = world.state()
-            t1 = time.perf_counter()
-            roll, pitch, yaw = roll_pitch_yaw_rad(state.base_quat_xyzw)
-            fail = failure_reason(state, world, (roll, pitch))
-            if fail is not None:
-                t_physics += t1 - t0
-                t_fail = state.t_s
-                break
-            max_roll = max(max_roll, abs(roll))
-            max_pitch = max(max_pitch, abs(pitch))
-            sample = k % sample_every == 0
-            if sample:
-                i = trace.n
-                trace.t_s[i] = state.t_s
-                trace.base_pos_m[i] = state.base_pos_m
-                trace.rpy_rad[i] = (roll, pitch, yaw)
-                trace.foot_pos_m[i] = world.foot_positions()
-            t2 = time.perf_counter()
-            torque, thrust = controller.compute(state)
-            if not options.thrust:
-                thrust = zero_thrust
-            t3 = time.perf_counter()
-            world.step(torque, thrust)
-            t4 = time.perf_counter()
-            np.maximum(peak_thrust, world.last_thrust_n, out=peak_thrust)
-            if sample:
-                trace.thrust_n[i] = world.last_thrust_n
-                trace.contact_force_n[i] = world.contact_forces()
-                trace.n += 1
-            if recorder is not None:
-                t5 = time.perf_counter()
-                recorder.capture(world.t_s)
-                t_record += time.perf_counter() - t5
-            t_physics += (t1 - t0) + (t4 - t3)
-            t_controller += t3 - t2
-            steps_done += 1
-            if options.progress and steps_done % 100 == 0:
-                bar.update(100)
-        else:
-            state = world.state()
-            fail = failure_reason(state, world)
-            if fail is not None:
-                t_fail = state.t_s
-        wall_s = time.perf_counter() - t_loop0
-        bar.update(steps_done - bar.n)
-        bar.close()
-        if fail is not None:
-            _log.info("scenario %r failed at t = %.3f s: %s", spec.name, t_fail, fail)
+        outcome = _step_loop(world, controller, recorder, n_steps, options, spec.name)
+        encode_s = 0.0
         if recorder is not None:
-            t5 = time.perf_counter()
+            t0 = time.perf_counter()
             recorder.close()
-            t_record += time.perf_counter() - t5
+            encode_s = time.perf_counter() - t0
             recorder = None
     except BaseException:
         if recorder is not None:
@@ -278,18 +297,35 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResu
     finally:
         if logger is not None:
             logger.close()  # type: ignore[attr-defined]
-        world.close()
+        if world is not None:
+            world.close()
 
-    arrays = trace.arrays()
+    arrays = outcome.trace.arrays()
     arrays.update(_controller_trace(controller))
     stats = dict(getattr(controller, "stats", {}) or {})
+    summary = _summary(options, spec, world_config, outcome, arrays, stats, setup_s, encode_s)
+    result = RunResult(summary=summary, trace=arrays)
+    if options.plot_dir is not None:
+        from .report.plots import plot_run  # the report module needs matplotlib
+
+        plot_run(result, Path(options.plot_dir))
+    return result
+
+
+def _summary(options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig, outcome: _LoopOutcome,
+             arrays: dict[str, np.ndarray], stats: dict[str, Any], setup_s: float,
+             encode_s: float) -> dict[str, Any]:
+    """The JSON-serialisable summary documented in :func:`run_scenario`."""
+    state, wall_s = outcome.state, outcome.wall_s
     roll_end, pitch_end, _ = roll_pitch_yaw_rad(state.base_quat_xyzw)
+    top_z = world_config.ground_top_z_m
     base = arrays["base_pos_m"]
-    timing = {"physics": t_physics, "controller": t_controller, "record": t_record,
-              "rest": max(0.0, wall_s - t_physics - t_controller - t_record), "setup": setup_s}
+    timing = {"physics": outcome.physics_s, "controller": outcome.controller_s,
+              "record": outcome.record_s + encode_s,
+              "rest": max(0.0, wall_s - outcome.physics_s - outcome.controller_s - outcome.record_s),
+              "setup": setup_s}
     for key, value in (stats.get("timing_s") or {}).items():
         timing.setdefault(str(key), float(value))
-    t_end = state.t_s
     summary: dict[str, Any] = {
         "scenario": spec.name,
         "solver": options.solver,
@@ -297,34 +333,29 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResu
         "horizon": options.horizon,
         "seed": options.seed,
         "thrust_enabled": bool(options.thrust),
-        "survived": fail is None,
-        "t_end_s": round(t_end, 6),
-        "t_fail_s": None if t_fail is None else round(t_fail, 6),
-        "fail_reason": fail,
-        "final_height_m": round(float(state.base_pos_m[2]) - world_config.ground_top_z_m, 6),
+        "survived": outcome.fail is None,
+        "t_end_s": round(state.t_s, 6),
+        "t_fail_s": None if outcome.t_fail_s is None else round(outcome.t_fail_s, 6),
+        "fail_reason": outcome.fail,
+        "final_height_m": round(float(state.base_pos_m[2]) - top_z, 6),
         "final_roll_rad": round(roll_end, 6),
         "final_pitch_rad": round(pitch_end, 6),
         "rms_lateral_m": _round_or_none(_rms(base[:, 1])),
-        "rms_height_err_m": _round_or_none(_rms(base[:, 2] - nominal_z)),
-        "max_abs_roll_rad": round(max_roll, 6),
-        "max_abs_pitch_rad": round(max_pitch, 6),
-        "peak_thrust_n": [round(float(v), 4) for v in peak_thrust],
+        "rms_height_err_m": _round_or_none(_rms(base[:, 2] - top_z - world_config.params.stand_height_m)),
+        "max_abs_roll_rad": round(outcome.max_abs_roll_rad, 6),
+        "max_abs_pitch_rad": round(outcome.max_abs_pitch_rad, 6),
+        "peak_thrust_n": [round(float(v), 4) for v in outcome.peak_thrust_n],
         "max_friction_ratio": _round_or_none(_max_friction_ratio(arrays["contact_force_n"])),
         "qp_failures": int(stats.get("qp_failures", 0)),
         "wall_s": round(wall_s, 4),
-        "sim_steps": steps_done,
-        "real_time_factor": round(t_end / wall_s, 2) if wall_s > 0 else None,
-        "steps_per_s": round(steps_done / wall_s, 1) if wall_s > 0 else None,
+        "sim_steps": outcome.steps_done,
+        "real_time_factor": round(state.t_s / wall_s, 2) if wall_s > 0 else None,
+        "steps_per_s": round(outcome.steps_done / wall_s, 1) if wall_s > 0 else None,
         "timing_s": {k: round(v, 4) for k, v in timing.items()},
     }
     if options.record_path is not None:
         summary["record_path"] = str(options.record_path)
-    result = RunResult(summary=summary, trace=arrays)
-    if options.plot_dir is not None:
-        from .report.plots import plot_run  # the report module needs matplotlib
-
-        plot_run(result, Path(options.plot_dir))
-    return result
+    return summary
 
 
 def _rms(values: np.ndarray) -> float | None:

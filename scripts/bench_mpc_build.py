@@ -1,9 +1,10 @@
 """Benchmark: wall time of one MPC QP build (model discretisation + Problem), dense and sparse.
 
 Usage: python scripts/bench_mpc_build.py [--horizon 5] [--repeats 2000] [--json]
-Threads are pinned to 1. Reports the median and p90 over repeats, measured on the states of a real
-beam-walk schedule (two legs in stance for part of the horizon) so the layout cache behaves as in
-the loop. Target (issue 3): dense, horizon 5, <= 100 us per step on one core here.
+Threads are pinned to 1. Reports medians over repeats of each part of a step's QP construction
+(Pinocchio lever-arm readout, contact schedule + layout, discretisation, Problem build), cycling
+through a trot's schedules so the layout cache behaves as in the loop. Target (issue 3): the QP
+build (discretise + Problem), dense, horizon 5, <= 100 us per step on one core here.
 """
 
 from __future__ import annotations
@@ -40,24 +41,39 @@ def main() -> None:
     x0[5] = 0.38
     x_ref = np.tile(x0, (cfg.horizon, 1))
     out = {}
+    origin = np.array([0, 0, 0.38])
     for formulation in ("dense", "sparse"):
-        times = []
+        parts = {"lever_arms": [], "schedule_layout": [], "discretise": [], "build_problem": []}
         for i in range(args.repeats):
             t_s = 0.3 + 0.01 * (i % 30)
             t0 = time.perf_counter()
-            d, r, e = kin.lever_arms(np.array([0, 0, 0.38]))
+            d, r, e = kin.lever_arms(origin)
+            t1 = time.perf_counter()
             schedule = gait.contact_schedule(t_s, cfg.horizon, cfg.dt_s)
-            dyn = model.discrete(0.0, d, r, e, cfg.dt_s)
             layout = decision_layout(schedule, cfg, formulation)
+            t2 = time.perf_counter()
+            dyn = model.discrete(0.0, d, r, e, cfg.dt_s)
+            t3 = time.perf_counter()
             build_mpc_problem(dyn, x0, x_ref, schedule, cfg, model.mass_kg, formulation, layout)
-            times.append(time.perf_counter() - t0)
-        t = np.array(times[len(times) // 10:]) * 1e6  # drop the first 10 % (cache warm-up)
-        out[formulation] = {"median_us": round(float(np.median(t)), 1), "p90_us": round(float(np.percentile(t, 90)), 1)}
+            t4 = time.perf_counter()
+            for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+                parts[key].append(dt)
+        res = {}
+        skip = args.repeats // 10  # drop the first 10 % (layout cache warm-up)
+        for key, values in parts.items():
+            res[f"{key}_median_us"] = round(float(np.median(values[skip:])) * 1e6, 1)
+        total = np.sum([np.array(v[skip:]) for v in parts.values()], axis=0) * 1e6
+        qp = (np.array(parts["discretise"][skip:]) + np.array(parts["build_problem"][skip:])) * 1e6
+        res["qp_build_median_us"] = round(float(np.median(qp)), 1)
+        res["qp_build_p90_us"] = round(float(np.percentile(qp, 90)), 1)
+        res["total_median_us"] = round(float(np.median(total)), 1)
+        out[formulation] = res
     if args.json:
         print(json.dumps({"horizon": cfg.horizon, **out}))
     else:
         for k, v in out.items():
-            print(f"{k:7s} horizon {cfg.horizon}: median {v['median_us']:7.1f} us   p90 {v['p90_us']:7.1f} us")
+            print(f"{k:7s} horizon {cfg.horizon}: QP build (discretise + Problem) median {v['qp_build_median_us']:6.1f} us"
+                  f" (p90 {v['qp_build_p90_us']:6.1f}); with lever arms and schedule {v['total_median_us']:6.1f} us")
 
 
 if __name__ == "__main__":

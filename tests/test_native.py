@@ -155,16 +155,34 @@ def test_osqp_cold_solve_resets_iterates() -> None:
 
 @pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
 def test_infeasible_instance_is_not_found_and_does_not_crash(name: str) -> None:
-    problem = mpc_like_qp(0)
     backend = native_backend(name)
-    backend.setup(problem, "mid_accuracy")
+    backend.setup(mpc_like_qp(0), "mid_accuracy")
     backend.solve()
     infeasible = mpc_like_qp(0)
-    infeasible.lb = infeasible.lb.copy()
-    infeasible.lb[2] = 200.0  # normal force >= 200 N but <= 150 N
-    backend.update(infeasible)
+    infeasible.h = infeasible.h.copy()
+    infeasible.h[:2] = -100.0  # |u_t| <= 0.6 u_n - 100 needs u_n >= 166 N, but u_n <= 150 N
+    assert backend.update(infeasible) == "vectors"
     result = backend.solve()
-    assert not result.found
+    assert not result.found, result.status
+    report = kkt_residuals(infeasible, result.x, result.y, result.z, result.z_box)
+    assert report.primal_residual > 1.0 or not report.x_finite  # whatever x came back is infeasible
+
+
+@pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
+def test_crossed_bounds_are_rejected_not_solved_as_the_previous_instance(name: str) -> None:
+    """OSQP and DAQP refuse lb > ub inside update() without raising and would then solve the
+    previous instance again; the backend must report the instance instead."""
+    backend = native_backend(name)
+    backend.setup(mpc_like_qp(0), "mid_accuracy")
+    backend.solve()
+    crossed = mpc_like_qp(0)
+    crossed.lb = crossed.lb.copy()
+    crossed.lb[2] = 200.0  # normal force >= 200 N but <= 150 N
+    assert backend.update(crossed) == "rejected"
+    result = backend.solve()
+    assert not result.found and result.x is None and "lower bound above upper bound at x[2]" in result.status
+    assert backend.update(mpc_like_qp(1)) in ("vectors", "matrices")  # next valid instance is solved
+    assert backend.solve().found
 
 
 @pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))

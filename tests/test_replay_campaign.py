@@ -257,7 +257,11 @@ def test_foreign_problems_replay(tmp_path: Path) -> None:
     assert len(df) == 30 * len(solvers) and report.n_cells_planned == len(df)
     assert df["reference_cost"].notna().all()
     assert df["first_input_error_n"].isna().all()  # no input layout in foreign files
-    for solver in ("quadprog", "proxqp", "clarabel", "daqp"):
+    assert set(df["reference_status"]) == {"agreed"}
+    assert (df["outcome"] == "solved").mean() > 0.9
+    # active-set and interior-point solvers at their defaults reach the reference cost; ADMM ones
+    # (OSQP, SCS) and ProxQP stop at looser default tolerances, which the default profile accepts
+    for solver in ("quadprog", "daqp", "clarabel", "piqp"):
         rows = df[df.solver == solver]
         assert (rows["outcome"] == "solved").all(), rows[["instance_id", "outcome"]]
         assert (rows["cost_error"].abs() < 1e-6).all()

@@ -49,7 +49,7 @@ def test_timer_resolution_and_overhead_are_measured_and_small() -> None:
     res = timer_resolution_s(2000)
     assert 0 < res["min_step_s"] < 1e-5
     assert res["declared_s"] > 0
-    overhead = harness_overhead_s(rounds=20)
+    overhead = harness_overhead_s(2000)
     assert 0 <= overhead < 5e-6  # a no-op through the timing loop: clock reads plus one call
 
 

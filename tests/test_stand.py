@@ -153,6 +153,7 @@ def test_a_lateral_push_from_the_scenario_tips_the_robot_over(temp_scenario) -> 
     s = run_scenario(RunOptions("shove", duration_s=2.0)).summary
     assert not s["survived"] and "roll" in s["fail_reason"]
     assert s["t_fail_s"] > 0.2  # nothing happens before the push starts
+    assert s["max_abs_roll_rad"] > 0.8  # the failing state counts in the extremes
 
 
 def test_foot_below_the_beam_top_is_a_slip_failure() -> None:

@@ -30,7 +30,7 @@ def run_chunk_collect(chunk: Chunk, config: CampaignConfig, execution: Mapping[s
 
 
 def run_dask(chunks: Sequence[Chunk], config: CampaignConfig, address: str, sink: RowSink,
-             execution: Mapping[str, Any], connect_timeout_s: float = 10.0) -> dict[str, Any]:
+             execution: Mapping[str, Any], connect_timeout_s: float = 5.0) -> dict[str, Any]:
     """Submit every chunk to the scheduler at ``address``; hand rows to ``sink`` as tasks finish.
     Returns a description of the cluster (for the session record)."""
     from distributed import Client, as_completed
@@ -40,6 +40,9 @@ def run_dask(chunks: Sequence[Chunk], config: CampaignConfig, address: str, sink
     except (OSError, TimeoutError, ValueError) as exc:
         raise InputError(f"--scheduler {address}: cannot connect ({exc})") from None
     try:
+        if config.timing:
+            log.warning("timing on a Dask cluster: runtimes depend on what else its workers run "
+                        "(use --no-timing for accuracy-only replays)")
         info = client.scheduler_info()
         cluster = {"scheduler": address, "n_dask_workers": len(info.get("workers", {}))}
         futures = [client.submit(run_chunk_collect, chunk, config, dict(execution), pure=False) for chunk in chunks]

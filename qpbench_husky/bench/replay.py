@@ -124,9 +124,6 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
     n_total = sum(len(insts) for _, insts in loaded) * len(config.solvers) * len(config.profiles) * \
         len(config.modes) * len(config.paths)
     backend = "dask" if scheduler else "local"
-    if config.timing and (n_workers > 1 or scheduler):
-        log.warning("timing with %s: solver processes share cores, runtimes are contended",
-                    f"--scheduler {scheduler}" if scheduler else f"{n_workers} workers")
     session: dict[str, Any] = {
         "session_id": uuid.uuid4().hex[:12], "started_unix_s": time.time(), "options": options or {},
         "config": {**asdict(config), "policy": asdict(config.policy)},
@@ -151,6 +148,9 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
 
                 session["execution"].update(run_dask(chunks, config, scheduler, writer, execution))
             else:
+                if config.timing and n_workers > 1:
+                    log.warning("timing with %d workers: solver processes share cores, runtimes are "
+                                "contended (use --no-timing, or one worker)", n_workers)
                 run_local(chunks, config, n_workers, writer, execution)
     finally:
         writer.flush()

@@ -115,9 +115,8 @@ def _noop() -> None:
     return None
 
 
-def harness_overhead_s(policy: RepeatPolicy | None = None, rounds: int = 200) -> float:
+def harness_overhead_s(samples: int = 5000) -> float:
     """Median time :func:`time_call` reports for a function that does nothing, seconds: what the
-    timing loop itself adds to every figure (clock reads, one Python call)."""
-    pol = policy or RepeatPolicy(min_repeats=50, min_total_s=0.0, max_repeats=50, warmup=1)
-    medians = [time_call(_noop, pol).median_s for _ in range(rounds)]
-    return statistics.median(medians)
+    timing loop itself adds to every figure (two clock reads and one Python call)."""
+    policy = RepeatPolicy(min_repeats=samples, min_total_s=0.0, max_repeats=samples, warmup=1)
+    return time_call(_noop, policy).median_s

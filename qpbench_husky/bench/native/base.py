@@ -127,13 +127,23 @@ def unpack_qp(problem: qpsolvers.Problem) -> QPData:
     return QPData(P=P, q=vec(q), G=G, h=vec(h), A=A, b=vec(b), lb=vec(lb), ub=vec(ub))
 
 
+def _rejection(data: QPData) -> str | None:
+    """Why no solver can take this instance (a lower bound above its upper bound), or None."""
+    if data.lb is not None and data.ub is not None:
+        crossed = np.flatnonzero(data.lb > data.ub)
+        if crossed.size:
+            i = int(crossed[0])
+            return f"lower bound above upper bound at x[{i}] ({data.lb[i]:g} > {data.ub[i]:g})"
+    return None
+
+
 @dataclass(frozen=True)
 class NativeResult:
     """One native solve. ``x`` (n,), ``y`` (m_eq,), ``z`` (m_in,), ``z_box`` (n,) or None, in qpsolvers'
     sign convention; ``found`` is the solver's own claim (check it with kkt_residuals); ``status`` the
     solver's status text; times in seconds (see the module docstring); ``iterations`` as the solver
     counts them (None if it does not say); ``update_kind`` what preceded the solve: "setup", "vectors",
-    "matrices" or "resetup"; ``warm_started`` whether an initial guess was passed to the solver."""
+    "matrices", "resetup" or "rejected"; ``warm_started`` whether an initial guess was passed to the solver."""
 
     x: np.ndarray | None
     y: np.ndarray | None
@@ -186,6 +196,7 @@ class NativeBackend(abc.ABC):
         self.data: QPData | None = None
         self.profile = "default"
         self.options: dict[str, Any] = {}
+        self._rejected: str | None = None
         self._pending_setup_s = 0.0
         self._pending_update_s = 0.0
         self._pending_convert_s = 0.0
@@ -205,16 +216,29 @@ class NativeBackend(abc.ABC):
         start = time.perf_counter()
         data = unpack_qp(problem)
         convert = time.perf_counter() - start
+        self._rejected = _rejection(data)
+        if self._rejected is not None:
+            self.data = None
+            return 0.0
         return self._do_setup(data, convert)
 
     def update(self, problem: qpsolvers.Problem) -> str:
         """Load the next instance: "vectors" (only q, h, b, bounds changed), "matrices" (new matrix
-        values, same pattern) or "resetup" (dimensions or pattern changed: set up again)."""
-        if self.data is None:
+        values, same pattern), "resetup" (dimensions or pattern changed: set up again) or "rejected"
+        (data no solver accepts, e.g. lb > ub: the next solve reports not found without solving)."""
+        if self.data is None and self._rejected is None:
             raise RuntimeError(f"{self.name}: update() before setup()")
         start = time.perf_counter()
         data = unpack_qp(problem)
         convert = time.perf_counter() - start
+        # Solvers reject some data in update() without raising (OSQP prints and keeps the old
+        # vectors): solving then would answer the previous instance. Refuse such data ourselves.
+        self._rejected = _rejection(data)
+        if self._rejected is not None:
+            return "rejected"
+        if self.data is None:  # the previous instance was rejected before any setup
+            self._do_setup(data, convert)
+            return "setup"
         same_dims = (data.n, data.m_in, data.m_eq, data.has_box, data.is_sparse) == (
             self.data.n, self.data.m_in, self.data.m_eq, self.data.has_box, self.data.is_sparse)
         if same_dims:
@@ -239,6 +263,9 @@ class NativeBackend(abc.ABC):
         """Solve the loaded instance; ``initvals`` (n,) is a primal guess and ``y``, ``z``, ``z_box``
         optional dual guesses (qpsolvers' convention). Without them the solve is cold: iterates are
         reset, never silently carried over from the previous instance."""
+        if self._rejected is not None:
+            return NativeResult(None, None, None, None, False, f"rejected: {self._rejected}", 0.0, 0.0, 0.0,
+                                update_kind="rejected", warm_started=False)
         if self.data is None:
             raise RuntimeError(f"{self.name}: solve() before setup()")
         raw = self._solve(initvals, y, z, z_box)

@@ -1,0 +1,115 @@
+#!/usr/bin/env python3
+"""Cost of the QP-instance log in the closed loop: the same scenario run with and without
+``--log``, alternating, several repeats; medians reported.
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_logging.py \
+        --scenario trot --duration 3 --repeats 5
+
+Figures: ``loop_wall_s`` is the runner's stepping-loop wall time (``summary["wall_s"]``);
+``total_s`` also counts setup (world, controller, opening the logger) - the logger's one-off
+start-up cost shows there. Overhead = median(with) / median(without) - 1. The per-instance cost
+of the logger alone (append + chunk writes, no simulation) is measured on the QPs the run logged,
+and compared to the per-MPC-step wall time of the loop without logging.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from qpbench_husky.threads import pin_threads_env
+
+pin_threads_env()
+
+from qpbench_husky.log.reader import open_dataset  # noqa: E402
+from qpbench_husky.log.writer import InstanceLogger  # noqa: E402
+from qpbench_husky.runner import run_scenario  # noqa: E402
+from qpbench_husky.scenarios import RunOptions  # noqa: E402
+
+
+def _run(options: RunOptions) -> tuple[float, float, dict]:
+    start = time.perf_counter()
+    result = run_scenario(options)
+    total = time.perf_counter() - start
+    return result.summary["wall_s"], total, result.summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="trot")
+    parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run")
+    parser.add_argument("--formulation", default="dense", choices=["dense", "sparse"])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = parser.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        loop = {"off": [], "on": []}
+        total = {"off": [], "on": []}
+        summaries = {}
+        for r in range(args.repeats):
+            for mode in ("off", "on"):  # alternate, so drift in machine load hits both alike
+                log_dir = Path(tmp) / f"run{r}" if mode == "on" else None
+                options = RunOptions(scenario=args.scenario, duration_s=args.duration,
+                                     formulation=args.formulation, log_dir=log_dir)
+                wall, elapsed, summary = _run(options)
+                loop[mode].append(wall)
+                total[mode].append(elapsed)
+                summaries[mode] = summary
+        n_instances = len(open_dataset(Path(tmp) / "run0"))
+
+        # The logger alone, on the QPs of one run captured through the same hook: per-instance cost
+        # without the simulation around it.
+        captured: list[tuple] = []
+        run_scenario(RunOptions(scenario=args.scenario, duration_s=args.duration, formulation=args.formulation),
+                     hooks=[lambda problem, outcome, meta: captured.append((problem, outcome, meta))])
+        per_instance = []
+        for r in range(args.repeats):
+            start = time.perf_counter()
+            with InstanceLogger(Path(tmp) / f"alone{r}", {"bench": "logger alone"}) as logger:
+                for problem, outcome, meta in captured:
+                    logger(problem, outcome, meta)
+            per_instance.append((time.perf_counter() - start) / len(captured))
+        size_bytes = sum(p.stat().st_size for p in (Path(tmp) / "run0").iterdir())
+
+    med = {k: {m: statistics.median(v[m]) for m in v} for k, v in (("loop", loop), ("total", total))}
+    n_mpc_steps = n_instances
+    step_wall_s = med["loop"]["off"] / n_mpc_steps
+    figures = {
+        "scenario": args.scenario, "formulation": args.formulation, "duration_s": args.duration,
+        "repeats": args.repeats, "instances_per_run": n_instances,
+        "n_vars": int(captured[0][0].q.size) if captured else None,
+        "loop_wall_s": {"without_log": loop["off"], "with_log": loop["on"]},
+        "total_s": {"without_log": total["off"], "with_log": total["on"]},
+        "median_loop_wall_s": med["loop"], "median_total_s": med["total"],
+        "loop_overhead": med["loop"]["on"] / med["loop"]["off"] - 1.0,
+        "total_overhead": med["total"]["on"] / med["total"]["off"] - 1.0,
+        "controller_hooks_s_with_log": summaries["on"]["timing_s"].get("hooks"),
+        "logger_alone_per_instance_s": statistics.median(per_instance),
+        "loop_wall_per_mpc_step_s": step_wall_s,
+        "logger_alone_vs_step_wall": statistics.median(per_instance) / step_wall_s,
+        "logger_alone_vs_1ms_budget": statistics.median(per_instance) / 1e-3,
+        "dataset_bytes": size_bytes,
+    }
+    if args.json:
+        print(json.dumps(figures, indent=1))
+        return
+    print(f"{args.scenario} ({args.formulation}, {figures['n_vars']} vars), {args.duration} s sim, "
+          f"{n_instances} QPs per run, {args.repeats} repeats (medians):")
+    print(f"  loop wall   without log {med['loop']['off']:.3f} s, with log {med['loop']['on']:.3f} s: "
+          f"overhead {100 * figures['loop_overhead']:+.1f} %")
+    print(f"  incl. setup without log {med['total']['off']:.3f} s, with log {med['total']['on']:.3f} s: "
+          f"overhead {100 * figures['total_overhead']:+.1f} %")
+    print(f"  logger alone: {1e6 * figures['logger_alone_per_instance_s']:.0f} us per instance = "
+          f"{100 * figures['logger_alone_vs_step_wall']:.1f} % of the {1e3 * step_wall_s:.2f} ms loop wall per MPC "
+          f"step, {100 * figures['logger_alone_vs_1ms_budget']:.1f} % of a 1 ms step budget")
+    print(f"  dataset size {size_bytes / 1e6:.2f} MB ({size_bytes / max(1, n_instances) / 1e3:.1f} kB per QP)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
