@@ -34,6 +34,8 @@ if os.environ.get("STALL_MID_WRITE"):
     real_write = pq.write_table
     def stalled_write(table, where, **kwargs):
         real_write(table, where, **kwargs)
+        if not isinstance(where, (str, os.PathLike)):
+            return  # the logger's in-memory warm-up write at open
         size = os.path.getsize(where)
         with open(where, "r+b") as handle:
             handle.truncate(size // 2)

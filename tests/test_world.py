@@ -192,3 +192,22 @@ def test_state_reports_the_urdf_root_velocity() -> None:
     finite_difference = (after.base_pos_m - before.base_pos_m) / 1e-3
     np.testing.assert_allclose(before.base_lin_vel_m_s, finite_difference, atol=2e-3)
     np.testing.assert_allclose(after.base_ang_vel_rad_s, [2.0, -1.5, 1.0], atol=0.05)
+
+
+def test_recorder_camera_follows_the_base(tmp_path) -> None:
+    from qpbench_husky.sim.record import Recorder
+
+    with World() as world:
+        recorder = Recorder(world, tmp_path / "follow.gif", fps=10)
+        near = recorder.render()
+        # 2.25 m is 4.5 squares of the 0.5 m checker: the floor pattern cannot line up again.
+        world.set_base_pose(np.array([2.25, -0.75, DEFAULT_PARAMS.stand_height_m]), np.array([0.0, 0.0, 0.0, 1.0]))
+        far = recorder.render()
+        recorder.abort()
+    assert near.shape == far.shape == (240, 320, 3)
+    for frame in (near, far):
+        centre = frame[90:150, 120:200].astype(float).mean(axis=2)
+        assert centre.min() < 80  # the dark body box is in the middle of the picture
+    # The robot looks the same but the checkered floor behind it moved.
+    assert np.abs(near.astype(float) - far.astype(float)).mean() > 5.0
+    assert not (tmp_path / "follow.gif").exists()  # aborted: nothing written

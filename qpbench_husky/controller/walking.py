@@ -169,12 +169,15 @@ class WalkingController:
         return self.config.v_des_m_s * (min(1.0, (t_s - gait.start_s) / ramp) if ramp > 0 else 1.0)
 
     def _mpc_state(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
-        """x0 (12,) and the lever-arm origin (3,)."""
+        """x0 (12,) and the lever-arm origin (3,). With the CoM as origin, its velocity is the
+        base's carried to the CoM as a rigid body (v + w x (c - p)); leg motion is neglected."""
+        p, v, w = state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s
         if self.config.lever_arm_origin == "com":
             origin = self.kin.com()
+            v = v + np.cross(w, origin - p)
         else:
-            origin = state.base_pos_m
-        x0 = np.concatenate([state.rpy_rad, origin, state.base_ang_vel_rad_s, state.base_lin_vel_m_s])
+            origin = p
+        x0 = np.concatenate([state.rpy_rad, origin, w, v])
         return x0, origin
 
     def _reference(self, x0: np.ndarray, t_s: float) -> np.ndarray:
@@ -184,7 +187,11 @@ class WalkingController:
         if cfg.lever_arm_origin == "com":
             height += self._com_drop_m
         x_ref = np.zeros((n, 12))
-        v = np.array([self._v_des(t_s + (k + 1) * dt) for k in range(n)])
+        gait = cfg.gait
+        t = t_s + dt * np.arange(1, n + 1)
+        ramp = (np.clip((t - gait.start_s) / cfg.speed_ramp_s, 0.0, 1.0) if cfg.speed_ramp_s > 0
+                else (t >= gait.start_s).astype(float))
+        v = cfg.v_des_m_s * np.where(t < gait.start_s, 0.0, ramp)
         x_ref[:, 3] = x0[3] + np.cumsum(v) * dt
         x_ref[:, 4] = cfg.path_y_m
         x_ref[:, 5] = height

@@ -210,9 +210,10 @@ class RowBuffer:
             if csc.nnz >= 2**31:
                 raise ValueError(f"{name} has {csc.nnz} non-zeros, more than int32 indices hold")
             row[f"{name}_layout"] = "csc"
-            row[f"{name}_data"] = _as_float64(name, csc.data).astype("<f8").tobytes()
-            row[f"{name}_indices"] = csc.indices.astype("<i4").tobytes()
-            row[f"{name}_indptr"] = csc.indptr.astype("<i4").tobytes()
+            # astype copies: the controller may reuse its buffers for the next step.
+            row[f"{name}_data"] = _as_float64(name, csc.data).astype("<f8")
+            row[f"{name}_indices"] = csc.indices.astype("<i4")
+            row[f"{name}_indptr"] = csc.indptr.astype("<i4")
             rows, cols = csc.shape
         else:
             dense = _as_float64(name, matrix)
@@ -221,7 +222,7 @@ class RowBuffer:
             if dense.ndim != 2:
                 raise ValueError(f"{name} must be 2-D, got shape {dense.shape}")
             row[f"{name}_layout"] = "dense"
-            row[f"{name}_data"] = np.ascontiguousarray(dense, dtype="<f8").tobytes(order="C")
+            row[f"{name}_data"] = np.array(dense, dtype="<f8", order="C", copy=True)
             rows, cols = dense.shape
         row[f"{name}_rows"] = int(rows)
         row[f"{name}_cols"] = int(cols)
@@ -261,11 +262,31 @@ class RowBuffer:
         return pa.Table.from_arrays(arrays, schema=INSTANCE_SCHEMA)
 
 
+def _null_bitmap(values: list[Any]) -> pa.Buffer | None:
+    valid = np.fromiter((v is not None for v in values), dtype=bool, count=len(values))
+    return None if valid.all() else pa.py_buffer(np.packbits(valid, bitorder="little"))
+
+
+def _to_binary(values: list[np.ndarray | None]) -> pa.Array:
+    """Binary column of the arrays' raw bytes: one concatenation, no per-row bytes objects."""
+    raw = [v.reshape(-1).view(np.uint8) for v in values if v is not None]
+    lengths = np.fromiter((0 if v is None else v.nbytes for v in values), dtype=np.int64, count=len(values))
+    if lengths.sum() >= 2**31:
+        raise ValueError("a chunk holds more than 2 GiB of one matrix; use a smaller chunk size")
+    offsets = np.zeros(len(values) + 1, dtype=np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    data = np.concatenate(raw) if raw else np.empty(0, dtype=np.uint8)
+    return pa.BinaryArray.from_buffers(pa.binary(), len(values),
+                                       [_null_bitmap(values), pa.py_buffer(offsets), pa.py_buffer(data)])
+
+
 def _to_arrow(values: list[Any], typ: pa.DataType) -> pa.Array:
-    """Build a column; list columns from one concatenated buffer plus offsets (fast, no Python
-    loop over elements)."""
+    """Build a column; list and binary columns from one concatenated buffer plus offsets (fast, no
+    Python loop over elements)."""
+    if typ == pa.binary():
+        return _to_binary(values)
     if typ not in _LIST_DTYPES:
-        return pa.array(values, type=typ)  # scalars, strings, and bytes (binary columns)
+        return pa.array(values, type=typ)  # scalars and strings
     dtype = _LIST_DTYPES[typ]
     lengths = np.fromiter((0 if v is None else len(v) for v in values), dtype=np.int64, count=len(values))
     offsets = np.zeros(len(values) + 1, dtype=np.int32)

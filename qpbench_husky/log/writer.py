@@ -50,13 +50,16 @@ class InstanceLogger:
     schema version and :func:`~qpbench_husky.envinfo.environment_metadata`.
 
     ``out_dir`` must not exist or be empty: one dataset per directory. ``compression`` is a
-    Parquet codec name; ``fsync=False`` skips the flushes to disk that protect against power
-    loss (a SIGKILL is survived either way, since the kernel still holds the written pages).
+    Parquet codec name: snappy by default, the fastest here that every Parquet reader knows
+    (zstd makes files ~20 % smaller but doubled the logging cost; see scripts/bench_logging.py).
+    Writes are synchronous, so a crash loses at most the instances not yet flushed (< one chunk).
+    A SIGKILL cannot tear a renamed file (the kernel holds its pages); ``fsync=True`` also
+    flushes each chunk to the disk before the rename, against power loss, at ~1-3 ms a chunk.
     """
 
     def __init__(self, out_dir: str | Path, dataset_meta: dict[str, Any],
                  chunk_instances: int = DEFAULT_CHUNK_INSTANCES, *, max_chunk_sim_s: float | None = 1.0,
-                 compression: str = "zstd", fsync: bool = True) -> None:
+                 compression: str = "snappy", fsync: bool = False) -> None:
         if chunk_instances < 1:
             raise InputError(f"chunk_instances must be at least 1, got {chunk_instances}")
         self.out_dir = Path(out_dir)

@@ -116,7 +116,8 @@ class Kinematics:
     # -- mass properties -----------------------------------------------------------------------
     def com(self) -> np.ndarray:
         """Whole-body centre of mass, shape (3,), world frame (m)."""
-        return pin.centerOfMass(self.model, self.data, self._q, False).copy()
+        # The placements are current after update(), so the q-less variant skips a second FK pass.
+        return pin.centerOfMass(self.model, self.data, pin.KinematicLevel.POSITION, False).copy()
 
     def composite_inertia(self) -> np.ndarray:
         """Composite rigid-body inertia about the CoM, world-aligned axes, shape (3, 3) (kg m^2)."""

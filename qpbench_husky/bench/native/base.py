@@ -22,6 +22,7 @@ trusts a solver's status.
 from __future__ import annotations
 
 import abc
+import functools
 import logging
 import time
 from collections.abc import Mapping
@@ -59,8 +60,9 @@ class NeedsResetup(Exception):
 @dataclass(frozen=True)
 class QPData:
     """A problem unpacked for the native layouts: ``P`` (n, n) dense or sparse as given and NOT
-    symmetrised (layouts and :meth:`P_sym_dense` do that); ``G`` (m_in, n), ``h`` (m_in,), ``A`` (m_eq, n), ``b`` (m_eq,), ``lb``/``ub``
-    (n,) or None where the problem has none."""
+    symmetrised (layouts and :attr:`P_sym` do that); ``G`` (m_in, n), ``h`` (m_in,), ``A`` (m_eq, n),
+    ``b`` (m_eq,), ``lb``/``ub`` (n,) or None where the problem has none. Sizes are stored fields so
+    that per-instance checks stay cheap."""
 
     P: Any
     q: np.ndarray
@@ -70,51 +72,69 @@ class QPData:
     b: np.ndarray | None
     lb: np.ndarray | None
     ub: np.ndarray | None
+    n: int
+    m_in: int
+    m_eq: int
+    has_box: bool
+    is_sparse: bool
 
-    @property
-    def n(self) -> int:
-        """Number of decision variables."""
-        return int(self.q.shape[0])
+    def shape_key(self) -> tuple[int, int, int, bool, bool]:
+        """What must not change for an update without a new setup."""
+        return (self.n, self.m_in, self.m_eq, self.has_box, self.is_sparse)
 
-    @property
-    def m_in(self) -> int:
-        """Number of inequality rows of G."""
-        return 0 if self.G is None else int(self.G.shape[0])
+    def same_matrices_as(self, other: QPData) -> bool:
+        """True when P, G and A hold the same values (and patterns) as in ``other``."""
+        return all(_same_matrix(a, b) for a, b in ((self.P, other.P), (self.G, other.G), (self.A, other.A)))
 
-    @property
-    def m_eq(self) -> int:
-        """Number of equality rows of A."""
-        return 0 if self.A is None else int(self.A.shape[0])
-
-    @property
-    def has_box(self) -> bool:
-        """True when the problem has bounds on x."""
-        return self.lb is not None or self.ub is not None
-
-    @property
-    def is_sparse(self) -> bool:
-        """True when any matrix is scipy-sparse (qpsolvers then picks a solver's sparse backend)."""
-        return any(spa.issparse(M) for M in (self.P, self.G, self.A) if M is not None)
-
-    def lb_or_inf(self) -> np.ndarray:
-        """Lower bounds with -inf where absent, (n,)."""
-        return np.full(self.n, -np.inf) if self.lb is None else self.lb
-
-    def ub_or_inf(self) -> np.ndarray:
-        """Upper bounds with +inf where absent, (n,)."""
-        return np.full(self.n, np.inf) if self.ub is None else self.ub
-
-    def P_sym_dense(self) -> np.ndarray:
-        """``(P + P')/2`` as a dense array, (n, n)."""
+    @functools.cached_property
+    def P_sym(self) -> np.ndarray:
+        """``(P + P')/2`` as a dense array, (n, n) (computed once)."""
         P = self.dense(self.P)
         assert P is not None
         return 0.5 * (P + P.T)
 
-    def dense(self, M: Any) -> np.ndarray | None:
+    def lb_or_inf(self) -> np.ndarray:
+        """Lower bounds with -inf where absent, (n,)."""
+        return self._bounds_or_inf[0]
+
+    def ub_or_inf(self) -> np.ndarray:
+        """Upper bounds with +inf where absent, (n,)."""
+        return self._bounds_or_inf[1]
+
+    @functools.cached_property
+    def _bounds_or_inf(self) -> tuple[np.ndarray, np.ndarray]:
+        return (np.full(self.n, -np.inf) if self.lb is None else self.lb,
+                np.full(self.n, np.inf) if self.ub is None else self.ub)
+
+    @functools.cached_property
+    def finite_bound_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the variables with a finite lower bound, and with a finite upper bound."""
+        if not self.has_box:
+            empty = np.zeros(0, dtype=np.int64)
+            return empty, empty
+        return np.flatnonzero(np.isfinite(self.lb_or_inf())), np.flatnonzero(np.isfinite(self.ub_or_inf()))
+
+    @staticmethod
+    def dense(M: Any) -> np.ndarray | None:
         """``M`` as a dense float array (None stays None)."""
         if M is None:
             return None
         return M.toarray() if spa.issparse(M) else np.asarray(M, dtype=float)
+
+
+def _same_matrix(a: Any, b: Any) -> bool:
+    if a is None or b is None:
+        return a is b
+    if a is b:
+        return True
+    if spa.issparse(a) != spa.issparse(b) or a.shape != b.shape:
+        return False
+    if spa.issparse(a):
+        if a.format != "csc" or b.format != "csc":
+            return (a != b).nnz == 0
+        return (np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+                and np.array_equal(a.data, b.data))
+    return np.array_equal(a, b)
 
 
 def unpack_qp(problem: qpsolvers.Problem) -> QPData:
@@ -124,7 +144,11 @@ def unpack_qp(problem: qpsolvers.Problem) -> QPData:
     def vec(v: Any) -> np.ndarray | None:
         return None if v is None else np.asarray(v, dtype=float).reshape(-1)
 
-    return QPData(P=P, q=vec(q), G=G, h=vec(h), A=A, b=vec(b), lb=vec(lb), ub=vec(ub))
+    q = vec(q)
+    return QPData(P=P, q=q, G=G, h=vec(h), A=A, b=vec(b), lb=vec(lb), ub=vec(ub), n=int(q.shape[0]),
+                  m_in=0 if G is None else int(G.shape[0]), m_eq=0 if A is None else int(A.shape[0]),
+                  has_box=lb is not None or ub is not None,
+                  is_sparse=spa.issparse(P) or spa.issparse(G) or spa.issparse(A))
 
 
 def _rejection(data: QPData) -> str | None:
@@ -180,8 +204,8 @@ class NativeBackend(abc.ABC):
     """A solver object set up once and updated per instance.
 
     Subclasses implement ``_setup(data) -> float`` (seconds spent in the solver's own setup calls),
-    ``_update(data) -> tuple[str, float]`` ("vectors" or "matrices", seconds in the solver's update
-    calls; raise :class:`NeedsResetup` when the instance does not fit), ``_solve(x0, y0, z0, z_box0) ->
+    ``_update(data, matrices_unchanged) -> tuple[str, float]`` ("vectors" or "matrices", seconds in
+    the solver's update calls; raise :class:`NeedsResetup` when the instance does not fit), ``_solve(x0, y0, z0, z_box0) ->
     _Raw`` and ``_tolerance_options(eps_abs) -> dict``.
     """
 
@@ -239,12 +263,10 @@ class NativeBackend(abc.ABC):
         if self.data is None:  # the previous instance was rejected before any setup
             self._do_setup(data, convert)
             return "setup"
-        same_dims = (data.n, data.m_in, data.m_eq, data.has_box, data.is_sparse) == (
-            self.data.n, self.data.m_in, self.data.m_eq, self.data.has_box, self.data.is_sparse)
-        if same_dims:
+        if data.shape_key() == self.data.shape_key():
             start = time.perf_counter()
             try:
-                kind, update_s = self._update(data)
+                kind, update_s = self._update(data, data.same_matrices_as(self.data))
             except NeedsResetup as why:
                 _LOG.debug("%s: re-setup (%s)", self.name, why)
             else:
@@ -300,8 +322,9 @@ class NativeBackend(abc.ABC):
         """Create the solver object; return seconds spent in the solver's setup calls."""
 
     @abc.abstractmethod
-    def _update(self, data: QPData) -> tuple[str, float]:
-        """Push new data; return ("vectors" | "matrices", seconds in update calls)."""
+    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
+        """Push new data (only the vectors when ``matrices_unchanged``); return ("vectors" |
+        "matrices", seconds in the solver's update calls)."""
 
     @abc.abstractmethod
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,

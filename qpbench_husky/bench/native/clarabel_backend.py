@@ -35,9 +35,7 @@ class ClarabelBackend(NativeBackend):
         return {"tol_feas": eps_abs, "tol_gap_abs": eps_abs, "tol_gap_rel": 0.0}
 
     def _finite_bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
-        if not data.has_box:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        return np.flatnonzero(np.isfinite(data.lb_or_inf())), np.flatnonzero(np.isfinite(data.ub_or_inf()))
+        return data.finite_bound_indices
 
     def _blocks(self, data: QPData) -> list[Any]:
         blocks: list[Any] = [M for M, m in ((data.A, data.m_eq), (data.G, data.m_in)) if m]
@@ -71,22 +69,23 @@ class ClarabelBackend(NativeBackend):
         self._solver = clarabel.DefaultSolver(P, data.q, A, rhs, cones, settings)
         return time.perf_counter() - start
 
-    def _update(self, data: QPData) -> tuple[str, float]:
+    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
         lower, upper = self._finite_bounds(data)
         if not (np.array_equal(lower, self._lower_idx) and np.array_equal(upper, self._upper_idx)):
             raise NeedsResetup("set of finite bounds changed")
         if not self._solver.is_data_update_allowed():
             raise NeedsResetup("Clarabel does not allow data updates with these settings")
-        Pdata = self._P_layout.data([data.P])
-        Adata = self._A_layout.data(self._blocks(data))
-        if Pdata is None or Adata is None:
-            raise NeedsResetup("sparsity pattern changed")
         kwargs: dict[str, Any] = {"q": data.q, "b": self._rhs(data)}
-        if not np.array_equal(Pdata, self._Pdata):
-            kwargs["P"] = Pdata
-        if not np.array_equal(Adata, self._Adata):
-            kwargs["A"] = Adata
-        self._Pdata, self._Adata = Pdata, Adata
+        if not matrices_unchanged:
+            Pdata = self._P_layout.data([data.P])
+            Adata = self._A_layout.data(self._blocks(data))
+            if Pdata is None or Adata is None:
+                raise NeedsResetup("sparsity pattern changed")
+            if not np.array_equal(Pdata, self._Pdata):
+                kwargs["P"] = Pdata
+            if not np.array_equal(Adata, self._Adata):
+                kwargs["A"] = Adata
+            self._Pdata, self._Adata = Pdata, Adata
         start = time.perf_counter()
         self._solver.update(**kwargs)
         return ("matrices" if len(kwargs) > 2 else "vectors"), time.perf_counter() - start

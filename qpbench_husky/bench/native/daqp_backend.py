@@ -44,14 +44,18 @@ class DAQPBackend(NativeBackend):
     def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
         return {"primal_tol": eps_abs, "dual_tol": eps_abs}
 
-    def _arrays(self, data: QPData) -> dict[str, Any]:
+    def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
+        """(bupper, blower): simple bounds first, then G rows, then A rows (equalities)."""
         ms = data.n if data.has_box else 0
-        rows = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
-        A = np.vstack(rows) if rows else np.zeros((0, data.n))
         upper = np.concatenate([data.ub_or_inf()[:ms], data.h if data.m_in else [], data.b if data.m_eq else []])
-        lower = np.concatenate([data.lb_or_inf()[:ms], np.full(data.m_in, -np.inf), data.b if data.m_eq else []])
-        return {"H": data.P_sym_dense(), "f": data.q, "A": A,
-                "bupper": np.clip(upper, -DAQP_INF, DAQP_INF), "blower": np.clip(lower, -DAQP_INF, DAQP_INF)}
+        lower = np.concatenate([data.lb_or_inf()[:ms], np.full(data.m_in, -DAQP_INF), data.b if data.m_eq else []])
+        return np.minimum(upper, DAQP_INF), np.maximum(lower, -DAQP_INF)
+
+    def _arrays(self, data: QPData) -> dict[str, Any]:
+        rows = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
+        upper, lower = self._bounds(data)
+        return {"H": data.P_sym, "f": data.q, "A": np.vstack(rows) if rows else np.zeros((0, data.n)),
+                "bupper": upper, "blower": lower}
 
     def _setup(self, data: QPData) -> float:
         arrays = self._arrays(data)
@@ -70,15 +74,20 @@ class DAQPBackend(NativeBackend):
         self._data_error = None if flag >= 0 else f"setup rejected the data (exitflag {flag})"
         return elapsed
 
-    def _update(self, data: QPData) -> tuple[str, float]:
-        arrays = self._arrays(data)
-        kwargs = {"f": arrays["f"], "bupper": arrays["bupper"], "blower": arrays["blower"]}
+    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
         kind = "vectors"
-        for key in ("H", "A"):
-            if not np.array_equal(arrays[key], self._last[key]):
-                kwargs[key] = arrays[key]
-                kind = "matrices"
-        self._last = arrays
+        if matrices_unchanged:
+            upper, lower = self._bounds(data)
+            self._last = {**self._last, "f": data.q, "bupper": upper, "blower": lower}
+            kwargs = {"f": data.q, "bupper": upper, "blower": lower}
+        else:
+            arrays = self._arrays(data)
+            kwargs = {"f": arrays["f"], "bupper": arrays["bupper"], "blower": arrays["blower"]}
+            for key in ("H", "A"):
+                if not np.array_equal(arrays[key], self._last[key]):
+                    kwargs[key] = arrays[key]
+                    kind = "matrices"
+            self._last = arrays
         start = time.perf_counter()
         flag = self._model.update(**kwargs)
         elapsed = time.perf_counter() - start

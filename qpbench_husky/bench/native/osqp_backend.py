@@ -73,22 +73,22 @@ class OSQPBackend(NativeBackend):
         self._solver.setup(P, data.q, A, lower, upper, **settings)
         return time.perf_counter() - start
 
-    def _update(self, data: QPData) -> tuple[str, float]:
-        Px = self._P_layout.data([data.P])
-        blocks = self._constraint_blocks(data)
-        Ax = self._A_layout.data(blocks)
-        if Px is None or Ax is None:
-            raise NeedsResetup("sparsity pattern changed")
+    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
         lower, upper = self._layout_vectors(data)
         kwargs: dict[str, Any] = {"q": data.q, "l": lower, "u": upper}
         kind = "vectors"
-        if not np.array_equal(Px, self._Px):
-            kwargs["Px"] = Px
-            kind = "matrices"
-        if not np.array_equal(Ax, self._Ax):
-            kwargs["Ax"] = Ax
-            kind = "matrices"
-        self._Px, self._Ax = Px, Ax
+        if not matrices_unchanged:
+            Px = self._P_layout.data([data.P])
+            Ax = self._A_layout.data(self._constraint_blocks(data))
+            if Px is None or Ax is None:
+                raise NeedsResetup("sparsity pattern changed")
+            if not np.array_equal(Px, self._Px):
+                kwargs["Px"] = Px
+                kind = "matrices"
+            if not np.array_equal(Ax, self._Ax):
+                kwargs["Ax"] = Ax
+                kind = "matrices"
+            self._Px, self._Ax = Px, Ax
         start = time.perf_counter()
         self._solver.update(**kwargs)
         return kind, time.perf_counter() - start

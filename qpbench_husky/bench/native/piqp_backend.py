@@ -38,7 +38,7 @@ class PIQPBackend(NativeBackend):
             def fortran(M: Any, rows: int) -> np.ndarray:
                 return np.asfortranarray(data.dense(M)) if rows else np.zeros((0, data.n), order="F")
 
-            return np.asfortranarray(data.P_sym_dense()), fortran(data.A, data.m_eq), fortran(data.G, data.m_in)
+            return np.asfortranarray(data.P_sym), fortran(data.A, data.m_eq), fortran(data.G, data.m_in)
         out = []
         for layout, source, rows in ((self._P_layout, data.P, data.n), (self._A_layout, data.A, data.m_eq),
                                      (self._G_layout, data.G, data.m_in)):
@@ -69,16 +69,17 @@ class PIQPBackend(NativeBackend):
         self._solver.setup(P, vectors["c"], A, vectors["b"], G, None, vectors["h_u"], vectors["x_l"], vectors["x_u"])
         return time.perf_counter() - start
 
-    def _update(self, data: QPData) -> tuple[str, float]:
-        P, A, G = self._matrices(data)
-        changed = [not np.array_equal(getattr(new, "data", new), getattr(old, "data", old))
-                   for new, old in zip((P, A, G), self._last)]
-        self._last = (P, A, G)
-        vectors = self._vectors(data)
-        kwargs = {key: value for key, value in vectors.items() if value is not None}
-        for key, matrix, flag in (("P", P, changed[0]), ("A", A, changed[1]), ("G", G, changed[2])):
-            if flag:
-                kwargs[key] = matrix
+    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
+        kwargs = {key: value for key, value in self._vectors(data).items() if value is not None}
+        changed = [False, False, False]
+        if not matrices_unchanged:
+            P, A, G = self._matrices(data)
+            changed = [not np.array_equal(getattr(new, "data", new), getattr(old, "data", old))
+                       for new, old in zip((P, A, G), self._last)]
+            self._last = (P, A, G)
+            for key, matrix, flag in (("P", P, changed[0]), ("A", A, changed[1]), ("G", G, changed[2])):
+                if flag:
+                    kwargs[key] = matrix
         start = time.perf_counter()
         self._solver.update(**kwargs)
         return ("matrices" if any(changed) else "vectors"), time.perf_counter() - start

@@ -56,7 +56,7 @@ class ProxQPBackend(NativeBackend):
             A = data.dense(data.A) if data.m_eq else np.zeros((0, data.n))
             parts = ([data.dense(data.G)] if data.m_in else []) + ([np.eye(data.n)] if data.has_box else [])
             C = np.vstack(parts) if parts else np.zeros((0, data.n))
-            return data.P_sym_dense(), A, C
+            return data.P_sym, A, C
         H_data = self._H_layout.data([data.P])
         A_data = self._A_layout.data([data.A]) if data.m_eq else np.zeros(0)
         C_data = self._C_layout.data(self._blocks(data))
@@ -92,17 +92,19 @@ class ProxQPBackend(NativeBackend):
             return not np.array_equal(new.data, old.data)
         return not np.array_equal(new, old)
 
-    def _update(self, data: QPData) -> tuple[str, float]:
-        H, A, C = self._matrices(data)
+    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
         lower, upper = self._bounds(data)
-        changed = [self._changed(new, old) for new, old in zip((H, A, C), self._last)]
-        self._last = (H, A, C)
-        kind = "matrices" if any(changed) else "vectors"
+        changed = [False, False, False]
+        H = A = C = None
+        if not matrices_unchanged:
+            H, A, C = self._matrices(data)
+            changed = [self._changed(new, old) for new, old in zip((H, A, C), self._last)]
+            self._last = (H, A, C)
         start = time.perf_counter()
         self._qp.update(H=H if changed[0] else None, g=data.q, A=A if changed[1] else None,
                         b=data.b if data.m_eq else None, C=C if changed[2] else None, l=lower, u=upper,
                         update_preconditioner=False)
-        return kind, time.perf_counter() - start
+        return ("matrices" if any(changed) else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
                z_box0: np.ndarray | None) -> _Raw:

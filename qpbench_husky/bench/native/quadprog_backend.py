@@ -45,28 +45,37 @@ class QuadprogBackend(NativeBackend):
             self._factor_error = f"P is not positive definite ({exc})"
         return time.perf_counter() - start
 
+    def _finite_bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
+        return data.finite_bound_indices
+
+    def _rhs(self, data: QPData) -> np.ndarray:
+        rhs = [data.b if data.m_eq else np.zeros(0), data.h if data.m_in else np.zeros(0),
+               -data.lb_or_inf()[self._lower_idx], data.ub_or_inf()[self._upper_idx]]
+        return -np.concatenate(rhs)
+
     def _constraints(self, data: QPData) -> None:
-        lb, ub = data.lb_or_inf(), data.ub_or_inf()
-        lower, upper = np.flatnonzero(np.isfinite(lb)), np.flatnonzero(np.isfinite(ub))
+        self._lower_idx, self._upper_idx = self._finite_bounds(data)
         eye = np.eye(data.n)
         rows = [data.dense(data.A) if data.m_eq else np.zeros((0, data.n)),
-                data.dense(data.G) if data.m_in else np.zeros((0, data.n)), -eye[lower], eye[upper]]
-        rhs = [data.b if data.m_eq else np.zeros(0), data.h if data.m_in else np.zeros(0), -lb[lower], ub[upper]]
+                data.dense(data.G) if data.m_in else np.zeros((0, data.n)), -eye[self._lower_idx],
+                eye[self._upper_idx]]
         self._C = -np.vstack(rows).T
-        self._b = -np.concatenate(rhs)
-        self._lower_idx, self._upper_idx = lower, upper
+        self._b = self._rhs(data)
 
     def _setup(self, data: QPData) -> float:
         self._constraints(data)
-        return self._factorise(data.P_sym_dense())
+        return self._factorise(data.P_sym)
 
-    def _update(self, data: QPData) -> tuple[str, float]:
+    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
+        lower, upper = self._finite_bounds(data)
+        if matrices_unchanged and np.array_equal(lower, self._lower_idx) and np.array_equal(upper, self._upper_idx):
+            self._b = self._rhs(data)
+            return "vectors", 0.0
         old_C = self._C
         self._constraints(data)
-        P_sym = data.P_sym_dense()
-        if not np.array_equal(P_sym, self._P):
-            return "matrices", self._factorise(P_sym)
-        # New constraint matrix values need no solver work (quadprog keeps no state) but are "matrices".
+        if not np.array_equal(data.P_sym, self._P):
+            return "matrices", self._factorise(data.P_sym)
+        # New constraint rows need no solver work (quadprog keeps no state) but count as "matrices".
         return ("vectors" if np.array_equal(old_C, self._C) else "matrices"), 0.0
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
