@@ -12,7 +12,7 @@ import scipy.sparse as spa
 
 from qpbench_husky.bench.kkt import kkt_residuals
 from qpbench_husky.bench.native import (NATIVE_BACKENDS, UnknownNativeBackendError, UnknownProfileError,
-                                        native_backend)
+                                        native_backend, replay_sequence, shift_by_one_stage)
 from qpbench_husky.bench.native.layout import StackedCSC
 from qpbench_husky.bench.reference import reference_solution
 
@@ -242,3 +242,58 @@ def test_stacked_csc_matches_scipy_and_detects_new_patterns() -> None:
     dense_new[P == 0.0] = 1.0
     assert upper.data([dense_new]) is None
     assert stack.data([spa.csc_matrix(np.ones((3, 5))), None]) is None
+
+
+def test_shift_by_one_stage() -> None:
+    v = np.arange(6.0)
+    np.testing.assert_array_equal(shift_by_one_stage(v, 3), [2.0, 3.0, 4.0, 5.0, 4.0, 5.0])
+    np.testing.assert_array_equal(shift_by_one_stage(v, 4), v)  # 4 does not divide 6: unshifted
+    np.testing.assert_array_equal(shift_by_one_stage(v, None), v)
+
+
+@pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
+def test_warm_and_cold_sequences_differ_only_in_work(name: str) -> None:
+    """Replaying an MPC-like sequence warm (shifted previous answer) and cold gives the same answers;
+    warm-starting solvers take different iteration counts (not always fewer: a shifted guess can be a
+    worse start than the solver's own), the others do exactly the same work."""
+    problems = [mpc_like_qp(seed) for seed in range(20, 32)]
+    cold = list(replay_sequence(name, problems, "high_accuracy", warm=False, horizon=3))
+    warm = list(replay_sequence(name, problems, "high_accuracy", warm=True, horizon=3))
+    assert [s.warm for s in cold] == [False] * len(problems)
+    assert [s.warm for s in warm] == [False] + [True] * (len(problems) - 1)
+    assert [s.update_kind for s in warm] == ["setup"] + ["vectors"] * (len(problems) - 1)
+    for c, w, problem in zip(cold, warm, problems):
+        assert c.result.found and w.result.found
+        assert_close_x(w.result.x, c.result.x, 1e-6)
+        report = kkt_residuals(problem, w.result.x, w.result.y, w.result.z, w.result.z_box)
+        assert report.max_residual() < 1e-6
+    cold_iterations = [s.result.iterations for s in cold]
+    warm_iterations = [s.result.iterations for s in warm]
+    assert warm_iterations[0] == cold_iterations[0]  # first step: both cold
+    if name in WARM_STARTING:
+        assert all(s.result.warm_started for s in warm[1:])
+        assert warm_iterations != cold_iterations
+    else:
+        assert not any(s.result.warm_started for s in warm)
+        assert warm_iterations == cold_iterations
+        for c, w in zip(cold, warm):
+            np.testing.assert_array_equal(w.result.x, c.result.x)
+
+
+@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="foreign problems absent")
+@pytest.mark.parametrize("name", sorted(WARM_STARTING))
+def test_warm_sequence_on_foreign_problems_keeps_the_answers(name: str) -> None:
+    """Same answers warm and cold wherever both are found; a step after a not-found step starts cold
+    (OSQP warm-started from the previous step falsely reports infeasibility at some contact switches
+    of this walking sequence; its placeholder x must not become the next guess)."""
+    paths = sorted(FOREIGN_DIR.glob("LIPMWALK*.npz"), key=lambda p: int(p.stem.removeprefix("LIPMWALK")))
+    problems = [qpsolvers.Problem.load(str(p)) for p in paths]
+    cold = list(replay_sequence(name, problems, "mid_accuracy", warm=False))
+    warm = list(replay_sequence(name, problems, "mid_accuracy", warm=True))
+    assert all(s.result.found for s in cold)
+    for i, (c, w) in enumerate(zip(cold, warm)):
+        assert w.warm == (i > 0 and warm[i - 1].result.found)
+        if w.result.found:
+            assert_close_x(w.result.x, c.result.x, 1e-3)
+    assert sum(s.result.found for s in warm) >= len(problems) - 5
+    assert [s.result.iterations for s in warm] != [s.result.iterations for s in cold]

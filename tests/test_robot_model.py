@@ -187,3 +187,15 @@ def test_pinocchio_maps_joints_by_name_not_by_order(kin: Kinematics) -> None:
         assert q_pin[idx_q] == pytest.approx(0.3)
         assert np.count_nonzero(q_pin[7:]) == 1
         assert pin.isNormalized(kin.model, q_pin)
+
+
+def test_standing_pose_mass_properties_match_the_readme(kin: Kinematics) -> None:
+    # README, "Robot model": CoM 4.6 cm below and 2.7 cm behind the base origin, composite inertia
+    # about the CoM diag(0.054, 0.138, 0.127) kg m^2.
+    p = DEFAULT_PARAMS
+    base = np.array([0.0, 0.0, p.stand_height_m])
+    kin.update(base, np.array([0.0, 0.0, 0.0, 1.0]), p.nominal_joint_angles_rad())
+    np.testing.assert_allclose(kin.com() - base, [-0.027, 0.0, -0.046], atol=5e-4)
+    inertia = kin.composite_inertia()
+    np.testing.assert_allclose(np.diag(inertia), [0.054, 0.138, 0.127], atol=1e-3)
+    np.testing.assert_allclose(inertia, inertia.T, atol=1e-12)

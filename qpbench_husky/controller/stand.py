@@ -34,8 +34,8 @@ class StandController:
     """Implements :class:`~qpbench_husky.controller.base.Controller` for standing still.
 
     ``kp_nm_rad`` (N m/rad) and ``kd_nm_s_rad`` (N m s/rad) are per-joint gains; with the
-    feed-forward carrying the weight the PD only has to hold the posture (the defaults keep a 5 s
-    stand within 1 mm of the nominal height; PD alone at the same gains sags 1 cm).
+    feed-forward carrying the weight the PD only has to hold the posture (``tests/test_stand.py``
+    checks that it removes at least three quarters of the sag of PD alone at the same gains).
     ``feedforward`` can be switched off to compare against PD alone.
     """
 

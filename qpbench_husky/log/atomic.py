@@ -7,7 +7,7 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["atomic_write", "atomic_write_text", "fsync_dir"]
+__all__ = ["atomic_write", "atomic_write_text", "fsync_dir", "UMASK"]
 
 
 def _umask() -> int:
@@ -17,7 +17,7 @@ def _umask() -> int:
     return mask
 
 
-_UMASK = _umask()  # read once: os.umask is process-wide, so reading it later could race threads
+UMASK = _umask()  # read once: os.umask is process-wide, so reading it later could race threads
 
 
 def fsync_dir(directory: Path) -> None:
@@ -44,7 +44,7 @@ def atomic_write(path: Path, write: Callable[[Path], None], *, fsync: bool = Tru
     os.close(fd)
     tmp = Path(tmp_name)
     try:
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; a data file should be readable
+        os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes 0600; a data file should be readable
         write(tmp)
         if fsync:
             with open(tmp, "rb+") as handle:

@@ -45,10 +45,9 @@ class CameraSettings:
     height_px: int = 240
 
 
-def _checker_texture(path: Path, squares: int = 64, pixels_per_square: int = 1) -> None:
-    """Write a light grey / blue-grey checkerboard PNG (squares x squares)."""
+def _checker_texture(path: Path, squares: int = 64) -> None:
+    """Write a light grey / blue-grey checkerboard PNG, one pixel per square (squares x squares)."""
     cells = (np.indices((squares, squares)).sum(axis=0) % 2).astype(np.uint8)
-    cells = np.kron(cells, np.ones((pixels_per_square, pixels_per_square), dtype=np.uint8))
     rgb = np.stack([150 + 60 * cells, 150 + 60 * cells, 170 + 60 * cells], axis=-1).astype(np.uint8)
     iio.imwrite(path, rgb)
 
@@ -86,7 +85,7 @@ class Recorder:
         self._add_floor()
 
     def _add_floor(self) -> None:
-        cid = self.world.client._client
+        cid = self.world.client_id
         with tempfile.TemporaryDirectory() as tmp:
             png = Path(tmp) / "checker.png"
             _checker_texture(png)
@@ -101,7 +100,7 @@ class Recorder:
     def render(self) -> np.ndarray:
         """One frame now, (height, width, 3) uint8, camera aimed at the base."""
         cam = self.camera
-        cid = self.world.client._client
+        cid = self.world.client_id
         target, _ = pybullet.getBasePositionAndOrientation(self.world.robot_id, physicsClientId=cid)
         view = pybullet.computeViewMatrixFromYawPitchRoll(list(target), cam.distance_m, cam.yaw_deg,
                                                           cam.pitch_deg, 0.0, 2)

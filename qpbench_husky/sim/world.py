@@ -227,6 +227,11 @@ class World:
     def client(self) -> bullet_client.BulletClient:
         return self._client
 
+    @property
+    def client_id(self) -> int:
+        """PyBullet physics-client id, for calling ``pybullet.*(..., physicsClientId=...)`` directly."""
+        return self._cid
+
     # -- state ---------------------------------------------------------------------------------
     def state(self) -> RobotState:
         """Measure the robot (exact, noise-free).
@@ -306,14 +311,15 @@ class World:
         """
         cid, rid = self._cid, self.robot_id
         limit = self.config.params.joint_torque_limit_nm
-        tau = np.clip(np.asarray(torque_nm, dtype=float), -limit, limit)
+        # minimum/maximum: same result as np.clip at half its overhead on 12 elements (hot path).
+        tau = np.minimum(np.maximum(np.asarray(torque_nm, dtype=float), -limit), limit)
         pybullet.setJointMotorControlArray(rid, self._joint_list, pybullet.TORQUE_CONTROL,
                                            forces=tau.tolist(), physicsClientId=cid)
         self.last_torque_nm = tau
         if thrust_n is None:
             thrust = self._zero_thrust
         else:
-            thrust = np.clip(np.asarray(thrust_n, dtype=float), 0.0, self.config.thrust_max_n)
+            thrust = np.minimum(np.maximum(np.asarray(thrust_n, dtype=float), 0.0), self.config.thrust_max_n)
         self.last_thrust_n = thrust
         if thrust.any():
             pos, axes = self.thruster_frames()

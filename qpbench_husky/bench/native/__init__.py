@@ -40,3 +40,8 @@ def native_backend(name: str) -> NativeBackend:
     except KeyError:
         raise UnknownNativeBackendError(
             f"no native backend for solver {name!r}; known: {', '.join(sorted(NATIVE_BACKENDS))}") from None
+
+
+from .sequence import SequenceStep, replay_sequence, shift_by_one_stage  # noqa: E402  (uses native_backend)
+
+__all__ += ["SequenceStep", "replay_sequence", "shift_by_one_stage"]

@@ -26,7 +26,7 @@ import functools
 import logging
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -35,7 +35,7 @@ import scipy.sparse as spa
 
 from ...errors import InputError
 
-__all__ = ["NativeResult", "NativeBackend", "QPData", "PROFILE_EPS_ABS", "UnknownProfileError", "UnknownNativeBackendError",
+__all__ = ["NativeResult", "NativeBackend", "QPData", "RawResult", "PROFILE_EPS_ABS", "UnknownProfileError", "UnknownNativeBackendError",
            "NeedsResetup", "unpack_qp"]
 
 _LOG = logging.getLogger(__name__)
@@ -182,12 +182,12 @@ class NativeResult:
     iterations: int | None = None
     update_kind: str = "setup"
     warm_started: bool = False
-    extras: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
-class _Raw:
-    """What a backend's ``_solve`` hands back before bookkeeping."""
+class RawResult:
+    """What a backend's ``_solve`` hands back: the solver's answer (qpsolvers' sign convention) and
+    the wall time of the solve call, before the base class adds the setup/update bookkeeping."""
 
     x: np.ndarray | None
     y: np.ndarray | None
@@ -206,7 +206,7 @@ class NativeBackend(abc.ABC):
     Subclasses implement ``_setup(data) -> float`` (seconds spent in the solver's own setup calls),
     ``_update(data, matrices_unchanged) -> tuple[str, float]`` ("vectors" or "matrices", seconds in
     the solver's update calls; raise :class:`NeedsResetup` when the instance does not fit), ``_solve(x0, y0, z0, z_box0) ->
-    _Raw`` and ``_tolerance_options(eps_abs) -> dict``.
+    RawResult`` and the classmethod ``tolerance_options(eps_abs) -> dict``.
     """
 
     #: Name as qpsolvers spells it.
@@ -236,7 +236,7 @@ class NativeBackend(abc.ABC):
                 f"unknown settings profile {settings!r}; expected one of {', '.join(PROFILE_EPS_ABS)}")
         self.profile = settings
         eps_abs = PROFILE_EPS_ABS[settings]
-        self.options = {**(self._tolerance_options(eps_abs) if eps_abs is not None else {}), **(options or {})}
+        self.options = {**(self.tolerance_options(eps_abs) if eps_abs is not None else {}), **(options or {})}
         start = time.perf_counter()
         data = unpack_qp(problem)
         convert = time.perf_counter() - start
@@ -313,9 +313,11 @@ class NativeBackend(abc.ABC):
         return setup_s
 
     # -- to implement ---------------------------------------------------------------------------
+    @classmethod
     @abc.abstractmethod
-    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
-        """Native options meaning "absolute tolerance eps_abs, relative 0" (qpbenchmark's profiles)."""
+    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
+        """Native options meaning "absolute tolerance eps_abs, relative 0" (qpbenchmark's profiles);
+        the names are also the keyword arguments qpsolvers forwards to the solver."""
 
     @abc.abstractmethod
     def _setup(self, data: QPData) -> float:
@@ -328,5 +330,5 @@ class NativeBackend(abc.ABC):
 
     @abc.abstractmethod
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> _Raw:
+               z_box0: np.ndarray | None) -> RawResult:
         """Solve (warm when a guess is given); multipliers in qpsolvers' convention."""

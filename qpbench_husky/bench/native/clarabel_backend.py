@@ -18,7 +18,7 @@ from typing import Any
 import clarabel
 import numpy as np
 
-from .base import NativeBackend, NeedsResetup, QPData, _Raw
+from .base import NativeBackend, NeedsResetup, QPData, RawResult
 from .layout import StackedCSC
 
 __all__ = ["ClarabelBackend"]
@@ -31,7 +31,8 @@ class ClarabelBackend(NativeBackend):
     supports_warm_start = False
     warm_start_note = "none: interior-point method, no initial-guess API (initvals ignored)"
 
-    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+    @classmethod
+    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
         return {"tol_feas": eps_abs, "tol_gap_abs": eps_abs, "tol_gap_rel": 0.0}
 
     def _finite_bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
@@ -91,7 +92,7 @@ class ClarabelBackend(NativeBackend):
         return ("matrices" if len(kwargs) > 2 else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> _Raw:
+               z_box0: np.ndarray | None) -> RawResult:
         data = self.data
         assert data is not None
         start = time.perf_counter()
@@ -104,6 +105,6 @@ class ClarabelBackend(NativeBackend):
             z_box = np.zeros(data.n)
             z_box[self._lower_idx] -= duals[m_eq + m_in:m_eq + m_in + n_lower]
             z_box[self._upper_idx] += duals[m_eq + m_in + n_lower:]
-        return _Raw(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(), z=duals[m_eq:m_eq + m_in].copy(),
+        return RawResult(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(), z=duals[m_eq:m_eq + m_in].copy(),
                     z_box=z_box, found=res.status == clarabel.SolverStatus.Solved, status=str(res.status),
                     iterations=int(res.iterations), solve_time_s=solve_s, warm_started=False)

@@ -22,7 +22,7 @@ from typing import Any
 import daqp
 import numpy as np
 
-from .base import NativeBackend, NeedsResetup, QPData, _Raw
+from .base import NativeBackend, NeedsResetup, QPData, RawResult
 
 __all__ = ["DAQPBackend"]
 
@@ -41,7 +41,8 @@ class DAQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "working set: constraints active at the guess start in the working set (sense flags)"
 
-    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+    @classmethod
+    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
         return {"primal_tol": eps_abs, "dual_tol": eps_abs}
 
     def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
@@ -121,12 +122,12 @@ class DAQPBackend(NativeBackend):
         return sense
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> _Raw:
+               z_box0: np.ndarray | None) -> RawResult:
         data = self.data
         assert data is not None
         warm = x0 is not None
         if self._data_error is not None:
-            return _Raw(None, None, None, None, False, self._data_error, None, 0.0, warm)
+            return RawResult(None, None, None, None, False, self._data_error, None, 0.0, warm)
         sense = self._warm_sense(np.asarray(x0, dtype=float), z0, z_box0) if warm else self._base_sense.copy()
         start = time.perf_counter()
         # Setting the working set is part of solving: without it DAQP reuses the previous one.
@@ -136,7 +137,7 @@ class DAQPBackend(NativeBackend):
         found = exitflag > 0
         ms = data.n if data.has_box else 0
         lam = np.asarray(info["lam"], dtype=float)
-        return _Raw(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(), z=lam[ms:ms + data.m_in].copy(),
+        return RawResult(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(), z=lam[ms:ms + data.m_in].copy(),
                     z_box=lam[:ms].copy() if data.has_box else None, found=bool(found),
                     status=f"exitflag {exitflag}", iterations=int(info["iterations"]), solve_time_s=solve_s,
                     warm_started=warm)

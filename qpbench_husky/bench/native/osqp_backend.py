@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import osqp
 
-from .base import NativeBackend, NeedsResetup, QPData, _Raw
+from .base import NativeBackend, NeedsResetup, QPData, RawResult
 from .layout import StackedCSC
 
 __all__ = ["OSQPBackend"]
@@ -32,7 +32,8 @@ class OSQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "warm_start(x, y): ADMM restarts from the given primal and dual iterates"
 
-    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+    @classmethod
+    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
         return {"eps_abs": eps_abs, "eps_rel": 0.0}
 
     def _layout_vectors(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
@@ -94,7 +95,7 @@ class OSQPBackend(NativeBackend):
         return kind, time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> _Raw:
+               z_box0: np.ndarray | None) -> RawResult:
         data = self.data
         assert data is not None
         m = data.m_in + data.m_eq + (data.n if data.has_box else 0)
@@ -120,5 +121,5 @@ class OSQPBackend(NativeBackend):
             y = y_all[data.m_in:data.m_in + data.m_eq].copy()
             z_box = y_all[data.m_in + data.m_eq:].copy() if data.has_box else None
         x = None if res.x is None else np.asarray(res.x, dtype=float).copy()
-        return _Raw(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
+        return RawResult(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
                     iterations=int(res.info.iter), solve_time_s=solve_s, warm_started=warm)

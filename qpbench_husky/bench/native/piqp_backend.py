@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import piqp
 
-from .base import NativeBackend, NeedsResetup, QPData, _Raw
+from .base import NativeBackend, NeedsResetup, QPData, RawResult
 from .layout import StackedCSC
 
 __all__ = ["PIQPBackend"]
@@ -28,7 +28,8 @@ class PIQPBackend(NativeBackend):
     supports_warm_start = False
     warm_start_note = "none: interior-point method, the API takes no initial guess (initvals ignored)"
 
-    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+    @classmethod
+    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
         return {"eps_abs": eps_abs, "eps_rel": 0.0, "eps_duality_gap_abs": eps_abs,
                 "eps_duality_gap_rel": 0.0, "check_duality_gap": True}
 
@@ -85,14 +86,14 @@ class PIQPBackend(NativeBackend):
         return ("matrices" if any(changed) else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> _Raw:
+               z_box0: np.ndarray | None) -> RawResult:
         data = self.data
         assert data is not None
         start = time.perf_counter()
         status = self._solver.solve()
         solve_s = time.perf_counter() - start
         res = self._solver.result
-        return _Raw(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+        return RawResult(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
                     z=np.array(res.z_u, dtype=float),
                     z_box=np.array(res.z_bu, dtype=float) - np.array(res.z_bl, dtype=float) if data.has_box else None,
                     found=status == piqp.PIQP_SOLVED, status=str(status).rsplit(".", 1)[-1],

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from proxsuite import proxqp
 
-from .base import NativeBackend, NeedsResetup, QPData, _Raw
+from .base import NativeBackend, NeedsResetup, QPData, RawResult
 from .layout import StackedCSC
 
 __all__ = ["ProxQPBackend"]
@@ -30,7 +30,8 @@ class ProxQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "initial_guess=WARM_START with solve(x, y, z): iterates start from the guess"
 
-    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+    @classmethod
+    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
         return {"eps_abs": eps_abs, "eps_rel": 0.0, "eps_duality_gap_abs": eps_abs,
                 "eps_duality_gap_rel": 0.0, "check_duality_gap": True}
 
@@ -107,7 +108,7 @@ class ProxQPBackend(NativeBackend):
         return ("matrices" if any(changed) else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> _Raw:
+               z_box0: np.ndarray | None) -> RawResult:
         data = self.data
         assert data is not None
         warm = x0 is not None
@@ -126,7 +127,7 @@ class ProxQPBackend(NativeBackend):
         solve_s = time.perf_counter() - start
         res = self._qp.results
         z_all = np.array(res.z, dtype=float)
-        return _Raw(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+        return RawResult(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
                     z=z_all[:data.m_in], z_box=z_all[data.m_in:] if data.has_box else None,
                     found=res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED,
                     status=str(res.info.status).rsplit(".", 1)[-1], iterations=int(res.info.iter),

@@ -18,7 +18,7 @@ import numpy as np
 import quadprog
 import scipy.linalg
 
-from .base import NativeBackend, QPData, _Raw
+from .base import NativeBackend, QPData, RawResult
 
 __all__ = ["QuadprogBackend"]
 
@@ -30,7 +30,8 @@ class QuadprogBackend(NativeBackend):
     supports_warm_start = False
     warm_start_note = "none: quadprog takes no initial guess (initvals ignored)"
 
-    def _tolerance_options(self, eps_abs: float) -> dict[str, Any]:
+    @classmethod
+    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
         return {}  # exact active-set method: no tolerance options
 
     def _factorise(self, P_sym: np.ndarray) -> float:
@@ -79,17 +80,17 @@ class QuadprogBackend(NativeBackend):
         return ("vectors" if np.array_equal(old_C, self._C) else "matrices"), 0.0
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> _Raw:
+               z_box0: np.ndarray | None) -> RawResult:
         data = self.data
         assert data is not None
         if self._R_inv is None:
-            return _Raw(None, None, None, None, False, str(self._factor_error), None, 0.0, False)
+            return RawResult(None, None, None, None, False, str(self._factor_error), None, 0.0, False)
         start = time.perf_counter()
         try:
             x, _f, _xu, iterations, lagrangian, _iact = quadprog.solve_qp(
                 self._R_inv, -data.q, self._C, self._b, data.m_eq, factorized=True)
         except ValueError as exc:  # "constraints are inconsistent, no solution"
-            return _Raw(None, None, None, None, False, str(exc), None, time.perf_counter() - start, False)
+            return RawResult(None, None, None, None, False, str(exc), None, time.perf_counter() - start, False)
         solve_s = time.perf_counter() - start
         m_eq, m_in, n_lower = data.m_eq, data.m_in, self._lower_idx.shape[0]
         z_box = None
@@ -97,6 +98,6 @@ class QuadprogBackend(NativeBackend):
             z_box = np.zeros(data.n)
             z_box[self._lower_idx] -= lagrangian[m_eq + m_in:m_eq + m_in + n_lower]
             z_box[self._upper_idx] += lagrangian[m_eq + m_in + n_lower:]
-        return _Raw(x=np.asarray(x, dtype=float), y=lagrangian[:m_eq].copy(), z=lagrangian[m_eq:m_eq + m_in].copy(),
+        return RawResult(x=np.asarray(x, dtype=float), y=lagrangian[:m_eq].copy(), z=lagrangian[m_eq:m_eq + m_in].copy(),
                     z_box=z_box, found=True, status="solved", iterations=int(iterations[0]),
                     solve_time_s=solve_s, warm_started=False)
