@@ -128,6 +128,18 @@ def _max_friction_ratio(contact_force_n: np.ndarray) -> float | None:
     return float(np.max(tangential[stance] / fz[stance]))
 
 
+def _max_mpc_friction_ratio(arrays: dict[str, np.ndarray]) -> float | None:
+    """max over MPC steps and stance legs of max(|f_x|, |f_y|) / f_z of the applied MPC forces
+    (the pyramid's own measure, bounded by the MPC's mu); None without an MPC trace."""
+    u0, contact = arrays.get("controller/u0"), arrays.get("controller/contact")
+    if u0 is None or contact is None or len(u0) == 0:
+        return None
+    from .controller.mpc_qp import pyramid_friction_ratio
+
+    ratio = pyramid_friction_ratio(u0, contact)
+    return None if np.all(np.isnan(ratio)) else float(np.nanmax(ratio))
+
+
 def _controller_trace(controller: Controller) -> dict[str, np.ndarray]:
     """The controller's optional per-MPC-step trace as arrays, keys prefixed ``controller/``."""
     raw = getattr(controller, "trace", None) or getattr(controller, "mpc_trace", None)
@@ -346,6 +358,7 @@ def _summary(options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig,
         "max_abs_pitch_rad": round(outcome.max_abs_pitch_rad, 6),
         "peak_thrust_n": [round(float(v), 4) for v in outcome.peak_thrust_n],
         "max_friction_ratio": _round_or_none(_max_friction_ratio(arrays["contact_force_n"])),
+        "max_mpc_friction_ratio": _round_or_none(_max_mpc_friction_ratio(arrays)),
         "qp_failures": int(stats.get("qp_failures", 0)),
         "wall_s": round(wall_s, 4),
         "sim_steps": outcome.steps_done,

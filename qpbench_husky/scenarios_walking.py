@@ -76,7 +76,7 @@ register_scenario(ScenarioSpec(
     world_options={"initial_foot_half_width_m": NARROW_FOOT_HALF_WIDTH_M}))
 register_scenario(ScenarioSpec(
     name="push", description="narrow-path trot, 40 N lateral push on the CoM from 1.0 s to 1.5 s",
-    terrain="flat", default_duration_s=4.0,
+    terrain="flat", default_duration_s=5.0,
     pushes=(Push((0.0, -PUSH_FORCE_N, 0.0), PUSH_START_S, PUSH_DURATION_S),),
     make_controller=_factory(narrow=True),
     world_options={"initial_foot_half_width_m": NARROW_FOOT_HALF_WIDTH_M}))

@@ -33,11 +33,13 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECL
              "NUMEXPR_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy is imported (same as qpbench_husky.threads)
 
+import contextlib  # noqa: E402
 import gc  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
+from collections.abc import Iterator  # noqa: E402
 from typing import Any  # noqa: E402
 
 import click  # noqa: E402
@@ -53,6 +55,8 @@ from qpbench_husky.envinfo import environment_metadata  # noqa: E402
 from qpbench_husky.errors import InputError  # noqa: E402
 from qpbench_husky.threads import limit_threads  # noqa: E402
 
+#: Solvers qpsolvers only calls on dense problems.
+DENSE_ONLY = ("daqp", "quadprog")
 DEFAULT_FOREIGN = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
 
 
@@ -91,6 +95,18 @@ def convert(problem: qpsolvers.Problem, matrix_format: str) -> qpsolvers.Problem
                              problem.lb, problem.ub)
 
 
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """Garbage collection off inside the block (a collection would land in one timed call)."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def _checked(problem: qpsolvers.Problem, x: Any, y: Any, z: Any, z_box: Any, tol: float) -> bool:
     report = kkt_residuals(problem, x, y, z, z_box)
     return report.x_finite and report.max_residual() < tol
@@ -117,7 +133,6 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
     tol = PROFILE_TOLERANCE[profile]
     total = (repeats + 1) * n
     bar = tqdm(total=total, desc="instances", disable=not progress, file=sys.stderr)
-    gc_was_enabled = gc.isenabled()
     warnings.simplefilter("ignore")  # qpsolvers' conversion warnings would be timed otherwise
     try:
         for rep in range(-1, repeats):  # rep -1: warm-up pass, not recorded
@@ -128,11 +143,10 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
                     s, path = divmod(int(slot), 2)
                     name = solvers[s]
                     if path == 0:
-                        gc.disable()
-                        start = time.perf_counter()
-                        sol = qpsolvers.solve_problem(problem, solver=name, **backends[name].options)
-                        elapsed = time.perf_counter() - start
-                        gc.enable() if gc_was_enabled else None
+                        with gc_paused():
+                            start = time.perf_counter()
+                            sol = qpsolvers.solve_problem(problem, solver=name, **backends[name].options)
+                            elapsed = time.perf_counter() - start
                         if rep >= 0:
                             t_qpsolvers[s, rep, i] = 1e6 * elapsed
                         if last:
@@ -140,12 +154,11 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
                                                                              sol.z_box, tol)
                     else:
                         backend = backends[name]
-                        gc.disable()
-                        start = time.perf_counter()
-                        kind = backend.update(problem)
-                        result = backend.solve()
-                        elapsed = time.perf_counter() - start
-                        gc.enable() if gc_was_enabled else None
+                        with gc_paused():
+                            start = time.perf_counter()
+                            kind = backend.update(problem)
+                            result = backend.solve()
+                            elapsed = time.perf_counter() - start
                         if rep >= 0:
                             t_native[s, rep, i] = 1e6 * elapsed
                             t_native_solve[s, rep, i] = 1e6 * result.solve_time_s
@@ -158,8 +171,6 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
                 bar.update(1)
     finally:
         bar.close()
-        if gc_was_enabled:
-            gc.enable()
     summary: dict[str, Any] = {}
     for s, name in enumerate(solvers):
         def med(a: np.ndarray) -> float:
@@ -168,6 +179,7 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
         qp_us, native_us = med(t_qpsolvers), med(t_native)
         summary[name] = {
             "qpsolvers_median_us": qp_us, "native_median_us": native_us,
+            "native_solver_calls_median_us": med(t_native_solve + t_native_update),
             "native_solve_median_us": med(t_native_solve), "native_update_median_us": med(t_native_update),
             "native_convert_median_us": med(t_native_convert), "native_setup_us": setup_us[name],
             "speedup": qp_us / native_us if native_us > 0 else float("nan"),
@@ -179,16 +191,21 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
 
 
 def format_table(summary: dict[str, Any]) -> str:
-    """Plain-text table of the summary."""
-    header = (f"{'solver':<10}{'qpsolvers':>11}{'native':>10}{'(solve':>9}{'update':>8}{'convert)':>10}"
-              f"{'setup':>9}{'speedup':>9}{'ok qps':>8}{'ok nat':>8}")
-    lines = [header, f"{'':<10}{'[us]':>11}{'[us]':>10}{'[us]':>9}{'[us]':>8}{'[us]':>10}{'[us]':>9}", "-" * len(header)]
+    """Plain-text table of the summary (times in microseconds)."""
+    columns = [("solver", "", 10), ("qpsolvers", "qpsolvers_median_us", 11), ("native", "native_median_us", 9),
+               ("calls", "native_solver_calls_median_us", 8), ("solve", "native_solve_median_us", 8),
+               ("update", "native_update_median_us", 8), ("convert", "native_convert_median_us", 9),
+               ("setup", "native_setup_us", 9)]
+    header = "".join(f"{title:<{w}}" if not key else f"{title:>{w}}" for title, key, w in columns)
+    header += f"{'speedup':>9}{'ok qps':>9}{'ok nat':>9}"
+    lines = [header, "-" * len(header)]
     for name, row in summary.items():
-        lines.append(f"{name:<10}{row['qpsolvers_median_us']:>11.1f}{row['native_median_us']:>10.1f}"
-                     f"{row['native_solve_median_us']:>9.1f}{row['native_update_median_us']:>8.1f}"
-                     f"{row['native_convert_median_us']:>10.1f}{row['native_setup_us']:>9.1f}"
-                     f"{row['speedup']:>8.2f}x{row['qpsolvers_ok']:>5}/{row['instances']:<3}"
-                     f"{row['native_ok']:>4}/{row['instances']:<3}")
+        line = f"{name:<10}" + "".join(f"{row[key]:>{w}.1f}" for _, key, w in columns[1:])
+        line += f"{row['speedup']:>8.2f}x{row['qpsolvers_ok']:>5}/{row['instances']:<3}"
+        line += f"{row['native_ok']:>5}/{row['instances']:<3}"
+        lines.append(line)
+    lines.append("times in us: native = update() + solve() wall time including our layout conversion; "
+                 "calls = the solver's own update + solve calls")
     return "\n".join(lines)
 
 
@@ -211,15 +228,17 @@ def format_table(summary: dict[str, Any]) -> str:
 def main(dataset: Path | None, foreign: Path, solvers: str, profile: str, matrix_format: str, repeats: int,
          limit: int | None, seed: int, as_json: bool) -> None:
     """Median per-instance time: qpsolvers.solve_problem vs the native set-up-once/update path."""
-    names = sorted(n for n in NATIVE_BACKENDS if n in qpsolvers.available_solvers) if solvers == "all" \
-        else [s.strip() for s in solvers.split(",") if s.strip()]
+    if solvers == "all":
+        names = sorted(n for n in NATIVE_BACKENDS if n in qpsolvers.available_solvers)
+        if matrix_format == "sparse":  # qpsolvers refuses sparse problems for these dense-only solvers
+            names = [n for n in names if n not in DENSE_ONLY]
+    else:
+        names = [s.strip() for s in solvers.split(",") if s.strip()]
     unknown = [s for s in names if s not in NATIVE_BACKENDS or s not in qpsolvers.available_solvers]
     if unknown:
         raise InputError(f"no installed native backend for: {', '.join(unknown)}; "
                          f"known: {', '.join(sorted(NATIVE_BACKENDS))}")
     problems = [convert(p, matrix_format) for p in load_instances(dataset, foreign, limit)]
-    if matrix_format == "sparse" or any(p.has_sparse for p in problems):
-        names = [s for s in names if s not in ("daqp", "quadprog")] if matrix_format == "sparse" else names
     _limits = limit_threads()
     summary = run(problems, names, profile, repeats, seed, progress=True)
     if as_json:

@@ -7,7 +7,8 @@ For each scenario (beam 10 s, push with thrusters, trot) and formulation (dense,
 the closed loop through ``qpbench_husky.runner.run_scenario`` with ``log_dir`` set (what
 ``qpbench-husky simulate ... --log DIR`` does), then keeps every ``--every``-th MPC step of the
 full log (10 -> one QP per 0.1 s of sim time) recompressed with zstd, as
-``problems/<scenario>-<formulation>/``. Each result is validated; the script exits 1 if any
+``problems/<scenario>-<formulation>/``. In-loop solvers: quadprog for dense, piqp for sparse
+(quadprog takes dense matrices only). Each result is validated; the script exits 1 if any
 instance is invalid. A dataset replaces the old one only once it is complete.
 """
 
@@ -40,6 +41,10 @@ def main() -> int:
     parser.add_argument("--scenarios", default=",".join(CANONICAL), help="comma-separated scenario names")
     parser.add_argument("--formulations", default=",".join(FORMULATIONS))
     parser.add_argument("--every", type=int, default=10, help="keep every k-th MPC step of each run")
+    parser.add_argument("--dense-solver", default="quadprog", help="in-loop solver of the dense formulation")
+    parser.add_argument("--sparse-solver", default="piqp",
+                        help="in-loop solver of the sparse formulation (must take sparse matrices; quadprog "
+                             "refuses them)")
     parser.add_argument("--duration", type=float, default=None,
                         help="override every scenario's simulated seconds (for quick checks)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -61,19 +66,20 @@ def main() -> int:
             for formulation in formulations:
                 name = f"{scenario}-{formulation}"
                 duration = args.duration if args.duration is not None else CANONICAL.get(scenario)
+                solver = args.sparse_solver if formulation == "sparse" else args.dense_solver
                 options = RunOptions(scenario=scenario, duration_s=duration, seed=SEED, formulation=formulation,
-                                     thrust=True, log_dir=Path(tmp) / name, progress=True)
+                                     solver=solver, thrust=True, log_dir=Path(tmp) / name, progress=True)
                 result = run_scenario(options)
                 kept = compact_dataset(Path(tmp) / name, args.out / name, every=args.every, overwrite=True)
                 report = validate_dataset(args.out / name)
                 all_valid &= report.ok
                 size = sum(p.stat().st_size for p in (args.out / name).iterdir())
-                entry = {"dataset": name, "duration_s": result.summary["t_end_s"],
+                entry = {"dataset": name, "solver": solver, "duration_s": result.summary["t_end_s"],
                          "survived": result.summary["survived"], "instances": kept,
                          "invalid": len(report.invalid), "bytes": size}
                 summary.append(entry)
                 if not args.json:
-                    print(f"{args.out / name}: {kept} instances ({result.summary['t_end_s']:.2f} s sim, "
+                    print(f"{args.out / name}: {kept} instances ({solver}, {result.summary['t_end_s']:.2f} s sim, "
                           f"survived={result.summary['survived']}), {len(report.invalid)} invalid, "
                           f"{size / 1e6:.2f} MB")
     total = sum(e["bytes"] for e in summary)

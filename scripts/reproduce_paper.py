@@ -25,7 +25,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from qpbench_husky.report.plots import mpc_friction_ratio, plot_push_comparison, plot_run  # noqa: E402
+from qpbench_husky.controller.mpc_qp import pyramid_friction_ratio
+from qpbench_husky.report.plots import plot_push_comparison, plot_run  # noqa: E402
 from qpbench_husky.runner import RunResult, run_scenario  # noqa: E402
 from qpbench_husky.scenarios import RunOptions  # noqa: E402
 
@@ -37,7 +38,7 @@ def _beam_figures(result: RunResult) -> dict:
     s, tr = result.summary, result.trace
     thrust = tr["thrust_n"]
     u0 = tr.get("controller/u0")
-    ratio = mpc_friction_ratio(u0, tr["controller/contact"].astype(bool)) if u0 is not None else None
+    ratio = pyramid_friction_ratio(u0, tr["controller/contact"].astype(bool)) if u0 is not None else None
     return {
         "survived": s["survived"], "t_fail_s": s["t_fail_s"], "distance_m": round(float(tr["base_pos_m"][-1, 0]), 3),
         "rms_lateral_m": s["rms_lateral_m"], "rms_height_err_m": s["rms_height_err_m"],
@@ -83,13 +84,18 @@ def _active_interval(t: np.ndarray, level: np.ndarray, threshold: float) -> list
 
 def _thruster_pairs(result: RunResult, start_s: float) -> dict:
     """When the right pair (FR, RR) and the left pair (FL, RL) work, and how hard, after the
-    push starts. A pair is "active" while its mean thrust exceeds 2 N."""
+    push starts. A pair is "active" while its mean thrust exceeds 5 N (a quarter of the limit)."""
     t, thrust = result.trace["t_s"], result.trace["thrust_n"]
     after = t >= start_s
     right, left = thrust[:, [1, 3]].mean(axis=1), thrust[:, [0, 2]].mean(axis=1)
+    last = t >= t[-1] - 0.5
+    roll, lateral = result.trace["rpy_rad"][:, 0], result.trace["base_pos_m"][:, 1]
     return {
-        "right_pair_active_s": _active_interval(t[after], right[after], 2.0),
-        "left_pair_active_s": _active_interval(t[after], left[after], 2.0),
+        # Re-stabilised: over the run's last 0.5 s, |roll| < 0.05 rad and |y| < 0.02 m.
+        "restabilised": bool(np.all(np.abs(roll[last]) < 0.05) and np.all(np.abs(lateral[last]) < 0.02)),
+        "final_roll_rad": round(float(roll[-1]), 3), "final_lateral_m": round(float(lateral[-1]), 3),
+        "right_pair_active_s": _active_interval(t[after], right[after], 5.0),
+        "left_pair_active_s": _active_interval(t[after], left[after], 5.0),
         "right_pair_peak_n": round(float(right[after].max()), 2),
         "right_pair_peak_t_s": round(float(t[after][np.argmax(right[after])]), 3),
         "left_pair_peak_n": round(float(left[after].max()), 2),
@@ -141,6 +147,9 @@ def _markdown(d: dict) -> str:
         best = d.get(f"push_at_best_with_thrust_{tag}")
         if best:
             wt = best["with_thrust"]
+            rows.append((f"Re-stabilised after {best['force_n']} N ({label})", "by ~3 s",
+                         f"{'yes' if wt['restabilised'] else 'no'}: at the end roll {wt['final_roll_rad']} rad, "
+                         f"lateral offset {wt['final_lateral_m']} m (criterion: last 0.5 s within 0.05 rad and 0.02 m)"))
             rows.append((f"Thruster pairs at {best['force_n']} N ({label})",
                          "right pair near 20 N 1.0-1.7 s, then left pair 1.7-2.8 s",
                          f"right pair active {wt['right_pair_active_s']} s (peak {wt['right_pair_peak_n']} N at "
@@ -161,8 +170,10 @@ def _markdown(d: dict) -> str:
               "foot unloads, i.e. at most "
               f"{arm['lateral_thrust_within_budget_n']:.1f} N of lateral thrust. The paper does not give its "
               "thruster geometry; with ours, the push the robot survives is bounded by that roll budget, and the honest figures are the bisection results "
-              "above (with versus without thrust). The shape of the response matches the paper: the right "
-              "pair answers the push first, the left pair follows to re-centre the body.", "",
+              "above (with versus without thrust). After the largest survived pushes the robot keeps walking "
+              "but leaning toward the push, held by the right pair, instead of re-centring as in the "
+              "paper (see the re-stabilised rows): the touchdown clamp leaves no room to step under the "
+              "body, and a 5-step (50 ms) horizon cannot plan a recovery.", "",
               "Figures: `figures/beam/`, `figures/push_40n/`, `figures/push_best_*`.", ""]
     return "\n".join(lines)
 

@@ -10,7 +10,7 @@ import qpsolvers
 import scipy.sparse as spa
 
 from qpbench_husky.bench.classify import (PROFILE_TOLERANCE, Tolerance, UnknownProfileError, classify,
-                                          detect_nonconvex, first_input_error_n)
+                                          cost_error, detect_nonconvex, first_input_error_n)
 from qpbench_husky.bench.kkt import kkt_residuals
 from qpbench_husky.bench.reference import reference_solution
 from qpbench_husky.errors import DatasetError, InputError
@@ -47,6 +47,15 @@ def test_found_answer_with_wrong_cost_is_inaccurate(box) -> None:
     assert classify(True, ref.x, kkt, off, "default") == "inaccurate"
     unreliable = dataclasses.replace(off, status="disagreement", disagreement=True)
     assert classify(True, ref.x, kkt, unreliable, "default") == "solved"  # no cost check then
+
+
+def test_cost_error_against_reference(box) -> None:
+    _problem, ref = box  # cost -9.25
+    absolute, relative = cost_error(-9.0, ref)
+    assert absolute == pytest.approx(0.25, abs=1e-9) and relative == pytest.approx(0.25 / 9.25, abs=1e-9)
+    unreliable = dataclasses.replace(ref, status="disagreement", disagreement=True)
+    assert all(np.isnan(v) for v in cost_error(-9.0, unreliable))
+    assert all(np.isnan(v) for v in cost_error(-9.0, None))
 
 
 @pytest.mark.parametrize("found, expected", [(True, "inaccurate"), (False, "failed")])

@@ -238,3 +238,25 @@ def test_missing_chunk_listed_in_manifest(small_dataset: Path) -> None:
     (small_dataset / "chunk-000000.parquet").unlink()
     with pytest.raises(DatasetError, match="chunk-000000.parquet: listed in _manifest.json but missing"):
         open_dataset(small_dataset)
+
+
+def test_compact_keeps_every_kth_row_bit_exact(tmp_path: Path) -> None:
+    from qpbench_husky.log.compact import compact_dataset
+
+    rng = np.random.default_rng(12)
+    problems = [mpc_shaped_problem(rng, "sparse" if k % 3 else "dense") for k in range(47)]
+    write_run(tmp_path / "full", problems, chunk=10)
+    kept = compact_dataset(tmp_path / "full", tmp_path / "small", every=4, chunk_instances=5)
+    assert kept == 12  # steps 0, 4, ..., 44
+    small = open_dataset(tmp_path / "small")
+    assert small.complete and len(small.files) == 3  # 5 + 5 + 2, across the source's chunk boundaries
+    assert small.metadata["compacted"]["every"] == 4 and small.metadata["dataset"]["seed"] == 0
+    steps = []
+    for inst in small:
+        steps.append(inst.meta["step_index"])
+        assert_bit_exact(inst.problem, problems[inst.meta["step_index"]])
+    assert steps == list(range(0, 47, 4))
+    with pytest.raises(InputError, match="already exists"):
+        compact_dataset(tmp_path / "full", tmp_path / "small")
+    assert compact_dataset(tmp_path / "full", tmp_path / "small", every=50, overwrite=True) == 1
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

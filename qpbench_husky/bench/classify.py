@@ -34,7 +34,7 @@ from .kkt import KKTReport
 if TYPE_CHECKING:  # reference.py imports detect_nonconvex from here
     from .reference import ReferenceSolution
 
-__all__ = ["OUTCOMES", "PROFILE_TOLERANCE", "Tolerance", "UnknownProfileError", "classify",
+__all__ = ["OUTCOMES", "PROFILE_TOLERANCE", "Tolerance", "UnknownProfileError", "classify", "cost_error",
            "first_input_error_n", "detect_nonconvex"]
 
 #: Every outcome a replay cell can have.
@@ -114,6 +114,16 @@ def classify(found: bool | None, x: Any, kkt: KKTReport | None, reference: Refer
         if not abs(kkt.cost - reference.cost) <= tol.cost * max(1.0, abs(reference.cost)):
             return "inaccurate"
     return "solved"
+
+
+def cost_error(cost: float, reference: ReferenceSolution | None) -> tuple[float, float]:
+    """Cost suboptimality against the reference: ``(cost - cost_ref, (cost - cost_ref) / max(1,
+    |cost_ref|))``; negative values mean a cost below the optimum (possible only for an infeasible x).
+    NaN when the reference is missing or unreliable (no two solvers agreed)."""
+    if reference is None or not reference.reliable or reference.cost is None:
+        return float("nan"), float("nan")
+    absolute = float(cost) - reference.cost
+    return absolute, absolute / max(1.0, abs(reference.cost))
 
 
 def first_input_error_n(x: Any, x_ref: Any, first_input_index: Any) -> float:

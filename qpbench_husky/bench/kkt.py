@@ -53,7 +53,8 @@ _ACTIVE_THRESHOLDS: tuple[float, ...] = (1e-10, 1e-8, 1e-6, 1e-4, 1e-2)
 
 @dataclass(frozen=True)
 class KKTReport:
-    """Residuals of one answer ``x`` (with multipliers) to one QP. All figures are >= 0 or inf.
+    """Residuals of one answer ``x`` (with multipliers) to one QP. Residuals are >= 0 or inf (never
+    NaN); ``cost`` is NaN when there is no usable x.
 
     Units: residuals carry the units of the constraint rows / gradient entries (newtons, for force
     bounds); ``*_scaled`` ones are dimensionless. ``cost`` is ``0.5 x'Px + q'x`` with symmetrised P.

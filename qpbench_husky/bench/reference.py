@@ -166,7 +166,8 @@ def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
         if solver in _DENSE_ONLY and problem.has_sparse:
             if problem.P.shape[0] > _MAX_DENSE_N:
                 continue
-            dense_problem = dense_problem or _dense_copy(problem)
+            if dense_problem is None:
+                dense_problem = _dense_copy(problem)
             target = dense_problem
         try:
             with warnings.catch_warnings():

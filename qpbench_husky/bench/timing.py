@@ -62,9 +62,12 @@ class Timing:
 
 @contextmanager
 def gc_disabled() -> Iterator[None]:
-    """Collect once, then keep the garbage collector off inside the block (restored afterwards)."""
+    """Collect the young generations, then keep the garbage collector off inside the block (restored
+    afterwards). Only generations 0 and 1: a full collection costs ~7 ms once numpy, scipy and the
+    solvers are loaded, more than most of the solves it would precede (the worker freezes the
+    long-lived objects at start-up instead, see ``gc.freeze``)."""
     was_enabled = gc.isenabled()
-    gc.collect()
+    gc.collect(1)
     gc.disable()
     try:
         yield

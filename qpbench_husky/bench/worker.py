@@ -464,7 +464,14 @@ def _child_main() -> None:
     from ..threads import limit_threads
 
     _limits = limit_threads()  # noqa: F841 - keep the limit alive for the whole process
+    import gc
+
     import qpsolvers  # noqa: F401 - import every solver now, not during the first timed call
+
+    # Move everything imported so far out of the collector's sight: later collections then only
+    # scan what the requests allocate.
+    gc.collect()
+    gc.freeze()
 
     def send(obj: object) -> None:
         _send(proto_out, obj)

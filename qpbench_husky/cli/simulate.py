@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -31,12 +32,20 @@ __all__ = ["command"]
               help="Write plots of the run to this directory.")
 @click.option("--log", "log_dir", type=click.Path(path_type=Path), default=None,
               help="Log every MPC QP of the run to this dataset directory.")
+@click.option("--warm-start", is_flag=True,
+              help="Warm-start each MPC solve with the previous plan shifted one step.")
+@click.option("--push-force", "push_force_n", type=float, default=None,
+              help="Magnitude of the scenario's push in N (push scenario; default 40).")
+@click.option("--path-half-width", "path_half_width_m", type=float, default=None,
+              help="Narrow-path scenarios: touchdown targets within this distance of the centre line, m "
+                   "(default 0.03: the foot stays on the 0.1 m beam).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Progress bar on stderr.")
 def command(scenario: str, duration_s: float | None, seed: int, solver: str, formulation: str, horizon: int,
             no_thrust: bool, record_path: Path | None, record_fps: int, plot_dir: Path | None,
-            log_dir: Path | None, as_json: bool, progress: bool) -> None:
+            log_dir: Path | None, warm_start: bool, push_force_n: float | None, path_half_width_m: float | None,
+            as_json: bool, progress: bool) -> None:
     """Simulate scenario NAME and report how it went (final height, roll, pitch, ...). A run ends
     early when the robot falls (base below half its standing height, |roll| or |pitch| above
     0.8 rad, or a foot off the beam)."""
@@ -45,8 +54,18 @@ def command(scenario: str, duration_s: float | None, seed: int, solver: str, for
     options = RunOptions(scenario=scenario, duration_s=duration_s, seed=seed, solver=solver,
                          formulation=formulation, horizon=horizon, thrust=not no_thrust,
                          record_path=record_path, record_fps=record_fps, plot_dir=plot_dir,
-                         log_dir=log_dir, progress=progress)
+                         log_dir=log_dir, progress=progress, warm_start=warm_start,
+                         push_force_n=push_force_n, path_half_width_m=path_half_width_m)
     result = run_scenario(options)
+    if plot_dir is not None and SCENARIOS[scenario].pushes:
+        # A push is judged against the same run with the thrusters switched the other way.
+        from ..report.plots import plot_push_comparison
+
+        other = run_scenario(replace(options, thrust=not options.thrust, plot_dir=None, log_dir=None,
+                                     record_path=None))
+        pair = (result, other) if options.thrust else (other, result)
+        plot_push_comparison(*pair, plot_dir)
+        result.summary["baseline"] = {k: other.summary[k] for k in ("thrust_enabled", "survived", "t_fail_s")}
     if as_json:
         click.echo(json.dumps(result.summary))
     else:

@@ -37,7 +37,7 @@ import scipy.sparse as sp
 from .centroidal import GRAVITY_M_S2, DiscreteDynamics
 
 __all__ = ["MPCConfig", "DecisionLayout", "decision_layout", "build_mpc_problem", "nominal_inputs",
-           "friction_pyramid_rows", "FORMULATIONS", "DEFAULT_STATE_WEIGHTS"]
+           "friction_pyramid_rows", "pyramid_friction_ratio", "FORMULATIONS", "DEFAULT_STATE_WEIGHTS"]
 
 FORMULATIONS = ("dense", "sparse")
 _EYE12 = np.eye(12)
@@ -193,6 +193,17 @@ def nominal_inputs(contact_schedule: np.ndarray, mass_kg: float) -> np.ndarray:
 def friction_pyramid_rows(mu: float) -> np.ndarray:
     """(4, 3) rows c with c @ (f_x, f_y, f_z) <= 0: +-f_x <= mu f_z, +-f_y <= mu f_z."""
     return np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu]])
+
+
+def pyramid_friction_ratio(u: np.ndarray, contact: np.ndarray) -> np.ndarray:
+    """Per-leg friction ratio max(|f_x|, |f_y|) / f_z of inputs u (n, 16), the quantity the
+    linearised pyramid bounds by mu; NaN for legs not in ``contact`` (n, 4) or with f_z <= 1 N.
+    Returns (n, 4)."""
+    f = np.asarray(u)[:, :12].reshape(-1, 4, 3)
+    fz = f[..., 2]
+    loaded = np.asarray(contact, dtype=bool) & (fz > 1.0)
+    ratio = np.maximum(np.abs(f[..., 0]), np.abs(f[..., 1])) / np.where(loaded, fz, 1.0)
+    return np.where(loaded, ratio, np.nan)
 
 
 def _friction_coo(input_index: np.ndarray, stance_ids: list[np.ndarray],

@@ -15,22 +15,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..controller.mpc_qp import pyramid_friction_ratio  # noqa: E402
 from ..robot.params import LEG_NAMES  # noqa: E402
 
 if TYPE_CHECKING:
     from ..runner import RunResult
 
-__all__ = ["plot_run", "plot_push_comparison", "mpc_friction_ratio"]
-
-
-def mpc_friction_ratio(u0: np.ndarray, contact: np.ndarray) -> np.ndarray:
-    """Per-leg friction ratio of the MPC's commanded forces, max(|f_x|, |f_y|) / f_z, the quantity
-    the linearised pyramid bounds by mu; NaN for swing legs or f_z <= 1 N. Shapes: u0 (n, 16),
-    contact (n, 4) bool -> (n, 4)."""
-    f = u0[:, :12].reshape(-1, 4, 3)
-    fz = f[..., 2]
-    ratio = np.maximum(np.abs(f[..., 0]), np.abs(f[..., 1])) / np.where(fz > 1.0, fz, np.nan)
-    return np.where(contact & (fz > 1.0), ratio, np.nan)
+__all__ = ["plot_run", "plot_push_comparison"]
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -81,7 +72,7 @@ def plot_run(result: "RunResult", plot_dir: Path, mu: float = 0.6) -> list[Path]
     out.append(_save(fig, plot_dir / "attitude_thrust.png"))
 
     if "controller/u0" in tr and len(tr["controller/u0"]):
-        ratio = mpc_friction_ratio(tr["controller/u0"], tr["controller/contact"].astype(bool))
+        ratio = pyramid_friction_ratio(tr["controller/u0"], tr["controller/contact"].astype(bool))
         tm = tr["controller/t_s"]
         fig, axes = plt.subplots(4, 1, figsize=(8, 7), sharex=True)
         for k, (ax, leg) in enumerate(zip(axes, LEG_NAMES)):

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import quadprog
 import scipy.linalg
+import scipy.linalg.lapack
 
 from .base import NativeBackend, QPData, RawResult
 
@@ -38,12 +39,16 @@ class QuadprogBackend(NativeBackend):
         self._P = P_sym
         start = time.perf_counter()
         try:
-            L = np.linalg.cholesky(P_sym)
-            self._R_inv = scipy.linalg.solve_triangular(L.T, np.eye(P_sym.shape[0]), lower=False)
-            self._factor_error = None
+            R = np.linalg.cholesky(P_sym).T  # P = R'R, R upper triangular
         except np.linalg.LinAlgError as exc:
-            self._R_inv = None
-            self._factor_error = f"P is not positive definite ({exc})"
+            self._R_inv, self._factor_error = None, f"P is not positive definite ({exc})"
+            return time.perf_counter() - start
+        # LAPACK's triangular inverse: 2-3x faster than solving R X = I for an 80x80 P.
+        R_inv, info = scipy.linalg.lapack.dtrtri(R, lower=0)
+        if info != 0:
+            self._R_inv, self._factor_error = None, f"Cholesky factor of P is singular (dtrtri info {info})"
+        else:
+            self._R_inv, self._factor_error = R_inv, None
         return time.perf_counter() - start
 
     def _finite_bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
