@@ -8,7 +8,8 @@ For each solver, on the same instance, side by side and interleaved over several
 * harness: the same call timed by the harness's worker subprocess (``SolverWorker.solve`` with a
   repeat policy of the same length), i.e. the figure a replay writes to ``runtime_median_s``.
 
-The figure per side is the median over rounds of each round's per-call median. Usage::
+The figure per side is the median over rounds of each round's per-call median; rounds alternate
+which side runs first. Exit status 0 when every solver is within the limit. Usage::
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_harness_overhead.py \
         [--instance PATH.npz] [--solvers all] [--rounds 7] [--calls 200] [--json]
@@ -83,22 +84,33 @@ def main() -> int:
         for solver in solvers:
             calls = args.calls if solver not in ("highs", "scs", "clarabel", "osqp") else max(20, args.calls // 4)
             bare, harness = [], []
-            for _ in range(args.rounds):
-                bare.append(bare_median_s(problem, solver, calls))
-                harness.append(harness_median_s(worker, problem, solver, calls))
+            for r in range(args.rounds):
+                # Alternate which side goes first, so a load change on this shared machine hits both.
+                if r % 2 == 0:
+                    bare.append(bare_median_s(problem, solver, calls))
+                    harness.append(harness_median_s(worker, problem, solver, calls))
+                else:
+                    harness.append(harness_median_s(worker, problem, solver, calls))
+                    bare.append(bare_median_s(problem, solver, calls))
             b, h = statistics.median(bare), statistics.median(harness)
             limit = max(REL_LIMIT * b, ABS_LIMIT_S)
+            # The least-disturbed round of each side: on a shared machine a systematic overhead shows
+            # here too, while load bursts mostly do not.
+            b_best, h_best = min(bare), min(harness)
             rows.append({"solver": solver, "calls_per_round": calls, "rounds": args.rounds, "bare_median_s": b,
                          "harness_median_s": h, "overhead_s": h - b, "overhead_rel": (h - b) / b,
+                         "bare_best_round_s": b_best, "harness_best_round_s": h_best,
                          "limit_s": limit, "ok": h - b <= limit})
     if args.json:
         print(json.dumps({"instance": str(args.instance), "results": rows}, indent=2))
     else:
         print(f"instance {args.instance.name}; medians of {args.rounds} round medians; limit max(5 %, 5 us)")
-        print(f"{'solver':<10} {'bare us':>9} {'harness us':>11} {'overhead us':>12} {'rel %':>7}  ok")
+        print(f"{'solver':<10} {'bare us':>9} {'harness us':>11} {'overhead us':>12} {'rel %':>7}  ok  "
+              f"{'best-round bare/harness us':>27}")
         for r in rows:
             print(f"{r['solver']:<10} {r['bare_median_s'] * 1e6:>9.2f} {r['harness_median_s'] * 1e6:>11.2f} "
-                  f"{r['overhead_s'] * 1e6:>12.2f} {100 * r['overhead_rel']:>7.1f}  {'yes' if r['ok'] else 'NO'}")
+                  f"{r['overhead_s'] * 1e6:>12.2f} {100 * r['overhead_rel']:>7.1f}  {'yes' if r['ok'] else 'NO ':<3} "
+                  f"{r['bare_best_round_s'] * 1e6:>13.2f} / {r['harness_best_round_s'] * 1e6:.2f}")
     return 0 if all(r["ok"] for r in rows) else 1
 
 

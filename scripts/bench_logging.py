@@ -20,6 +20,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from qpbench_husky.threads import pin_threads_env
@@ -32,41 +33,46 @@ from qpbench_husky.runner import run_scenario  # noqa: E402
 from qpbench_husky.scenarios import RunOptions  # noqa: E402
 
 
-def _run(options: RunOptions) -> tuple[float, float, dict]:
-    start = time.perf_counter()
-    result = run_scenario(options)
-    total = time.perf_counter() - start
-    return result.summary["wall_s"], total, result.summary
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="trot")
     parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run")
     parser.add_argument("--formulation", default="dense", choices=["dense", "sparse"])
+    parser.add_argument("--solver", default=None,
+                        help="in-loop solver (default: quadprog for dense, piqp for sparse: quadprog refuses "
+                             "sparse matrices, and a run whose solves all fail would not be representative)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
+    solver = args.solver or ("piqp" if args.formulation == "sparse" else "quadprog")
 
+    modes = ("off", "log", "log_background")
     with tempfile.TemporaryDirectory() as tmp:
-        loop = {"off": [], "on": []}
-        total = {"off": [], "on": []}
+        loop: dict[str, list[float]] = {m: [] for m in modes}
+        total: dict[str, list[float]] = {m: [] for m in modes}
         summaries = {}
         for r in range(args.repeats):
-            for mode in ("off", "on"):  # alternate, so drift in machine load hits both alike
-                log_dir = Path(tmp) / f"run{r}" if mode == "on" else None
-                options = RunOptions(scenario=args.scenario, duration_s=args.duration,
-                                     formulation=args.formulation, log_dir=log_dir)
-                wall, elapsed, summary = _run(options)
-                loop[mode].append(wall)
-                total[mode].append(elapsed)
-                summaries[mode] = summary
+            for mode in modes:  # interleaved, so drift in machine load hits every mode alike
+                base = RunOptions(scenario=args.scenario, duration_s=args.duration, solver=solver,
+                                  formulation=args.formulation)
+                start = time.perf_counter()
+                if mode == "off":
+                    result = run_scenario(base)
+                elif mode == "log":  # exactly what `simulate --log DIR` does
+                    result = run_scenario(replace(base, log_dir=Path(tmp) / f"run{r}"))
+                else:
+                    with InstanceLogger(Path(tmp) / f"bg{r}", {"bench": "background"}, background=True) as logger:
+                        result = run_scenario(base, hooks=[logger])
+                total[mode].append(time.perf_counter() - start)
+                loop[mode].append(result.summary["wall_s"])
+                summaries[mode] = result.summary
         n_instances = len(open_dataset(Path(tmp) / "run0"))
 
         # The logger alone, on the QPs of one run captured through the same hook: per-instance cost
         # without the simulation around it.
         captured: list[tuple] = []
-        run_scenario(RunOptions(scenario=args.scenario, duration_s=args.duration, formulation=args.formulation),
+        run_scenario(RunOptions(scenario=args.scenario, duration_s=args.duration, formulation=args.formulation,
+                                solver=solver),
                      hooks=[lambda problem, outcome, meta: captured.append((problem, outcome, meta))])
         per_instance = []
         for r in range(args.repeats):
@@ -78,18 +84,14 @@ def main() -> None:
         size_bytes = sum(p.stat().st_size for p in (Path(tmp) / "run0").iterdir())
 
     med = {k: {m: statistics.median(v[m]) for m in v} for k, v in (("loop", loop), ("total", total))}
-    n_mpc_steps = n_instances
-    step_wall_s = med["loop"]["off"] / n_mpc_steps
+    step_wall_s = med["loop"]["off"] / n_instances
     figures = {
-        "scenario": args.scenario, "formulation": args.formulation, "duration_s": args.duration,
-        "repeats": args.repeats, "instances_per_run": n_instances,
+        "scenario": args.scenario, "formulation": args.formulation, "solver": solver, "duration_s": args.duration,
+        "survived": summaries["off"]["survived"], "repeats": args.repeats, "instances_per_run": n_instances,
         "n_vars": int(captured[0][0].q.size) if captured else None,
-        "loop_wall_s": {"without_log": loop["off"], "with_log": loop["on"]},
-        "total_s": {"without_log": total["off"], "with_log": total["on"]},
-        "median_loop_wall_s": med["loop"], "median_total_s": med["total"],
-        "loop_overhead": med["loop"]["on"] / med["loop"]["off"] - 1.0,
-        "total_overhead": med["total"]["on"] / med["total"]["off"] - 1.0,
-        "controller_hooks_s_with_log": summaries["on"]["timing_s"].get("hooks"),
+        "loop_wall_s": loop, "total_s": total, "median_loop_wall_s": med["loop"], "median_total_s": med["total"],
+        "loop_overhead": {m: med["loop"][m] / med["loop"]["off"] - 1.0 for m in modes[1:]},
+        "total_overhead": {m: med["total"][m] / med["total"]["off"] - 1.0 for m in modes[1:]},
         "logger_alone_per_instance_s": statistics.median(per_instance),
         "loop_wall_per_mpc_step_s": step_wall_s,
         "logger_alone_vs_step_wall": statistics.median(per_instance) / step_wall_s,
@@ -99,12 +101,12 @@ def main() -> None:
     if args.json:
         print(json.dumps(figures, indent=1))
         return
-    print(f"{args.scenario} ({args.formulation}, {figures['n_vars']} vars), {args.duration} s sim, "
+    print(f"{args.scenario} ({args.formulation}, {solver}, {figures['n_vars']} vars), {args.duration} s sim, "
           f"{n_instances} QPs per run, {args.repeats} repeats (medians):")
-    print(f"  loop wall   without log {med['loop']['off']:.3f} s, with log {med['loop']['on']:.3f} s: "
-          f"overhead {100 * figures['loop_overhead']:+.1f} %")
-    print(f"  incl. setup without log {med['total']['off']:.3f} s, with log {med['total']['on']:.3f} s: "
-          f"overhead {100 * figures['total_overhead']:+.1f} %")
+    for mode in modes[1:]:
+        print(f"  {mode:<15} loop wall {med['loop'][mode]:.3f} s vs {med['loop']['off']:.3f} s without: "
+              f"{100 * figures['loop_overhead'][mode]:+.1f} %; incl. setup {med['total'][mode]:.3f} s vs "
+              f"{med['total']['off']:.3f} s: {100 * figures['total_overhead'][mode]:+.1f} %")
     print(f"  logger alone: {1e6 * figures['logger_alone_per_instance_s']:.0f} us per instance = "
           f"{100 * figures['logger_alone_vs_step_wall']:.1f} % of the {1e3 * step_wall_s:.2f} ms loop wall per MPC "
           f"step, {100 * figures['logger_alone_vs_1ms_budget']:.1f} % of a 1 ms step budget")

@@ -228,17 +228,21 @@ def format_table(summary: dict[str, Any]) -> str:
 def main(dataset: Path | None, foreign: Path, solvers: str, profile: str, matrix_format: str, repeats: int,
          limit: int | None, seed: int, as_json: bool) -> None:
     """Median per-instance time: qpsolvers.solve_problem vs the native set-up-once/update path."""
-    if solvers == "all":
-        names = sorted(n for n in NATIVE_BACKENDS if n in qpsolvers.available_solvers)
-        if matrix_format == "sparse":  # qpsolvers refuses sparse problems for these dense-only solvers
-            names = [n for n in names if n not in DENSE_ONLY]
-    else:
-        names = [s.strip() for s in solvers.split(",") if s.strip()]
+    names = sorted(n for n in NATIVE_BACKENDS if n in qpsolvers.available_solvers) if solvers == "all" \
+        else [s.strip() for s in solvers.split(",") if s.strip()]
     unknown = [s for s in names if s not in NATIVE_BACKENDS or s not in qpsolvers.available_solvers]
     if unknown:
         raise InputError(f"no installed native backend for: {', '.join(unknown)}; "
                          f"known: {', '.join(sorted(NATIVE_BACKENDS))}")
     problems = [convert(p, matrix_format) for p in load_instances(dataset, foreign, limit)]
+    if not problems:
+        raise InputError("no instances to replay")
+    if any(p.has_sparse for p in problems):
+        # qpsolvers refuses sparse problems for quadprog (and densifies for DAQP): not comparable.
+        dense_only = [n for n in names if n in DENSE_ONLY]
+        if dense_only and solvers != "all":
+            raise InputError(f"{', '.join(dense_only)} need dense problems: add --matrix-format dense")
+        names = [n for n in names if n not in DENSE_ONLY]
     _limits = limit_threads()
     summary = run(problems, names, profile, repeats, seed, progress=True)
     if as_json:

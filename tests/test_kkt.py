@@ -71,6 +71,11 @@ def test_missing_duals_are_estimated_from_the_active_set() -> None:
     assert eq.duals_estimated and eq.dual_residual < 1e-12
 
 
+def test_wrong_shaped_duals_are_replaced_by_estimates() -> None:
+    report = kkt_residuals(box_qp(), BOX_X, z_box=np.array([1.0, 4.0]))  # one entry short
+    assert report.duals_estimated and report.dual_residual < 1e-12
+
+
 def test_estimated_duals_cannot_hide_a_wrong_point() -> None:
     # x0 = 0 is strictly inside its bounds but the gradient there is -2: no multiplier can help.
     report = kkt_residuals(box_qp(), np.array([0.0, 1.0, -1.0]))

@@ -166,3 +166,17 @@ def test_import_foreign_lipm_set_cli(tmp_path: Path) -> None:
     validated = subprocess.run([str(exe), "validate", str(tmp_path / "lipm")], capture_output=True, text=True,
                                timeout=120)
     assert validated.returncode == 0, validated.stdout + validated.stderr
+
+
+def test_import_cli_reports_bad_files_and_keeps_good_ones(tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    src.mkdir()
+    mpc_shaped_problem(np.random.default_rng(2), "dense").save(str(src / "good.npz"))
+    (src / "bad.npz").write_bytes(b"\x00" * 10)
+    exe = Path(sys.executable).parent / "qpbench-husky"
+    result = subprocess.run([str(exe), "import", str(src), "--out", str(tmp_path / "ds")], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.startswith("qpbench-husky: error:")]
+    assert len(errors) == 1 and f"{src / 'bad.npz'}: not a readable .npz file" in errors[0]
+    assert [i.instance_id for i in open_dataset(tmp_path / "ds")] == ["good"]

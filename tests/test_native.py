@@ -10,9 +10,11 @@ import pytest
 import qpsolvers
 import scipy.sparse as spa
 
+from qpbench_husky.bench.classify import first_input_error_n
 from qpbench_husky.bench.kkt import kkt_residuals
 from qpbench_husky.bench.native import (NATIVE_BACKENDS, UnknownNativeBackendError, UnknownProfileError,
-                                        native_backend, replay_sequence, shift_by_one_stage)
+                                        native_backend, replay_sequence, shift_by_one_stage,
+                                        shift_from_metas)
 from qpbench_husky.bench.native.layout import StackedCSC
 from qpbench_husky.bench.reference import reference_solution
 
@@ -248,17 +250,19 @@ def test_shift_by_one_stage() -> None:
     v = np.arange(6.0)
     np.testing.assert_array_equal(shift_by_one_stage(v, 3), [2.0, 3.0, 4.0, 5.0, 4.0, 5.0])
     np.testing.assert_array_equal(shift_by_one_stage(v, 4), v)  # 4 does not divide 6: unshifted
-    np.testing.assert_array_equal(shift_by_one_stage(v, None), v)
 
 
 @pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
 def test_warm_and_cold_sequences_differ_only_in_work(name: str) -> None:
     """Replaying an MPC-like sequence warm (shifted previous answer) and cold gives the same answers;
-    warm-starting solvers take different iteration counts (not always fewer: a shifted guess can be a
-    worse start than the solver's own), the others do exactly the same work."""
+    warm-starting solvers take a different path (not always shorter: a shifted guess can be a worse
+    start than the solver's own), the others do exactly the same work, bit for bit."""
     problems = [mpc_like_qp(seed) for seed in range(20, 32)]
-    cold = list(replay_sequence(name, problems, "high_accuracy", warm=False, horizon=3))
-    warm = list(replay_sequence(name, problems, "high_accuracy", warm=True, horizon=3))
+    def shift(k: int, x_prev: np.ndarray) -> np.ndarray:
+        return shift_by_one_stage(x_prev, 3)  # [u_0, x_1, u_1, x_2, u_2, x_3]: equal stages
+
+    cold = list(replay_sequence(name, problems, "high_accuracy", warm=False, shift=shift))
+    warm = list(replay_sequence(name, problems, "high_accuracy", warm=True, shift=shift))
     assert [s.warm for s in cold] == [False] * len(problems)
     assert [s.warm for s in warm] == [False] + [True] * (len(problems) - 1)
     assert [s.update_kind for s in warm] == ["setup"] + ["vectors"] * (len(problems) - 1)
@@ -272,7 +276,9 @@ def test_warm_and_cold_sequences_differ_only_in_work(name: str) -> None:
     assert warm_iterations[0] == cold_iterations[0]  # first step: both cold
     if name in WARM_STARTING:
         assert all(s.result.warm_started for s in warm[1:])
-        assert warm_iterations != cold_iterations
+        # The guess had an effect: other iteration counts or (OSQP counts in steps of 25) other iterates.
+        assert warm_iterations != cold_iterations or any(
+            not np.array_equal(w.result.x, c.result.x) for c, w in zip(cold[1:], warm[1:]))
     else:
         assert not any(s.result.warm_started for s in warm)
         assert warm_iterations == cold_iterations
@@ -297,3 +303,81 @@ def test_warm_sequence_on_foreign_problems_keeps_the_answers(name: str) -> None:
             assert_close_x(w.result.x, c.result.x, 1e-3)
     assert sum(s.result.found for s in warm) >= len(problems) - 5
     assert [s.result.iterations for s in warm] != [s.result.iterations for s in cold]
+
+
+def test_rejected_first_instance_sets_up_on_the_next_valid_one() -> None:
+    crossed = mpc_like_qp(0)
+    crossed.ub = crossed.ub.copy()
+    crossed.ub[2] = -1.0  # normal force <= -1 N but >= 0 N
+    backend = native_backend("osqp")
+    assert backend.setup(crossed, "default") == 0.0
+    rejected = backend.solve()
+    assert not rejected.found and rejected.update_kind == "rejected"
+    assert backend.update(mpc_like_qp(1)) == "setup"
+    result = backend.solve()
+    assert result.found and result.update_kind == "setup" and result.setup_time_s > 0.0
+
+
+LOGGED_DIR = Path(__file__).resolve().parents[1] / "problems"
+
+
+def shape(problem: qpsolvers.Problem) -> tuple[int, ...]:
+    """(n, rows of G, rows of A)."""
+    return (problem.P.shape[0],) + tuple(0 if M is None else M.shape[0] for M in (problem.G, problem.A))
+
+
+@pytest.mark.skipif(not (LOGGED_DIR / "beam-sparse").is_dir() or not (LOGGED_DIR / "beam-dense").is_dir(),
+                    reason="logged beam datasets absent")
+@pytest.mark.parametrize("dataset", ["beam-dense", "beam-sparse"])
+def test_native_backends_on_logged_mpc_instances(dataset: str) -> None:
+    """The project's own MPC QPs (dense: condensed, P changes per step; sparse: dynamics as equalities),
+    replayed in step order through every backend that takes the format, checked against references."""
+    from qpbench_husky.log.reader import open_dataset
+
+    instances = []
+    for instance in open_dataset(LOGGED_DIR / dataset).iter_instances():
+        instances.append(instance)
+        if len(instances) == 12:
+            break
+    references = [reference_solution(inst.problem) for inst in instances]
+    names = [n for n in sorted(NATIVE_BACKENDS) if not (dataset.endswith("sparse") and n in DENSE_ONLY)]
+    for name in names:
+        steps = list(replay_sequence(name, [inst.problem for inst in instances], "high_accuracy", warm=False))
+        for step, inst, ref in zip(steps, instances, references):
+            assert ref.reliable, ref.note
+            result = step.result
+            assert result.found, (name, step.index, result.status)
+            report = kkt_residuals(inst.problem, result.x, result.y, result.z, result.z_box)
+            assert report.max_residual() < 1e-5, (name, step.index, report)
+            assert abs(report.cost - ref.cost) <= 1e-6 * max(1.0, abs(ref.cost)), (name, step.index)
+            # |delta u_0| in newtons: ground forces of hundreds of N, agreement to a millinewton
+            index = np.asarray(inst.meta["first_input_index"])
+            if not ref.same_cost_other_x:
+                assert first_input_error_n(result.x, ref.x, index) < 1e-3, (name, step.index)
+        # New dimensions (a leg's forces eliminated at a contact change) force a new setup; with the
+        # same dimensions a dense instance is an update, a sparse one may change its pattern.
+        for step, previous, inst in zip(steps[1:], instances, instances[1:]):
+            dims_changed = shape(inst.problem) != shape(previous.problem)
+            if dims_changed:
+                assert step.update_kind == "resetup"
+            elif not inst.problem.has_sparse:
+                assert step.update_kind in ("vectors", "matrices")
+
+
+@pytest.mark.skipif(not (LOGGED_DIR / "beam-sparse").is_dir(), reason="logged beam dataset absent")
+@pytest.mark.parametrize("name", sorted(WARM_STARTING))
+def test_warm_replay_of_logged_run_with_layout_shift(name: str) -> None:
+    """Warm replay with the controller's layout (inputs and states one step forward, legs entering or
+    leaving contact handled by the shift): every step warm, same answers as cold."""
+    from qpbench_husky.log.reader import open_dataset
+
+    dataset = "beam-dense" if name in DENSE_ONLY else "beam-sparse"
+    instances = [inst for _, inst in zip(range(12), open_dataset(LOGGED_DIR / dataset).iter_instances())]
+    problems = [inst.problem for inst in instances]
+    shift = shift_from_metas([inst.meta for inst in instances], [p.q.shape[0] for p in problems])
+    cold = list(replay_sequence(name, problems, "high_accuracy", warm=False))
+    warm = list(replay_sequence(name, problems, "high_accuracy", warm=True, shift=shift))
+    assert [s.warm for s in warm] == [False] + [True] * (len(problems) - 1)
+    for c, w in zip(cold, warm):
+        assert c.result.found and w.result.found, (w.index, w.result.status)
+        assert_close_x(w.result.x, c.result.x, 1e-5)

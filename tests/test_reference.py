@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import qpsolvers
+import scipy.sparse as spa
 
 from qpbench_husky.bench import reference as reference_module
 from qpbench_husky.bench.reference import agree, problem_digest, reference_solution
@@ -29,6 +30,14 @@ def test_reference_of_a_known_qp_is_agreed_and_exact() -> None:
     np.testing.assert_allclose(ref.z_box, [1.0, 4.0, -2.0], atol=1e-8)
     assert ref.cost == pytest.approx(-9.25, abs=1e-9)
     assert ref.kkt is not None and ref.kkt.max_residual() < 1e-9
+
+
+def test_sparse_problem_gets_dense_copies_for_dense_only_solvers() -> None:
+    dense = box_qp()
+    sparse = qpsolvers.Problem(spa.csc_matrix(dense.P), dense.q, lb=dense.lb, ub=dense.ub)
+    ref = reference_solution(sparse)
+    assert ref.status == "agreed" and "quadprog" in ref.solvers_agreeing and "daqp" in ref.solvers_agreeing
+    np.testing.assert_allclose(ref.x, [0.5, 1.0, -1.0], atol=1e-9)
 
 
 def test_reference_is_a_pure_function_with_a_digest_key() -> None:
@@ -94,3 +103,21 @@ def test_foreign_problems_have_agreed_references() -> None:
         ref = reference_solution(qpsolvers.Problem.load(str(path)))
         assert ref.status == "agreed", (path.name, ref.note)
         assert len(ref.solvers_agreeing) >= 2
+
+
+def test_same_cost_different_x_is_noted(monkeypatch: pytest.MonkeyPatch) -> None:
+    """min (x1 + x2 - 1)^2 / 2 has a line of minimisers; make one candidate return another point of it."""
+    problem = qpsolvers.Problem(np.ones((2, 2)), np.array([-1.0, -1.0]), lb=np.zeros(2), ub=np.ones(2))
+    real_solve = qpsolvers.solve_problem
+
+    def fake_solve(p: qpsolvers.Problem, solver: str, **kwargs: object) -> qpsolvers.Solution:
+        solution = real_solve(p, solver=solver, **kwargs)
+        if solver == "piqp" and solution.x is not None:
+            solution.x = np.array([0.25, 0.75]) if solution.x[0] > 0.3 else np.array([0.5, 0.5])
+        return solution
+
+    monkeypatch.setattr(reference_module.qpsolvers, "solve_problem", fake_solve)
+    ref = reference_solution(problem)
+    assert ref.status == "agreed"
+    assert ref.cost == pytest.approx(-0.5, abs=1e-9)
+    assert ref.same_cost_other_x == ["piqp"] and "not unique" in ref.note

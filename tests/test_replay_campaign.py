@@ -265,3 +265,40 @@ def test_foreign_problems_replay(tmp_path: Path) -> None:
         rows = df[df.solver == solver]
         assert (rows["outcome"] == "solved").all(), rows[["instance_id", "outcome"]]
         assert (rows["cost_error"].abs() < 1e-6).all()
+
+
+def test_native_path_sets_up_once_per_run_and_agrees_with_qpsolvers(tmp_path: Path) -> None:
+    from qpbench_husky.log.synthetic import mpc_shaped_problem
+
+    rng = np.random.default_rng(2)
+    base = mpc_shaped_problem(rng, "dense")
+    # same matrices, new q and h each step: what an MPC with a fixed contact phase logs
+    steps = [qpsolvers.Problem(base.P, rng.standard_normal(base.q.size), base.G, base.h + rng.random(base.h.size),
+                               None, None, base.lb, base.ub) for _ in range(5)]
+    run = write_npz_run(tmp_path / "fixed", steps)
+    replay([run], _config(("osqp", "quadprog"), paths=("qpsolvers", "native"), profiles=("high_accuracy",)),
+           tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert set(df["outcome"]) == {"solved"}
+    native = df[df.path == "native"].sort_values("step_index")
+    for solver in ("osqp", "quadprog"):
+        rows = native[native.solver == solver]
+        assert list(rows["native_setup"]) == [True, False, False, False, False]  # set up once, then updated
+        assert rows["setup_time_s"].iloc[0] > 0 and rows["setup_time_s"].iloc[1:].isna().all()
+        assert set(rows["native_update_kind"].iloc[1:]) == {"vectors"}
+    ref = df[df.path == "qpsolvers"].set_index(["instance_id", "solver"])
+    for r in native.itertuples():
+        np.testing.assert_allclose(r.x, ref.loc[(r.instance_id, r.solver), "x"], atol=1e-5)
+
+
+def test_infeasible_problem_is_reported_infeasible_not_solved(tmp_path: Path) -> None:
+    # x_0 <= -1 and x_0 >= 1: no feasible point (valid data, so it reaches the solvers)
+    problem = qpsolvers.Problem(np.eye(2), np.zeros(2), np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-1.0, -1.0]))
+    run = write_npz_run(tmp_path / "inf", [problem])
+    replay([run], _config(("osqp", "proxqp", "quadprog")), tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    rows = df.set_index("solver")
+    assert rows.loc["osqp", "outcome"] == "infeasible-reported" and rows.loc["osqp", "reported_infeasible"]
+    assert rows.loc["proxqp", "outcome"] == "infeasible-reported"
+    assert rows.loc["quadprog", "outcome"] in ("failed", "infeasible-reported")
+    assert set(df["reference_status"]) == {"infeasible"}

@@ -256,13 +256,56 @@ def _validation_errors(problem: Any) -> list[str]:
     return validate_problem(problem)
 
 
+#: Warm-start memory of one chunk: (solver, profile, path) -> (instance id, its x or None, its meta).
+_WarmMemory = dict[tuple[str, str, str], tuple[str, "np.ndarray | None", dict[str, Any]]]
+
+
+def _warm_start(task: InstanceTask, cell: CellSpec, memory: _WarmMemory) -> tuple[np.ndarray | None, str, str | None]:
+    """(initvals, how they were made, previous instance id) for a cell: None and "none" in cold mode;
+    in warm mode the same solver's answer to the run's previous instance (from this chunk, or
+    recorded by an earlier session) shifted by one step."""
+    if cell.mode != "warm":
+        return None, WARM_NOT_APPLICABLE, None
+    chain = (cell.solver, cell.profile, cell.path)
+    x_prev, meta_prev = None, task.prev_meta
+    if chain in memory and memory[chain][0] == task.prev_instance_id:
+        _, x_prev, meta_prev = memory[chain]
+    elif chain in task.seeds:
+        x_prev = task.seeds[chain]
+    if x_prev is None or meta_prev is None:
+        return None, WARM_COLD_NO_PREVIOUS, None
+    n_var = int(np.asarray(task.instance.problem.q).size)
+    initvals, how = shift_solution(x_prev, meta_prev, task.instance.meta, n_var)
+    return initvals, how, task.prev_instance_id
+
+
+def _result_columns(task: InstanceTask, cell: CellSpec, reply: SolveReply | WorkerFailure, reference: Any,
+                    timing: bool) -> tuple[dict[str, Any], np.ndarray | None]:
+    """Outcome, timing and accuracy columns of one cell, and the x to carry as the next warm start."""
+    if isinstance(reply, WorkerFailure):
+        return {"outcome": reply.outcome, "error": reply.error, "found": None, "first_call_s": reply.elapsed_s,
+                "timed": False, "repeats": 0}, None
+    columns = {**_timing_columns(reply, timing), **_evaluate(task, cell, reply, reference),
+               "status_text": reply.status_text or None, "error": reply.exception}
+    x = None if reply.x is None else np.asarray(reply.x, dtype=float)
+    columns["x"] = None if x is None else x.tolist()
+    return columns, (x if columns["outcome"] in _WARM_SOURCE_OUTCOMES else None)
+
+
+def _invalid_rows(task: InstanceTask, base: dict[str, Any], problems: list[str]) -> list[dict[str, Any]]:
+    return [{**base, **_cell_key(c), "outcome": "invalid-input", "order_in_instance": pos,
+             "validation_errors": "; ".join(problems), "finished_unix_s": time.time(),
+             "tolerance": PROFILES[c.profile].tolerance, "warm_start": WARM_NOT_APPLICABLE}
+            for pos, c in task.cells]
+
+
 def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
               execution: Mapping[str, Any]) -> Iterator[list[dict[str, Any]]]:
     """Run every cell of ``chunk`` through ``worker``; yields the rows of one instance at a time.
 
     ``execution`` supplies the execution columns (session_id, backend, n_workers).
     """
-    last_x: dict[tuple[str, str, str], tuple[str, np.ndarray | None, dict[str, Any]]] = {}
+    memory: _WarmMemory = {}
     for task in chunk.tasks:
         inst = task.instance
         base = {**_instance_columns(task), **{k: execution.get(k) for k in ("session_id", "backend", "n_workers")},
@@ -270,10 +313,7 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         problems = _validation_errors(inst.problem)
         if problems:
             log.info("%s: invalid instance, not sent to solvers: %s", inst.instance_id, "; ".join(problems))
-            yield [{**base, **_cell_key(c), "outcome": "invalid-input", "order_in_instance": pos,
-                    "validation_errors": "; ".join(problems), "finished_unix_s": time.time(),
-                    "tolerance": PROFILES[c.profile].tolerance, "warm_start": WARM_NOT_APPLICABLE}
-                   for pos, c in task.cells]
+            yield _invalid_rows(task, base, problems)
             continue
         reference = None
         if config.reference:
@@ -283,46 +323,20 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
             else:
                 reference = ref
         rows = []
-        n_var = int(np.asarray(inst.problem.q).size)
         for pos, cell in task.cells:
-            chain = (cell.solver, cell.profile, cell.path)
-            initvals, warm_how, warm_from = None, WARM_NOT_APPLICABLE, None
-            if cell.mode == "warm":
-                x_prev, meta_prev = None, task.prev_meta
-                if chain in last_x and last_x[chain][0] == task.prev_instance_id:
-                    x_prev, meta_prev = last_x[chain][1], last_x[chain][2]
-                elif chain in task.seeds:
-                    x_prev = task.seeds[chain]
-                if x_prev is not None and meta_prev is not None:
-                    initvals, warm_how = shift_solution(x_prev, meta_prev, inst.meta, n_var)
-                    warm_from = task.prev_instance_id
-                else:
-                    warm_how = WARM_COLD_NO_PREVIOUS
-            request = SolveRequest(
+            initvals, warm_how, warm_from = _warm_start(task, cell, memory)
+            reply = worker.solve(SolveRequest(
                 solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
                 initvals=initvals, kwargs=solver_kwargs(cell.solver, cell.profile), timing=config.timing,
                 policy=config.policy,
-                chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}")
-            reply = worker.solve(request)
-            row = {**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
-                   "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance}
-            if isinstance(reply, WorkerFailure):
-                row.update({"outcome": reply.outcome, "error": reply.error, "found": None,
-                            "first_call_s": reply.elapsed_s, "timed": False, "repeats": 0})
-                x_keep = None
-            else:
-                row.update(_timing_columns(reply, config.timing))
-                row.update(_evaluate(task, cell, reply, reference))
-                row["status_text"] = reply.status_text or None
-                row["error"] = reply.exception
-                x_keep = None if reply.x is None else np.asarray(reply.x, dtype=float)
-                row["x"] = None if x_keep is None else x_keep.tolist()
-                if row["outcome"] not in _WARM_SOURCE_OUTCOMES:
-                    x_keep = None
-            row["finished_unix_s"] = time.time()
+                # native solver objects live per run and cell kind, so cold and warm never share state
+                chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}"))
+            columns, x_next = _result_columns(task, cell, reply, reference, config.timing)
+            rows.append({**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
+                         "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance,
+                         **columns, "finished_unix_s": time.time()})
             if cell.mode == "warm":
-                last_x[chain] = (inst.instance_id, x_keep, inst.meta)
-            rows.append(row)
+                memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, x_next, inst.meta)
         yield rows
 
 

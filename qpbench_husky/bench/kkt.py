@@ -216,7 +216,8 @@ def _report(data: ProblemData, x: np.ndarray, y: np.ndarray, z: np.ndarray, z_bo
 
     finite_h = np.isfinite(data.h)
     gap_terms = (float(x @ Px), float(data.q @ x), float(data.b @ y), float(data.h[finite_h] @ z[finite_h]),
-                 float(data.lb[finite_lb] @ z_box_neg[finite_lb]), float(data.ub[finite_ub] @ z_box_pos[finite_ub]))
+                 float(data.lb[finite_lb] @ z_box_neg[finite_lb]),
+                 float(data.ub[finite_ub] @ z_box_pos[finite_ub]))
     gap = abs(sum(gap_terms))
 
     return KKTReport(

@@ -68,7 +68,10 @@ _DENSE_ONLY = ("quadprog", "daqp")
 class ReferenceSolution:
     """Reference answer of one QP: ``x`` (n,), multipliers ``y`` (m_eq,), ``z`` (m_in,), ``z_box`` (n,)
     in qpsolvers' convention, ``cost = 0.5 x'Px + q'x``; None fields when there is no solution.
-    ``status`` is "agreed", "disagreement", "nonconvex", "infeasible", "unbounded" or "no-solution"."""
+    ``status`` is "agreed", "disagreement", "nonconvex", "infeasible", "unbounded" or "no-solution".
+    ``same_cost_other_x`` lists candidates at the reference's cost (within 1e-7) with a different x:
+    the minimiser is then likely not unique (singular P), and x-based errors such as |delta u_0|
+    measure a choice among optimal solutions."""
 
     x: np.ndarray | None
     y: np.ndarray | None
@@ -82,6 +85,7 @@ class ReferenceSolution:
     dissenting: list[str] = field(default_factory=list)
     candidate_costs: dict[str, float] = field(default_factory=dict)
     kkt: KKTReport | None = None
+    same_cost_other_x: list[str] = field(default_factory=list)
 
     @property
     def reliable(self) -> bool:
@@ -92,7 +96,7 @@ class ReferenceSolution:
         """JSON-friendly summary (no arrays)."""
         return {"status": self.status, "cost": self.cost, "solvers_agreeing": list(self.solvers_agreeing),
                 "dissenting": list(self.dissenting), "disagreement": self.disagreement, "note": self.note,
-                "candidate_costs": dict(self.candidate_costs)}
+                "candidate_costs": dict(self.candidate_costs), "same_cost_other_x": list(self.same_cost_other_x)}
 
 
 @dataclass(frozen=True)
@@ -174,7 +178,7 @@ def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
                 warnings.simplefilter("ignore")  # conversion and status warnings: we check ourselves
                 solution = qpsolvers.solve_problem(target, solver=solver, **REFERENCE_SETTINGS[solver])
         except (qpsolvers.QPError, ValueError, ArithmeticError, RuntimeError, np.linalg.LinAlgError) as exc:
-            failures.append(f"{solver}: {type(exc).__name__}")
+            failures.append(f"{solver}: {type(exc).__name__} ({str(exc)[:60]})")
             _LOG.debug("reference candidate %s raised %r", solver, exc)
             continue
         verdict = _infeasibility_verdict(solution)
@@ -205,11 +209,16 @@ def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
         groups.append((anchor, members))
     anchor, members = max(groups, key=lambda g: len(g[1]))  # max keeps the first (preferred) on ties
     others = [c.solver for c in candidates if c not in members]
+    # Same optimal cost, different x: with a singular P the minimiser need not be unique.
+    same_cost = [c.solver for c in candidates if c not in members and abs(c.kkt.cost - anchor.kkt.cost)
+                 <= COST_RTOL * max(1.0, abs(c.kkt.cost), abs(anchor.kkt.cost))]
     if len(members) >= 2:
         status, chosen = "agreed", anchor
         note = f"{', '.join(c.solver for c in members)} agree"
         if others:
             note += f"; {', '.join(others)} differ"
+        if same_cost:
+            note += f" ({', '.join(same_cost)} at the same cost: minimiser not unique?)"
     else:
         status = "disagreement"
         chosen = min(candidates, key=lambda c: c.kkt.max_residual())
@@ -224,4 +233,4 @@ def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
         solvers_agreeing=[c.solver for c in members] if status == "agreed" else [],
         disagreement=status != "agreed", note=note, status=status,
         dissenting=others if status == "agreed" else [c.solver for c in candidates],
-        candidate_costs=costs, kkt=chosen.kkt)
+        candidate_costs=costs, kkt=chosen.kkt, same_cost_other_x=same_cost)

@@ -96,20 +96,23 @@ def _check_solvers(solvers: Sequence[str], paths: Sequence[str]) -> None:
 
 
 def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int = 1,
-           scheduler: str | None = None, progress: bool = False,
+           scheduler: str | None = None, progress: bool = False, limit: int | None = None,
            options: dict[str, Any] | None = None) -> ReplayReport:
     """Run (or resume) the campaign that writes ``out``.
 
     Cells already in ``out`` are skipped; new rows are written incrementally (see
     :mod:`~qpbench_husky.bench.results`) and compacted at the end. ``options`` is stored in the
-    session record verbatim (the CLI passes its arguments).
+    session record verbatim (the CLI passes its arguments). ``limit`` keeps the first instances of
+    each dataset only.
     """
     started = time.monotonic()
     if n_workers < 1:
         raise InputError(f"--workers must be >= 1, got {n_workers}")
     _check_solvers(config.solvers, config.paths)
     store = ResultsStore(out)
-    loaded = [load_instances(p) for p in datasets]
+    if limit is not None and limit < 1:
+        raise InputError(f"--limit must be >= 1, got {limit}")
+    loaded = [load_instances(p, limit) for p in datasets]
     table, _ = store.load()
     finished = set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
     stored_x: dict[tuple[str, ...], np.ndarray] = {}

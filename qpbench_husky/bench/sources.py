@@ -13,6 +13,7 @@ import re
 import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -62,8 +63,9 @@ def _load_npz(path: Path) -> Iterator[ReplayInstance]:
         yield ReplayInstance(problem=problem, meta=meta, instance_id=stem)
 
 
-def load_instances(path: str | Path) -> tuple[str, list[ReplayInstance]]:
-    """(dataset label, instances) for one DATASET argument; DatasetError if unreadable.
+def load_instances(path: str | Path, limit: int | None = None) -> tuple[str, list[ReplayInstance]]:
+    """(dataset label, instances) for one DATASET argument, the first ``limit`` only if given;
+    DatasetError if unreadable.
 
     The label is the resolved path: it is part of every result's key, so a rerun resumes only
     when it names the same files.
@@ -73,10 +75,10 @@ def load_instances(path: str | Path) -> tuple[str, list[ReplayInstance]]:
         raise DatasetError(f"{p}: no such file or directory")
     label = str(p.resolve())
     if is_npz_source(p):
-        return label, list(_load_npz(p))
+        return label, list(islice(_load_npz(p), limit))
     from ..log.reader import open_dataset
 
     dataset = open_dataset(p)
     instances = [ReplayInstance(problem=i.problem, meta=dict(i.meta), instance_id=i.instance_id)
-                 for i in dataset.iter_instances()]
+                 for i in islice(dataset.iter_instances(), limit)]
     return label, instances

@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .split import split_meaning
+
 __all__ = ["SGM_SHIFT_S", "shifted_geometric_mean", "summarize", "GROUP_COLUMNS", "OUTCOMES"]
 
 #: Shift of the shifted geometric mean of runtimes, seconds.
@@ -81,6 +83,7 @@ def summarize(df: pd.DataFrame) -> list[dict[str, Any]]:
                 "sgm_shift_s": SGM_SHIFT_S,
             },
             "build_time_median_s": _finite_median(answered["build_time_s"]),
+            "build_solve_split": split_meaning(str(entry["solver"]), str(entry["path"])),
             "solve_time_median_s": _finite_median(answered["solve_time_s"]),
             "setup_time_median_s": _finite_median(group["setup_time_s"]),
             "primal_residual_max": _finite_max(answered["primal_residual"]),

@@ -44,10 +44,10 @@ class RepeatPolicy:
 
 @dataclass(frozen=True)
 class Timing:
-    """Per-call wall times of the timed repeats, seconds; ``result`` is the last call's return value."""
+    """Per-call wall times of the timed repeats, seconds, and what each timed call returned."""
 
     times_s: tuple[float, ...]
-    result: Any
+    results: tuple[Any, ...]
 
     @property
     def min_s(self) -> float:
@@ -78,12 +78,13 @@ def gc_disabled() -> Iterator[None]:
 
 def time_call(fn: Callable[[], T], policy: RepeatPolicy) -> Timing:
     """Time ``fn()`` under ``policy``: warm-up calls, then timed calls until both ``min_repeats``
-    were made and their total reaches ``min_total_s``, at most ``max_repeats``."""
+    were made and their total reaches ``min_total_s``, at most ``max_repeats``. Only the call itself
+    sits between the two clock reads; keeping its result happens outside."""
     for _ in range(policy.warmup):
         fn()
     times: list[float] = []
+    results: list[Any] = []
     total = 0.0
-    result: Any = None
     clock = time.perf_counter
     with gc_disabled():
         for i in range(policy.max_repeats):
@@ -91,10 +92,11 @@ def time_call(fn: Callable[[], T], policy: RepeatPolicy) -> Timing:
             result = fn()
             dt = clock() - t0
             times.append(dt)
+            results.append(result)
             total += dt
             if i + 1 >= policy.min_repeats and total >= policy.min_total_s:
                 break
-    return Timing(tuple(times), result)
+    return Timing(tuple(times), tuple(results))
 
 
 def timer_resolution_s(samples: int = 20000) -> dict[str, float]:

@@ -20,6 +20,7 @@ Solver names are ``qpsolvers`` names, or ``"module:function"`` for a test solver
 
 from __future__ import annotations
 
+import functools
 import importlib
 import logging
 import os
@@ -32,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any, BinaryIO
 
@@ -168,7 +170,8 @@ def _recv_deadline(fd: int, deadline: float) -> object:
 
 # ---------------------------------------------------------------------------------- parent side
 class SolverWorker:
-    """A restartable child process that runs solver calls. Not thread-safe: one per thread."""
+    """A restartable child process that runs solver calls. Not thread-safe: one per thread, used by the
+    thread that created it (on Linux the child is killed when its creating thread exits)."""
 
     def __init__(self, timeout_s: float = 1.0) -> None:
         self.timeout_s = float(timeout_s)
@@ -329,7 +332,7 @@ class SolverWorker:
 
 
 # ----------------------------------------------------------------------------------- child side
-def resolve_solver(name: str) -> Any:
+def resolve_solver(name: str) -> Callable[..., Any]:
     """A callable ``f(problem, initvals=None, **kwargs) -> qpsolvers.Solution`` for a solver name:
     ``qpsolvers.solve_problem`` bound to a qpsolvers name, or the function named by "module:function"."""
     if ":" in name:
@@ -339,11 +342,8 @@ def resolve_solver(name: str) -> Any:
 
     if name not in qpsolvers.available_solvers:
         raise ValueError(f"solver {name!r} is not installed (available: {qpsolvers.available_solvers})")
-
-    def call(problem: Any, initvals: Any = None, **kwargs: Any) -> Any:
-        return qpsolvers.solve_problem(problem, name, initvals=initvals, **kwargs)
-
-    return call
+    # A partial adds no Python frame of its own: the timed call is solve_problem itself.
+    return functools.partial(qpsolvers.solve_problem, solver=name)
 
 
 def _status_text(extras: dict[str, Any]) -> str:
@@ -361,14 +361,10 @@ def _median_or_none(values: list[float | None]) -> float | None:
     return statistics.median(clean) if clean else None
 
 
-def _solve_qpsolvers(req: SolveRequest, send: Any) -> SolveReply:
+def _solve_qpsolvers(req: SolveRequest, send: Callable[[object], None]) -> SolveReply:
     from .timing import time_call
 
-    solve = resolve_solver(req.solver)
-
-    def call() -> Any:
-        return solve(req.problem, initvals=req.initvals, **req.kwargs)
-
+    call = functools.partial(resolve_solver(req.solver), req.problem, initvals=req.initvals, **req.kwargs)
     t0 = time.perf_counter()
     try:
         sol = call()
@@ -376,29 +372,22 @@ def _solve_qpsolvers(req: SolveRequest, send: Any) -> SolveReply:
         return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300],
                           first_call_s=time.perf_counter() - t0)
     first = time.perf_counter() - t0
-    times: tuple[float, ...] = ()
-    builds: list[float | None] = [getattr(sol, "build_time", None)]
-    solves: list[float | None] = [getattr(sol, "solve_time", None)]
-    if req.timing and sol is not None:
-        send(("first-call-done", first))
-        collected: list[Any] = []
-
-        def timed() -> Any:
-            out = call()
-            collected.append(out)
-            return out
-
-        times = time_call(timed, req.policy).times_s
-        builds = [getattr(s, "build_time", None) for s in collected[req.policy.warmup:]]
-        solves = [getattr(s, "solve_time", None) for s in collected[req.policy.warmup:]]
     if sol is None:
         return SolveReply(found=False, exception="solver returned None", first_call_s=first)
+    times: tuple[float, ...] = ()
+    timed_solutions: tuple[Any, ...] = (sol,)
+    if req.timing:
+        send(("first-call-done", first))
+        timing = time_call(call, req.policy)
+        times, timed_solutions = timing.times_s, timing.results
+    builds = [getattr(s, "build_time", None) for s in timed_solutions]
+    solves = [getattr(s, "solve_time", None) for s in timed_solutions]
     return SolveReply(found=bool(sol.found), x=sol.x, y=sol.y, z=sol.z, z_box=sol.z_box,
                       status_text=_status_text(sol.extras or {}), first_call_s=first, times_s=times,
                       build_time_s=_median_or_none(builds), solve_time_s=_median_or_none(solves))
 
 
-def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Any) -> SolveReply:
+def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[object], None]) -> SolveReply:
     """Stateful path: one backend object per ``req.chain`` (set up on the chain's first instance or
     after a crash), then ``update(problem)`` + ``solve(initvals)`` per instance, the loop an embedded
     controller runs."""
@@ -424,22 +413,19 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Any) -> Solve
                           first_call_s=time.perf_counter() - t0)
     first = time.perf_counter() - t0
     times: tuple[float, ...] = ()
-    solves: list[float | None] = [res.solve_time_s]
-    updates: list[float | None] = [res.update_time_s]
+    timed_results: tuple[Any, ...] = (res,)
     if req.timing:
         send(("first-call-done", first))
-        collected: list[Any] = []
 
-        def timed() -> Any:
+        def step() -> Any:
             # What an embedded loop pays per step: push the new data, solve.
             backend.update(req.problem)
-            out = backend.solve(req.initvals)
-            collected.append(out)
-            return out
+            return backend.solve(req.initvals)
 
-        times = time_call(timed, req.policy).times_s
-        solves = [r.solve_time_s for r in collected[req.policy.warmup:]]
-        updates = [r.update_time_s + r.convert_time_s for r in collected[req.policy.warmup:]]
+        timing = time_call(step, req.policy)
+        times, timed_results = timing.times_s, timing.results
+    solves = [r.solve_time_s for r in timed_results]
+    updates = [r.update_time_s + r.convert_time_s for r in timed_results]
     return SolveReply(found=bool(res.found), x=res.x, y=res.y, z=res.z, z_box=res.z_box,
                       status_text=str(res.status)[:80], first_call_s=first, times_s=times,
                       build_time_s=_median_or_none(updates), solve_time_s=_median_or_none(solves),
@@ -449,8 +435,26 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Any) -> Solve
                               "iterations": res.iterations})
 
 
+def _die_with_parent() -> None:
+    """Linux: have the kernel SIGKILL this child when its parent dies (a replay killed while a solver
+    hangs would otherwise leave the hung child behind). Elsewhere the closed pipe ends the child at
+    its next request."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    except (OSError, AttributeError) as exc:
+        log.debug("prctl(PR_SET_PDEATHSIG) unavailable: %s", exc)
+    if os.getppid() == 1:  # the parent died before prctl took effect
+        os._exit(1)
+
+
 def _child_main() -> None:
     """Serve requests until the parent sends None or closes the pipe."""
+    _die_with_parent()
     proto_in = os.fdopen(os.dup(0), "rb")
     proto_out = os.fdopen(os.dup(1), "wb")
     devnull = os.open(os.devnull, os.O_RDONLY)

@@ -88,14 +88,15 @@ def _table(summary: list[dict[str, Any]]) -> str:
 @click.option("--workers", "n_workers", default=1, type=int, help="Local worker processes.")
 @click.option("--scheduler", default=None, help="Address of a Dask distributed scheduler to run the work on.")
 @click.option("--seed", default=0, type=int, help="Seed of the per-instance random solver order.")
+@click.option("--limit", default=None, type=int, help="Replay only the first N instances of each dataset.")
 @click.option("--reference/--no-reference", default=True,
               help="Compute a reference solution per instance (cost error, |delta u_0|).")
 @click.option("--progress/--no-progress", default=True, help="Progress bar on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable per-solver summary.")
 def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str, paths: str, out: Path,
             timeout_s: float, min_repeats: int, min_time_ms: float, max_repeats: int, timing: bool,
-            n_workers: int, scheduler: str | None, seed: int, reference: bool, progress: bool,
-            as_json: bool) -> None:
+            n_workers: int, scheduler: str | None, seed: int, limit: int | None, reference: bool,
+            progress: bool, as_json: bool) -> None:
     """Replay logged QP instances across solvers: runtime, accuracy, warm start, isolation.
 
     Every solver call runs in a worker subprocess (a crash or hang becomes an outcome); answers are
@@ -120,9 +121,9 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
     options = {"datasets": [str(d) for d in datasets], "solvers": solvers, "settings": settings, "modes": modes,
                "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
                "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
-               "scheduler": scheduler, "seed": seed, "reference": reference}
+               "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference}
     report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler, progress=progress,
-                    options=options)
+                    limit=limit, options=options)
     if as_json:
         click.echo(json.dumps(report.to_json(), indent=2, default=str))
         return

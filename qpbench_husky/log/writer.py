@@ -3,7 +3,8 @@
 Instances are buffered in memory and written as one Parquet file per chunk (``chunk_instances``
 rows, 100 = 1 s of sim time at 100 Hz; a chunk is also closed once it spans ``max_chunk_sim_s``
 of sim time). Each chunk is written to a hidden temporary file and renamed into place, so a
-SIGKILL at any moment leaves every earlier chunk intact and loses at most the chunk in memory.
+SIGKILL at any moment leaves every earlier chunk intact and loses at most the chunk in memory
+(fewer than ``chunk_instances`` instances, < 1 s of sim time by default).
 The dataset-level metadata is written (atomically) when the logger opens; ``close()`` adds a
 manifest, whose absence tells a reader the run did not end cleanly.
 """
@@ -15,6 +16,7 @@ import json
 import logging
 import time
 from collections.abc import Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -40,7 +42,6 @@ _log = logging.getLogger(__name__)
 DEFAULT_CHUNK_INSTANCES = 100
 
 
-
 class InstanceLogger:
     """Append every MPC QP of one closed-loop run to the dataset directory ``out_dir``.
 
@@ -52,14 +53,19 @@ class InstanceLogger:
     ``out_dir`` must not exist or be empty: one dataset per directory. ``compression`` is a
     Parquet codec name: snappy by default, the fastest here that every Parquet reader knows
     (zstd makes files ~20 % smaller but doubled the logging cost; see scripts/bench_logging.py).
-    Writes are synchronous, so a crash loses at most the instances not yet flushed (< one chunk).
     A SIGKILL cannot tear a renamed file (the kernel holds its pages); ``fsync=True`` also
     flushes each chunk to the disk before the rename, against power loss, at ~1-3 ms a chunk.
+
+    Writes are synchronous by default, so a crash loses only the instances not yet in a chunk
+    file: fewer than ``chunk_instances``. ``background=True`` writes each chunk in a worker thread
+    (at most one in flight; a write error is raised at the next chunk or at ``close``). That
+    moves the Parquet encoding off the caller's thread when a core is free, but then a crash
+    during a write also loses the instances logged while it runs: up to one chunk plus those.
     """
 
     def __init__(self, out_dir: str | Path, dataset_meta: dict[str, Any],
                  chunk_instances: int = DEFAULT_CHUNK_INSTANCES, *, max_chunk_sim_s: float | None = 1.0,
-                 compression: str = "snappy", fsync: bool = False) -> None:
+                 compression: str = "snappy", fsync: bool = False, background: bool = False) -> None:
         if chunk_instances < 1:
             raise InputError(f"chunk_instances must be at least 1, got {chunk_instances}")
         self.out_dir = Path(out_dir)
@@ -71,9 +77,13 @@ class InstanceLogger:
         self._chunks: list[dict[str, Any]] = []
         self._chunk_t0_s: float | None = None
         self._n_written = 0
+        self._n_chunks_started = 0
         self._closed = False
         self._write_time_s = 0.0
+        self._background_time_s = 0.0
+        self._pending: Future[None] | None = None
         self._prepare_directory()
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="instance-log") if background else None
         try:
             meta_json = to_jsonable(dataset_meta)
         except TypeError as exc:
@@ -144,13 +154,25 @@ class InstanceLogger:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered instances as one chunk file (nothing if the buffer is empty)."""
+        """Close the current chunk: encode the buffered instances and write them as one chunk file
+        (in the background writer thread if there is one). Nothing if the buffer is empty."""
         if len(self._buffer) == 0:
             return
         start = time.perf_counter()
-        table = self._buffer.to_table()
-        name = chunk_file_name(len(self._chunks))
+        table = self._buffer.to_table()  # copies: the buffer can be reused at once
+        self._buffer.clear()
+        self._chunk_t0_s = None
+        name = chunk_file_name(self._n_chunks_started)
+        self._n_chunks_started += 1
+        if self._executor is None:
+            self._write_chunk(table, name)
+        else:
+            self._wait_for_writer()  # at most one chunk in flight
+            self._pending = self._executor.submit(self._write_chunk, table, name)
+        self._write_time_s += time.perf_counter() - start
 
+    def _write_chunk(self, table: pa.Table, name: str) -> None:
+        start = time.perf_counter()
         try:
             atomic_write(self.out_dir / name, lambda tmp: self._write_parquet(table, tmp), fsync=self.fsync)
         except OSError as exc:
@@ -160,10 +182,15 @@ class InstanceLogger:
                              "first_step": steps[0].as_py() if len(steps) else None,
                              "last_step": steps[-1].as_py() if len(steps) else None})
         self._n_written += table.num_rows
-        self._buffer.clear()
-        self._chunk_t0_s = None
-        self._write_time_s += time.perf_counter() - start
+        if self._executor is not None:
+            self._background_time_s += time.perf_counter() - start
         _log.debug("%s: wrote %s (%d instances)", self.out_dir, name, table.num_rows)
+
+    def _wait_for_writer(self) -> None:
+        """Wait for the chunk in flight; re-raise its write error here, in the caller's thread."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
 
     def _write_parquet(self, table: pa.Table, where: Path | pa.NativeFile) -> None:
         # One row group per chunk: the reader's unit of lazy loading. No dictionary encoding:
@@ -173,14 +200,21 @@ class InstanceLogger:
                        compression=self.compression, use_dictionary=False, write_statistics=["step_index", "t_s"])
 
     def close(self, error: str | None = None) -> None:
-        """Flush and write the manifest. Idempotent. ``error`` records why a run ended early."""
+        """Flush, wait for the writer, write the manifest. Idempotent. ``error`` records why a run
+        ended early."""
         if self._closed:
             return
-        self.flush()
         self._closed = True
+        try:
+            self.flush()
+            self._wait_for_writer()
+        finally:
+            if self._executor is not None:
+                self._executor.shutdown(wait=True)
         manifest = {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": True,
                     "n_instances": self._n_written, "chunks": self._chunks, "closed_unix_s": time.time(),
-                    "ended_with_error": error, "write_time_s": self._write_time_s}
+                    "ended_with_error": error, "write_time_s": self._write_time_s,
+                    "background_write_time_s": self._background_time_s}
         atomic_write_text(self.out_dir / MANIFEST_FILE, json.dumps(manifest, indent=1), fsync=self.fsync)
         _log.info("%s: %d instances in %d chunks, %.3f s spent writing", self.out_dir, self._n_written,
                   len(self._chunks), self._write_time_s)
@@ -188,13 +222,9 @@ class InstanceLogger:
     # -- bookkeeping ----------------------------------------------------------------------------
 
     @property
-    def n_logged(self) -> int:
-        """Instances accepted so far (written or buffered)."""
-        return self._n_written + len(self._buffer)
-
-    @property
     def write_time_s(self) -> float:
-        """Wall time spent encoding and writing chunks, seconds (excludes per-step copying)."""
+        """Wall time the caller's thread spent closing chunks (encoding, and writing unless in the
+        background), seconds; excludes the per-step copying."""
         return self._write_time_s
 
     def __enter__(self) -> InstanceLogger:

@@ -21,7 +21,7 @@ from .base import (PROFILE_EPS_ABS, NativeBackend, NativeResult, UnknownNativeBa
 
 __all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "NativeBackend", "NativeResult", "PROFILE_EPS_ABS",
            "UnknownProfileError", "UnknownNativeBackendError", "native_backend", "SequenceStep",
-           "replay_sequence", "shift_by_one_stage"]
+           "ShiftFunction", "replay_sequence", "shift_by_one_stage", "shift_from_metas"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -60,4 +60,5 @@ def native_backend(name: str) -> NativeBackend:
             f"no native backend for solver {name!r}; known: {', '.join(sorted(NATIVE_BACKENDS))}") from None
 
 
-from .sequence import SequenceStep, replay_sequence, shift_by_one_stage  # noqa: E402  (uses native_backend)
+from .sequence import (SequenceStep, ShiftFunction, replay_sequence, shift_by_one_stage,  # noqa: E402
+                       shift_from_metas)  # (sequence uses native_backend, defined above)

@@ -27,7 +27,7 @@ import logging
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 import qpsolvers
@@ -35,8 +35,8 @@ import scipy.sparse as spa
 
 from ...errors import InputError
 
-__all__ = ["NativeResult", "NativeBackend", "QPData", "RawResult", "PROFILE_EPS_ABS", "UnknownProfileError", "UnknownNativeBackendError",
-           "NeedsResetup", "unpack_qp"]
+__all__ = ["NativeResult", "NativeBackend", "QPData", "RawResult", "PROFILE_EPS_ABS", "UnknownProfileError",
+           "UnknownNativeBackendError", "NeedsResetup", "MatrixChanges", "unpack_qp"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -55,6 +55,19 @@ class UnknownNativeBackendError(InputError):
 
 class NeedsResetup(Exception):
     """Raised by a backend's ``_update`` when the new instance does not fit the current setup."""
+
+
+class MatrixChanges(NamedTuple):
+    """Which matrices of a new instance differ from the previous one's."""
+
+    P: bool
+    G: bool
+    A: bool
+
+    @property
+    def any(self) -> bool:
+        """True if at least one matrix changed."""
+        return self.P or self.G or self.A
 
 
 @dataclass(frozen=True)
@@ -82,9 +95,10 @@ class QPData:
         """What must not change for an update without a new setup."""
         return (self.n, self.m_in, self.m_eq, self.has_box, self.is_sparse)
 
-    def same_matrices_as(self, other: QPData) -> bool:
-        """True when P, G and A hold the same values (and patterns) as in ``other``."""
-        return all(_same_matrix(a, b) for a, b in ((self.P, other.P), (self.G, other.G), (self.A, other.A)))
+    def changes_from(self, other: QPData) -> MatrixChanges:
+        """Which of P, G, A differ (values or pattern) from ``other``'s."""
+        return MatrixChanges(P=not _same_matrix(self.P, other.P), G=not _same_matrix(self.G, other.G),
+                             A=not _same_matrix(self.A, other.A))
 
     @functools.cached_property
     def P_sym(self) -> np.ndarray:
@@ -167,7 +181,8 @@ class NativeResult:
     sign convention; ``found`` is the solver's own claim (check it with kkt_residuals); ``status`` the
     solver's status text; times in seconds (see the module docstring); ``iterations`` as the solver
     counts them (None if it does not say); ``update_kind`` what preceded the solve: "setup", "vectors",
-    "matrices", "resetup" or "rejected"; ``warm_started`` whether an initial guess was passed to the solver."""
+    "matrices", "resetup", "rejected" or "none" (solved again without an update); ``warm_started``
+    whether an initial guess was passed to the solver."""
 
     x: np.ndarray | None
     y: np.ndarray | None
@@ -204,9 +219,9 @@ class NativeBackend(abc.ABC):
     """A solver object set up once and updated per instance.
 
     Subclasses implement ``_setup(data) -> float`` (seconds spent in the solver's own setup calls),
-    ``_update(data, matrices_unchanged) -> tuple[str, float]`` ("vectors" or "matrices", seconds in
-    the solver's update calls; raise :class:`NeedsResetup` when the instance does not fit), ``_solve(x0, y0, z0, z_box0) ->
-    RawResult`` and the classmethod ``tolerance_options(eps_abs) -> dict``.
+    ``_update(data, changes: MatrixChanges) -> tuple[str, float]`` ("vectors" or "matrices", seconds
+    in the solver's update calls; raise :class:`NeedsResetup` when the instance does not fit),
+    ``_solve(x0, y0, z0, z_box0) -> RawResult`` and the classmethod ``tolerance_options(eps_abs)``.
     """
 
     #: Name as qpsolvers spells it.
@@ -266,7 +281,7 @@ class NativeBackend(abc.ABC):
         if data.shape_key() == self.data.shape_key():
             start = time.perf_counter()
             try:
-                kind, update_s = self._update(data, data.same_matrices_as(self.data))
+                kind, update_s = self._update(data, data.changes_from(self.data))
             except NeedsResetup as why:
                 _LOG.debug("%s: re-setup (%s)", self.name, why)
             else:
@@ -297,7 +312,7 @@ class NativeBackend(abc.ABC):
             solve_time_s=raw.solve_time_s, convert_time_s=self._pending_convert_s,
             iterations=raw.iterations, update_kind=self._pending_kind, warm_started=raw.warm_started)
         self._pending_setup_s = self._pending_update_s = self._pending_convert_s = 0.0
-        self._pending_kind = "vectors"
+        self._pending_kind = "none"  # a second solve without update() re-solves the same data
         return result
 
     # -- helpers --------------------------------------------------------------------------------
@@ -324,8 +339,8 @@ class NativeBackend(abc.ABC):
         """Create the solver object; return seconds spent in the solver's setup calls."""
 
     @abc.abstractmethod
-    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
-        """Push new data (only the vectors when ``matrices_unchanged``); return ("vectors" |
+    def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
+        """Push new data (vectors always, the matrices flagged in ``changes``); return ("vectors" |
         "matrices", seconds in the solver's update calls)."""
 
     @abc.abstractmethod

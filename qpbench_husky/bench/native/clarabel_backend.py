@@ -18,7 +18,7 @@ from typing import Any
 import clarabel
 import numpy as np
 
-from .base import NativeBackend, NeedsResetup, QPData, RawResult
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
 from .layout import StackedCSC
 
 __all__ = ["ClarabelBackend"]
@@ -52,9 +52,8 @@ class ClarabelBackend(NativeBackend):
         self._P_layout = StackedCSC([data.P], data.n, symmetric="upper")
         blocks = self._blocks(data)
         self._A_layout = StackedCSC(blocks, data.n)
-        self._Pdata = self._P_layout.data([data.P])
-        self._Adata = self._A_layout.data(blocks)
-        assert self._Pdata is not None and self._Adata is not None
+        Pdata, Adata = self._P_layout.data([data.P]), self._A_layout.data(blocks)
+        assert Pdata is not None and Adata is not None  # built from these very matrices
         cones = []
         if data.m_eq:
             cones.append(clarabel.ZeroConeT(data.m_eq))
@@ -65,31 +64,31 @@ class ClarabelBackend(NativeBackend):
         settings.verbose = False
         for key, value in self.options.items():
             setattr(settings, key, value)
-        P, A, rhs = self._P_layout.matrix(self._Pdata), self._A_layout.matrix(self._Adata), self._rhs(data)
+        P, A, rhs = self._P_layout.matrix(Pdata), self._A_layout.matrix(Adata), self._rhs(data)
         start = time.perf_counter()
         self._solver = clarabel.DefaultSolver(P, data.q, A, rhs, cones, settings)
         return time.perf_counter() - start
 
-    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
+    def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
         lower, upper = self._finite_bounds(data)
         if not (np.array_equal(lower, self._lower_idx) and np.array_equal(upper, self._upper_idx)):
             raise NeedsResetup("set of finite bounds changed")
         if not self._solver.is_data_update_allowed():
             raise NeedsResetup("Clarabel does not allow data updates with these settings")
         kwargs: dict[str, Any] = {"q": data.q, "b": self._rhs(data)}
-        if not matrices_unchanged:
+        if changes.P:
             Pdata = self._P_layout.data([data.P])
+            if Pdata is None:
+                raise NeedsResetup("sparsity pattern of P changed")
+            kwargs["P"] = Pdata
+        if changes.G or changes.A:
             Adata = self._A_layout.data(self._blocks(data))
-            if Pdata is None or Adata is None:
-                raise NeedsResetup("sparsity pattern changed")
-            if not np.array_equal(Pdata, self._Pdata):
-                kwargs["P"] = Pdata
-            if not np.array_equal(Adata, self._Adata):
-                kwargs["A"] = Adata
-            self._Pdata, self._Adata = Pdata, Adata
+            if Adata is None:
+                raise NeedsResetup("sparsity pattern of G or A changed")
+            kwargs["A"] = Adata
         start = time.perf_counter()
         self._solver.update(**kwargs)
-        return ("matrices" if len(kwargs) > 2 else "vectors"), time.perf_counter() - start
+        return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
                z_box0: np.ndarray | None) -> RawResult:
@@ -105,6 +104,7 @@ class ClarabelBackend(NativeBackend):
             z_box = np.zeros(data.n)
             z_box[self._lower_idx] -= duals[m_eq + m_in:m_eq + m_in + n_lower]
             z_box[self._upper_idx] += duals[m_eq + m_in + n_lower:]
-        return RawResult(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(), z=duals[m_eq:m_eq + m_in].copy(),
-                    z_box=z_box, found=res.status == clarabel.SolverStatus.Solved, status=str(res.status),
-                    iterations=int(res.iterations), solve_time_s=solve_s, warm_started=False)
+        return RawResult(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(),
+                         z=duals[m_eq:m_eq + m_in].copy(), z_box=z_box,
+                         found=res.status == clarabel.SolverStatus.Solved, status=str(res.status),
+                         iterations=int(res.iterations), solve_time_s=solve_s, warm_started=False)

@@ -22,7 +22,7 @@ from typing import Any
 import daqp
 import numpy as np
 
-from .base import NativeBackend, NeedsResetup, QPData, RawResult
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
 
 __all__ = ["DAQPBackend"]
 
@@ -52,22 +52,20 @@ class DAQPBackend(NativeBackend):
         lower = np.concatenate([data.lb_or_inf()[:ms], np.full(data.m_in, -DAQP_INF), data.b if data.m_eq else []])
         return np.minimum(upper, DAQP_INF), np.maximum(lower, -DAQP_INF)
 
-    def _arrays(self, data: QPData) -> dict[str, Any]:
+    def _constraint_matrix(self, data: QPData) -> np.ndarray:
         rows = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
-        upper, lower = self._bounds(data)
-        return {"H": data.P_sym, "f": data.q, "A": np.vstack(rows) if rows else np.zeros((0, data.n)),
-                "bupper": upper, "blower": lower}
+        return np.vstack(rows) if rows else np.zeros((0, data.n))
 
     def _setup(self, data: QPData) -> float:
-        arrays = self._arrays(data)
-        self._last = arrays
-        self._base_sense = np.zeros(arrays["bupper"].shape[0], dtype=np.int32)
-        self._base_sense[arrays["bupper"].shape[0] - data.m_eq:] = _EQUALITY
+        self._A = self._constraint_matrix(data)
+        self._upper, self._lower = self._bounds(data)
+        self._base_sense = np.zeros(self._upper.shape[0], dtype=np.int32)
+        self._base_sense[self._upper.shape[0] - data.m_eq:] = _EQUALITY
         self._model = daqp.Model()
         for key, value in self.options.items():
             self._model.settings[key] = value
         start = time.perf_counter()
-        exitflag = self._model.setup(arrays["H"], arrays["f"], arrays["A"], arrays["bupper"], arrays["blower"],
+        exitflag = self._model.setup(data.P_sym, data.q, self._A, self._upper, self._lower,
                                      self._base_sense.copy())
         elapsed = time.perf_counter() - start
         flag = int(exitflag[0] if isinstance(exitflag, tuple) else exitflag)
@@ -75,27 +73,20 @@ class DAQPBackend(NativeBackend):
         self._data_error = None if flag >= 0 else f"setup rejected the data (exitflag {flag})"
         return elapsed
 
-    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
-        kind = "vectors"
-        if matrices_unchanged:
-            upper, lower = self._bounds(data)
-            self._last = {**self._last, "f": data.q, "bupper": upper, "blower": lower}
-            kwargs = {"f": data.q, "bupper": upper, "blower": lower}
-        else:
-            arrays = self._arrays(data)
-            kwargs = {"f": arrays["f"], "bupper": arrays["bupper"], "blower": arrays["blower"]}
-            for key in ("H", "A"):
-                if not np.array_equal(arrays[key], self._last[key]):
-                    kwargs[key] = arrays[key]
-                    kind = "matrices"
-            self._last = arrays
+    def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
+        self._upper, self._lower = self._bounds(data)
+        kwargs: dict[str, Any] = {"f": data.q, "bupper": self._upper, "blower": self._lower}
+        if changes.P:
+            kwargs["H"] = data.P_sym
+        if changes.G or changes.A:
+            self._A = kwargs["A"] = self._constraint_matrix(data)
         start = time.perf_counter()
         flag = self._model.update(**kwargs)
         elapsed = time.perf_counter() - start
         if self._data_error is not None and flag >= 0:
             raise NeedsResetup("previous setup was rejected")
         self._data_error = None if flag >= 0 else f"update rejected the data (exitflag {flag})"
-        return kind, elapsed
+        return ("matrices" if changes.any else "vectors"), elapsed
 
     def _warm_sense(self, x0: np.ndarray, z0: np.ndarray | None, z_box0: np.ndarray | None) -> np.ndarray:
         """Working set implied by a guess, as DAQP sense flags."""
@@ -103,7 +94,7 @@ class DAQPBackend(NativeBackend):
         assert data is not None
         sense = self._base_sense.copy()
         ms = data.n if data.has_box else 0
-        upper, lower = self._last["bupper"], self._last["blower"]
+        upper, lower = self._upper, self._lower
         if z_box0 is not None and ms:
             sense[:ms][z_box0 > 0] |= _ACTIVE
             sense[:ms][z_box0 < 0] |= _ACTIVE | _LOWER
@@ -116,7 +107,7 @@ class DAQPBackend(NativeBackend):
             if z0 is not None:
                 active = np.asarray(z0) > 0
             else:
-                slack = upper[rows] - self._last["A"][:data.m_in] @ x0
+                slack = upper[rows] - self._A[:data.m_in] @ x0
                 active = slack <= _ACTIVE_SLACK * np.maximum(1.0, np.abs(upper[rows]))
             sense[rows][active] |= _ACTIVE
         return sense
@@ -137,7 +128,7 @@ class DAQPBackend(NativeBackend):
         found = exitflag > 0
         ms = data.n if data.has_box else 0
         lam = np.asarray(info["lam"], dtype=float)
-        return RawResult(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(), z=lam[ms:ms + data.m_in].copy(),
-                    z_box=lam[:ms].copy() if data.has_box else None, found=bool(found),
-                    status=f"exitflag {exitflag}", iterations=int(info["iterations"]), solve_time_s=solve_s,
-                    warm_started=warm)
+        return RawResult(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(),
+                         z=lam[ms:ms + data.m_in].copy(), z_box=lam[:ms].copy() if data.has_box else None,
+                         found=bool(found), status=f"exitflag {exitflag}", iterations=int(info["iterations"]),
+                         solve_time_s=solve_s, warm_started=warm)

@@ -88,6 +88,7 @@ class StackedCSC:
         if symmetric not in (None, "upper", "full"):
             raise ValueError(f"symmetric must be None, 'upper' or 'full', not {symmetric!r}")
         self.n_cols = n_cols
+        self._template: spa.csc_matrix | None = None
         self._blocks: list[_Block] = []
         rows_all, cols_all = [], []
         row_offset = 0
@@ -146,5 +147,14 @@ class StackedCSC:
         return np.bincount(self._target, weights=self._coef * values[self._source], minlength=self._n_targets)
 
     def matrix(self, data: np.ndarray) -> spa.csc_matrix:
-        """A scipy CSC matrix with this pattern and ``data``."""
+        """A new scipy CSC matrix with this pattern and ``data``."""
         return spa.csc_matrix((data, self.indices, self.indptr), shape=(self.n_rows, self.n_cols))
+
+    def fill(self, data: np.ndarray) -> spa.csc_matrix:
+        """One CSC matrix object kept by this layout, its values overwritten with ``data``: no scipy
+        constructor per instance. Solvers copy what they are given, so reuse is safe for them."""
+        if self._template is None:
+            self._template = self.matrix(np.array(data, dtype=float))
+        else:
+            self._template.data[:] = data
+        return self._template

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import osqp
 
-from .base import NativeBackend, NeedsResetup, QPData, RawResult
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
 from .layout import StackedCSC
 
 __all__ = ["OSQPBackend"]
@@ -63,36 +63,32 @@ class OSQPBackend(NativeBackend):
         self._P_layout = StackedCSC([data.P], data.n, symmetric="upper")
         blocks = self._constraint_blocks(data)
         self._A_layout = StackedCSC(blocks, data.n)
-        self._Px = self._P_layout.data([data.P])
-        self._Ax = self._A_layout.data(blocks)
-        assert self._Px is not None and self._Ax is not None  # built from these very matrices
+        Px, Ax = self._P_layout.data([data.P]), self._A_layout.data(blocks)
+        assert Px is not None and Ax is not None  # built from these very matrices
         lower, upper = self._layout_vectors(data)
         self._solver = osqp.OSQP()
         settings = {"verbose": False, "warm_starting": True, **self.options}
-        P, A = self._P_layout.matrix(self._Px), self._A_layout.matrix(self._Ax)
+        P, A = self._P_layout.matrix(Px), self._A_layout.matrix(Ax)
         start = time.perf_counter()
         self._solver.setup(P, data.q, A, lower, upper, **settings)
         return time.perf_counter() - start
 
-    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
+    def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
         lower, upper = self._layout_vectors(data)
         kwargs: dict[str, Any] = {"q": data.q, "l": lower, "u": upper}
-        kind = "vectors"
-        if not matrices_unchanged:
+        if changes.P:
             Px = self._P_layout.data([data.P])
+            if Px is None:
+                raise NeedsResetup("sparsity pattern of P changed")
+            kwargs["Px"] = Px
+        if changes.G or changes.A:
             Ax = self._A_layout.data(self._constraint_blocks(data))
-            if Px is None or Ax is None:
-                raise NeedsResetup("sparsity pattern changed")
-            if not np.array_equal(Px, self._Px):
-                kwargs["Px"] = Px
-                kind = "matrices"
-            if not np.array_equal(Ax, self._Ax):
-                kwargs["Ax"] = Ax
-                kind = "matrices"
-            self._Px, self._Ax = Px, Ax
+            if Ax is None:
+                raise NeedsResetup("sparsity pattern of G or A changed")
+            kwargs["Ax"] = Ax
         start = time.perf_counter()
-        self._solver.update(**kwargs)
-        return kind, time.perf_counter() - start
+        self._solver.update(**kwargs)  # new Px/Ax make OSQP refactor its KKT matrix
+        return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
                z_box0: np.ndarray | None) -> RawResult:
@@ -122,4 +118,4 @@ class OSQPBackend(NativeBackend):
             z_box = y_all[data.m_in + data.m_eq:].copy() if data.has_box else None
         x = None if res.x is None else np.asarray(res.x, dtype=float).copy()
         return RawResult(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
-                    iterations=int(res.info.iter), solve_time_s=solve_s, warm_started=warm)
+                         iterations=int(res.info.iter), solve_time_s=solve_s, warm_started=warm)

@@ -3,10 +3,11 @@
 Layout, as qpsolvers builds it: equalities ``A x = b``; inequality rows ``C = [G; I]`` with
 ``l = [-inf; lb]``, ``u = [h; ub]`` (bounds stacked as rows rather than ProxQP's native box option,
 so that the native path solves the very formulation qpsolvers hands to ProxQP). The dense backend is
-used for dense problems and the sparse one for scipy-sparse problems, as qpsolvers chooses. Updates
-keep the preconditioner computed at setup (``update_preconditioner=False``, the embedded choice).
-Warm start: ``initial_guess=WARM_START`` and ``solve(x, y, z)``; a cold solve uses ProxQP's default
-guess (equality-constrained initial guess), as ``qpsolvers`` does.
+used for dense problems and the sparse one for scipy-sparse problems, as qpsolvers chooses; only the
+matrices that changed are passed to ``update``. Updates keep the preconditioner computed at setup
+(``update_preconditioner=False``, the embedded choice). Warm start: ``initial_guess=WARM_START`` and
+``solve(x, y, z)``; a cold solve uses ProxQP's default guess (equality-constrained initial guess), as
+``qpsolvers`` does.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 import numpy as np
 from proxsuite import proxqp
 
-from .base import NativeBackend, NeedsResetup, QPData, RawResult
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
 from .layout import StackedCSC
 
 __all__ = ["ProxQPBackend"]
@@ -45,26 +46,38 @@ class ProxQPBackend(NativeBackend):
             return np.zeros(0), np.zeros(0)
         return np.concatenate(lower), np.concatenate(upper)
 
-    def _blocks(self, data: QPData) -> list[Any]:
+    def _C_blocks(self, data: QPData) -> list[Any]:
         blocks: list[Any] = [data.G] if data.m_in else []
         if data.has_box:
             blocks.append(("select", np.arange(data.n)))
         return blocks
 
-    def _matrices(self, data: QPData) -> tuple[Any, Any, Any]:
-        """(H, A, C) in the backend's format, or raise NeedsResetup if a sparse pattern changed."""
+    def _H(self, data: QPData) -> Any:
         if not self._sparse:
-            A = data.dense(data.A) if data.m_eq else np.zeros((0, data.n))
+            return data.P_sym
+        values = self._H_layout.data([data.P])
+        if values is None:
+            raise NeedsResetup("sparsity pattern of P changed")
+        return self._H_layout.fill(values)
+
+    def _A(self, data: QPData) -> Any:
+        if not data.m_eq:
+            return None if self._sparse else np.zeros((0, data.n))
+        if not self._sparse:
+            return data.dense(data.A)
+        values = self._A_layout.data([data.A])
+        if values is None:
+            raise NeedsResetup("sparsity pattern of A changed")
+        return self._A_layout.fill(values)
+
+    def _C(self, data: QPData) -> Any:
+        if not self._sparse:
             parts = ([data.dense(data.G)] if data.m_in else []) + ([np.eye(data.n)] if data.has_box else [])
-            C = np.vstack(parts) if parts else np.zeros((0, data.n))
-            return data.P_sym, A, C
-        H_data = self._H_layout.data([data.P])
-        A_data = self._A_layout.data([data.A]) if data.m_eq else np.zeros(0)
-        C_data = self._C_layout.data(self._blocks(data))
-        if H_data is None or A_data is None or C_data is None:
-            raise NeedsResetup("sparsity pattern changed")
-        return (self._H_layout.matrix(H_data), self._A_layout.matrix(A_data) if data.m_eq else None,
-                self._C_layout.matrix(C_data))
+            return np.vstack(parts) if parts else np.zeros((0, data.n))
+        values = self._C_layout.data(self._C_blocks(data))
+        if values is None:
+            raise NeedsResetup("sparsity pattern of G changed")
+        return self._C_layout.fill(values)
 
     def _setup(self, data: QPData) -> float:
         self._sparse = data.is_sparse
@@ -73,10 +86,9 @@ class ProxQPBackend(NativeBackend):
             # Full symmetric H (ProxQP reads both triangles), fixed patterns for cheap updates.
             self._H_layout = StackedCSC([data.P], data.n, symmetric="full")
             self._A_layout = StackedCSC([data.A] if data.m_eq else [], data.n)
-            self._C_layout = StackedCSC(self._blocks(data), data.n)
-        H, A, C = self._matrices(data)
+            self._C_layout = StackedCSC(self._C_blocks(data), data.n)
+        H, A, C = self._H(data), self._A(data), self._C(data)
         lower, upper = self._bounds(data)
-        self._last = (H, A, C)
         module = proxqp.sparse if self._sparse else proxqp.dense
         start = time.perf_counter()
         self._qp = module.QP(data.n, data.m_eq, n_in)
@@ -86,26 +98,15 @@ class ProxQPBackend(NativeBackend):
         self._qp.init(H, data.q, A, data.b if data.m_eq else None, C, lower, upper)
         return time.perf_counter() - start
 
-    def _changed(self, new: Any, old: Any) -> bool:
-        if new is None or old is None:
-            return new is not old
-        if hasattr(new, "data"):
-            return not np.array_equal(new.data, old.data)
-        return not np.array_equal(new, old)
-
-    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
+    def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
         lower, upper = self._bounds(data)
-        changed = [False, False, False]
-        H = A = C = None
-        if not matrices_unchanged:
-            H, A, C = self._matrices(data)
-            changed = [self._changed(new, old) for new, old in zip((H, A, C), self._last)]
-            self._last = (H, A, C)
+        H = self._H(data) if changes.P else None
+        A = self._A(data) if changes.A and data.m_eq else None
+        C = self._C(data) if changes.G and data.m_in else None
         start = time.perf_counter()
-        self._qp.update(H=H if changed[0] else None, g=data.q, A=A if changed[1] else None,
-                        b=data.b if data.m_eq else None, C=C if changed[2] else None, l=lower, u=upper,
+        self._qp.update(H=H, g=data.q, A=A, b=data.b if data.m_eq else None, C=C, l=lower, u=upper,
                         update_preconditioner=False)
-        return ("matrices" if any(changed) else "vectors"), time.perf_counter() - start
+        return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
                z_box0: np.ndarray | None) -> RawResult:
@@ -128,7 +129,7 @@ class ProxQPBackend(NativeBackend):
         res = self._qp.results
         z_all = np.array(res.z, dtype=float)
         return RawResult(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
-                    z=z_all[:data.m_in], z_box=z_all[data.m_in:] if data.has_box else None,
-                    found=res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED,
-                    status=str(res.info.status).rsplit(".", 1)[-1], iterations=int(res.info.iter),
-                    solve_time_s=solve_s, warm_started=warm)
+                         z=z_all[:data.m_in], z_box=z_all[data.m_in:] if data.has_box else None,
+                         found=res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED,
+                         status=str(res.info.status).rsplit(".", 1)[-1], iterations=int(res.info.iter),
+                         solve_time_s=solve_s, warm_started=warm)

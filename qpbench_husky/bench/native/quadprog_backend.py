@@ -19,7 +19,7 @@ import quadprog
 import scipy.linalg
 import scipy.linalg.lapack
 
-from .base import NativeBackend, QPData, RawResult
+from .base import MatrixChanges, NativeBackend, QPData, RawResult
 
 __all__ = ["QuadprogBackend"]
 
@@ -36,7 +36,6 @@ class QuadprogBackend(NativeBackend):
         return {}  # exact active-set method: no tolerance options
 
     def _factorise(self, P_sym: np.ndarray) -> float:
-        self._P = P_sym
         start = time.perf_counter()
         try:
             R = np.linalg.cholesky(P_sym).T  # P = R'R, R upper triangular
@@ -72,17 +71,15 @@ class QuadprogBackend(NativeBackend):
         self._constraints(data)
         return self._factorise(data.P_sym)
 
-    def _update(self, data: QPData, matrices_unchanged: bool) -> tuple[str, float]:
+    def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
         lower, upper = self._finite_bounds(data)
-        if matrices_unchanged and np.array_equal(lower, self._lower_idx) and np.array_equal(upper, self._upper_idx):
+        same_bounds = np.array_equal(lower, self._lower_idx) and np.array_equal(upper, self._upper_idx)
+        if changes.G or changes.A or not same_bounds:
+            self._constraints(data)  # quadprog keeps no state: new rows cost no solver work
+        else:
             self._b = self._rhs(data)
-            return "vectors", 0.0
-        old_C = self._C
-        self._constraints(data)
-        if not np.array_equal(data.P_sym, self._P):
-            return "matrices", self._factorise(data.P_sym)
-        # New constraint rows need no solver work (quadprog keeps no state) but count as "matrices".
-        return ("vectors" if np.array_equal(old_C, self._C) else "matrices"), 0.0
+        factor_s = self._factorise(data.P_sym) if changes.P else 0.0
+        return ("matrices" if changes.any else "vectors"), factor_s
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
                z_box0: np.ndarray | None) -> RawResult:
@@ -103,6 +100,6 @@ class QuadprogBackend(NativeBackend):
             z_box = np.zeros(data.n)
             z_box[self._lower_idx] -= lagrangian[m_eq + m_in:m_eq + m_in + n_lower]
             z_box[self._upper_idx] += lagrangian[m_eq + m_in + n_lower:]
-        return RawResult(x=np.asarray(x, dtype=float), y=lagrangian[:m_eq].copy(), z=lagrangian[m_eq:m_eq + m_in].copy(),
-                    z_box=z_box, found=True, status="solved", iterations=int(iterations[0]),
-                    solve_time_s=solve_s, warm_started=False)
+        return RawResult(x=np.asarray(x, dtype=float), y=lagrangian[:m_eq].copy(),
+                         z=lagrangian[m_eq:m_eq + m_in].copy(), z_box=z_box, found=True, status="solved",
+                         iterations=int(iterations[0]), solve_time_s=solve_s, warm_started=False)
