@@ -260,3 +260,22 @@ def test_compact_keeps_every_kth_row_bit_exact(tmp_path: Path) -> None:
         compact_dataset(tmp_path / "full", tmp_path / "small")
     assert compact_dataset(tmp_path / "full", tmp_path / "small", every=50, overwrite=True) == 1
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_mostly_zero_dense_matrix_is_packed_bit_exact(tmp_path: Path) -> None:
+    rng = np.random.default_rng(13)
+    problem = mpc_shaped_problem(rng, "dense")
+    G = np.zeros_like(problem.G)
+    G[np.arange(0, 140, 3), np.arange(0, 140, 3) % 80] = rng.standard_normal(47)
+    G[5, 7] = -0.0  # a zero with the sign bit set must come back as -0.0, not +0.0
+    G[9, 1] = np.nan  # kept in the array (the validator is what rejects it)
+    packed_problem = qpsolvers.Problem(problem.P, problem.q, G, problem.h, None, None, problem.lb, problem.ub)
+    write_run(tmp_path / "ds", [packed_problem, problem])
+    frame = pd.read_parquet(tmp_path / "ds", columns=["G_layout", "G_indices", "P_indices"])
+    assert list(frame["G_layout"]) == ["dense", "dense"]
+    assert frame["G_indices"][0] is not None and len(frame["G_indices"][0]) == 4 * 49  # 49 stored, int32 each
+    assert frame["G_indices"][1] is None and frame["P_indices"][0] is None  # 36 % non-zero: full
+    read = list(open_dataset(tmp_path / "ds"))
+    assert_bit_exact(read[0].problem, packed_problem)
+    assert_bit_exact(read[1].problem, problem)
+    assert np.signbit(read[0].problem.G[5, 7]) and np.isnan(read[0].problem.G[9, 1])

@@ -188,3 +188,22 @@ def test_cli_json(datasets: dict[str, Path]) -> None:
     bad, missing = report["datasets"]
     assert bad["n_invalid"] == 2 and bad["invalid"][0]["instance_id"] == "v-000002"
     assert missing["error"].endswith("no such file or directory")
+
+
+def test_inconsistent_stored_row_is_one_invalid_instance(tmp_path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    make_dataset(tmp_path / "ds", [base(), base()])
+    chunk = tmp_path / "ds" / "chunk-000000.parquet"
+    table = pq.read_table(chunk)
+    rows = table.column("P_rows").to_pylist()
+    rows[1] = 79  # 6400 stored values no longer fit the recorded shape (79, 80)
+    table = table.set_column(table.schema.get_field_index("P_rows"), "P_rows", pa.array(rows, pa.int32()))
+    pq.write_table(table, chunk)  # keeps the schema metadata, so the file is still ours
+    report = validate_dataset(tmp_path / "ds")
+    assert report.error is None and report.n_checked == 2
+    assert report.invalid == [("v-000001", ["P has 6400 values for shape (79, 80)"])]
+    result = run_cli("validate", str(tmp_path / "ds"))
+    assert result.returncode == 1
+    assert f"{tmp_path / 'ds'}: v-000001: invalid: P has 6400 values for shape (79, 80)" in result.stdout

@@ -68,6 +68,8 @@ def test_outcomes_and_residuals_on_qps_with_known_solutions(box_run: Path, tmp_p
     (session,) = sessions
     assert session["environment"]["packages"]["qpsolvers"] == qpsolvers.__version__
     assert session["execution"] == {"backend": "local", "n_workers": 1, "scheduler": None, "timing": True}
+    assert session["worker_thread_env"]["OPENBLAS_NUM_THREADS"] == "1"
+    assert session["environment"]["cpu_count"] >= 1 and "git_commit" in session["environment"]
     assert session["timer"]["min_step_s"] > 0 and session["timer"]["harness_overhead_s"] >= 0
     assert set(df["backend"]) == {"local"}
     # cells of one instance ran in a random, seeded order, not solver after solver
@@ -111,6 +113,19 @@ def test_warm_start_is_the_previous_solution_and_changes_nothing_else(tmp_path: 
             assert echo_warm.warm_from_instance == f"STEP{k - 1}"
 
 
+def test_resumed_sequence_warm_starts_from_the_recorded_previous_solution(tmp_path: Path) -> None:
+    run = write_npz_run(tmp_path / "box", [box_qp(c)[0] for c in C_VECTORS])
+    cfg = _config((fake("echo_initvals"),), modes=("warm",), reference=False)
+    replay([run], cfg, tmp_path / "r.parquet", limit=2)  # an interrupted sequence: steps 0 and 1 only
+    report = replay([run], cfg, tmp_path / "r.parquet")
+    assert report.n_rows_written == 1
+    df, _ = read_results(tmp_path / "r.parquet")
+    rows = df.set_index("instance_id")
+    assert rows.loc["STEP2", "warm_from_instance"] == "STEP1"
+    assert rows.loc["STEP2", "status_text"] == ",".join(f"{v:.6g}" for v in rows.loc["STEP1", "x"])
+    assert rows.loc["STEP2", "session_id"] != rows.loc["STEP1", "session_id"]
+
+
 def test_shifted_warm_start_on_a_logged_dataset(tmp_path: Path) -> None:
     from qpbench_husky.log.synthetic import mpc_shaped_problem, mpc_step_meta, solved_outcome
     from qpbench_husky.log.writer import InstanceLogger
@@ -151,7 +166,7 @@ def test_rerun_resumes_and_skips_finished_cells(box_run: Path, tmp_path: Path) -
 
 
 def test_resume_after_sigkill_of_the_replay_process(tmp_path: Path) -> None:
-    n = 150
+    n = 250  # 20 ms each: ~5 s of work, the first part file is written after 2 s
     run = write_npz_run(tmp_path / "many", [box_qp(np.array([0.1 * k, 2.0]))[0] for k in range(n)])
     out = tmp_path / "r.parquet"
     args = ["replay", str(run), "--solvers", fake("slow_quadprog"), "--out", str(out), "--no-timing", "--no-reference",
@@ -197,6 +212,16 @@ def test_missing_dataset_is_one_line_exit_2(tmp_path: Path) -> None:
     res = run_cli("replay", str(tmp_path / "nope"), "--out", str(tmp_path / "r.parquet"))
     assert res.returncode == 2 and "no such file or directory" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_unreadable_dataset_is_reported_after_the_readable_ones_are_replayed(box_run: Path, tmp_path: Path) -> None:
+    res = run_cli("replay", str(box_run), str(tmp_path / "nope"), "--solvers", "quadprog", "--out",
+                  str(tmp_path / "r.parquet"), "--no-progress", "--no-reference")
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "1 of 2 datasets not replayed" in lines[0] and "nope" in lines[0]
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert len(df) == 3 and set(df["outcome"]) == {"solved"}
 
 
 def test_cli_json_summary(box_run: Path, tmp_path: Path) -> None:

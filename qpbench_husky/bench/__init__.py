@@ -1,1 +1,16 @@
-"""bench"""
+"""Replay harness: logged MPC QPs through every solver, timed, checked and isolated.
+
+Modules (imported lazily; this package imports nothing so worker processes start fast):
+
+- ``profiles``: the four settings profiles (qpbenchmark's meaning) as per-solver keyword arguments;
+- ``timing``: repeat policy, garbage collector off, timer resolution, harness overhead;
+- ``worker``: solver calls in a restartable child process (crash and hang containment);
+- ``campaign``: cells, chunks, per-instance random order, validation first, one chunk's driver;
+- ``warmstart``: the previous MPC solution shifted by one step;
+- ``execute`` / ``dask_backend``: local worker processes, or an existing Dask cluster;
+- ``results``: the schema-versioned, incrementally written Parquet results file;
+- ``summary``: per-solver statistics (median, p90, p99, max, shifted geometric mean);
+- ``split``: what qpsolvers' build/solve split means per solver;
+- ``replay``: one campaign end to end (the library behind ``qpbench-husky replay``);
+- ``kkt``, ``reference``, ``classify``, ``native``: accuracy checks and native solver APIs.
+"""

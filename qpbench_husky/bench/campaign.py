@@ -31,7 +31,7 @@ from .timing import RepeatPolicy
 from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
 
-__all__ = ["MODES", "PATHS", "CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "plan_chunks",
+__all__ = ["MODES", "PATHS", "CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
            "run_chunk", "cell_order", "reported_infeasible"]
 
 log = logging.getLogger(__name__)
@@ -58,6 +58,8 @@ class CampaignConfig:
     seed: int = 0
     reference: bool = True
     chunk_size: int = 50
+    #: Solvers that have a native backend (None = all): native cells exist for these only.
+    native_solvers: tuple[str, ...] | None = None
 
     @property
     def reference_timeout_s(self) -> float:
@@ -112,9 +114,11 @@ def cell_order(dataset: str, instance_id: str, seed: int, n: int) -> np.ndarray:
     return np.random.default_rng((seed, stream)).permutation(n)
 
 
-def _all_cells(config: CampaignConfig) -> list[CellSpec]:
+def all_cells(config: CampaignConfig) -> list[CellSpec]:
+    """Every cell kind of one instance, in a fixed order (the random order is drawn over it)."""
     return [CellSpec(s, p, m, a) for s in config.solvers for p in config.profiles for m in config.modes
-            for a in config.paths]
+            for a in config.paths
+            if a != "native" or config.native_solvers is None or s in config.native_solvers]
 
 
 def _run_sort_key(inst: ReplayInstance) -> tuple[int, int]:
@@ -129,7 +133,7 @@ def plan_chunks(datasets: Sequence[tuple[str, Sequence[ReplayInstance]]], config
     ``finished`` holds the keys already recorded; ``stored_x`` maps a recorded warm cell's key to
     its solution (used to warm-start the next step of a resumed sequence).
     """
-    cells = _all_cells(config)
+    cells = all_cells(config)
     chunks: list[Chunk] = []
     for label, instances in datasets:
         runs: dict[str, list[ReplayInstance]] = {}

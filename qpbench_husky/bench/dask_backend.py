@@ -10,6 +10,7 @@ The cluster's workers need this package and the solvers installed.
 from __future__ import annotations
 
 import logging
+import socket
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -18,7 +19,7 @@ from .campaign import CampaignConfig, Chunk, run_chunk
 from .execute import RowSink
 from .worker import SolverWorker
 
-__all__ = ["run_dask", "run_chunk_collect"]
+__all__ = ["run_dask", "run_chunk_collect", "check_scheduler"]
 
 log = logging.getLogger(__name__)
 
@@ -29,12 +30,29 @@ def run_chunk_collect(chunk: Chunk, config: CampaignConfig, execution: Mapping[s
         return list(run_chunk(chunk, config, worker, execution))
 
 
+def check_scheduler(address: str, timeout_s: float = 5.0) -> None:
+    """Fail fast with one line when nothing listens at a tcp:// address (Dask itself would retry until
+    its timeout); other address schemes are left to Dask."""
+    scheme, _, rest = address.partition("://")
+    if scheme != "tcp" or ":" not in rest:
+        return
+    host, _, port = rest.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except ValueError:
+        raise InputError(f"--scheduler {address}: bad port {port!r}") from None
+    except OSError as exc:
+        raise InputError(f"--scheduler {address}: cannot connect ({exc.strerror or exc})") from None
+
+
 def run_dask(chunks: Sequence[Chunk], config: CampaignConfig, address: str, sink: RowSink,
              execution: Mapping[str, Any], connect_timeout_s: float = 5.0) -> dict[str, Any]:
     """Submit every chunk to the scheduler at ``address``; hand rows to ``sink`` as tasks finish.
     Returns a description of the cluster (for the session record)."""
     from distributed import Client, as_completed
 
+    check_scheduler(address, connect_timeout_s)
     try:
         client = Client(address, timeout=connect_timeout_s)
     except (OSError, TimeoutError, ValueError) as exc:

@@ -6,6 +6,7 @@ bar on stderr when asked).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 import uuid
@@ -17,13 +18,15 @@ from typing import Any
 import numpy as np
 
 from ..envinfo import environment_metadata
-from ..errors import InputError
-from .campaign import CampaignConfig, Chunk, plan_chunks
+from ..errors import DatasetError, InputError
+from ..threads import THREAD_ENV_VARS
+from .campaign import CampaignConfig, Chunk, all_cells, plan_chunks
 from .execute import run_local
 from .results import KEY_COLUMNS, ResultsStore
 from .sources import load_instances
 from .summary import SGM_SHIFT_S, summarize
 from .timing import harness_overhead_s, timer_resolution_s
+from .worker import child_environment
 
 __all__ = ["ReplayReport", "replay", "FLUSH_INTERVAL_S"]
 
@@ -87,12 +90,32 @@ def _check_solvers(solvers: Sequence[str], paths: Sequence[str]) -> None:
         if name not in qpsolvers.available_solvers:
             raise InputError(f"--solvers: {name!r} is not installed "
                              f"(installed: {', '.join(qpsolvers.available_solvers)})")
-    if "native" in paths:
-        from .native import NATIVE_BACKENDS
 
-        missing = [s for s in solvers if s not in NATIVE_BACKENDS]
-        if missing:
-            log.warning("no native backend for %s: their native cells will be 'failed'", ", ".join(missing))
+
+def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
+    """Recorded x of every warm cell that returned an answer, by cell key (seeds of a resumed sequence)."""
+    out: dict[tuple[str, ...], np.ndarray] = {}
+    if not table.num_rows:
+        return out
+    keys = zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))
+    for key, outcome, x in zip(keys, table.column("outcome").to_pylist(), table.column("x").to_pylist()):
+        if key[4] == "warm" and x is not None and outcome in ("solved", "inaccurate"):
+            out[key] = np.asarray(x, dtype=float)
+    return out
+
+
+def _load_all(datasets: Sequence[str | Path], limit: int | None) -> tuple[list[tuple[str, list[Any]]], list[str]]:
+    """Readable datasets, and one message per unreadable one; raises if none is readable."""
+    loaded, unreadable = [], []
+    for path in datasets:
+        try:
+            loaded.append(load_instances(path, limit))
+        except DatasetError as exc:
+            log.info("skipping unreadable dataset: %s", exc)
+            unreadable.append(str(exc))
+    if not loaded:
+        raise DatasetError(unreadable[0] if len(unreadable) == 1 else "no dataset readable: " + "; ".join(unreadable))
+    return loaded, unreadable
 
 
 def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int = 1,
@@ -103,35 +126,42 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
     Cells already in ``out`` are skipped; new rows are written incrementally (see
     :mod:`~qpbench_husky.bench.results`) and compacted at the end. ``options`` is stored in the
     session record verbatim (the CLI passes its arguments). ``limit`` keeps the first instances of
-    each dataset only.
+    each dataset only. Unreadable datasets are skipped, the others replayed and saved, and then a
+    :class:`~qpbench_husky.errors.DatasetError` names the unreadable ones.
     """
     started = time.monotonic()
     if n_workers < 1:
         raise InputError(f"--workers must be >= 1, got {n_workers}")
     _check_solvers(config.solvers, config.paths)
+    if scheduler:
+        from .dask_backend import check_scheduler
+
+        check_scheduler(scheduler)
     store = ResultsStore(out)
     if limit is not None and limit < 1:
         raise InputError(f"--limit must be >= 1, got {limit}")
-    loaded = [load_instances(p, limit) for p in datasets]
+    loaded, unreadable = _load_all(datasets, limit)
+    if "native" in config.paths:
+        from .native import NATIVE_BACKENDS
+
+        config = dataclasses.replace(config, native_solvers=tuple(s for s in config.solvers if s in NATIVE_BACKENDS))
+        missing = sorted(set(config.solvers) - set(config.native_solvers or ()))
+        if missing:
+            log.info("no native backend for %s: no native cells for them", ", ".join(missing))
     table, _ = store.load()
     finished = set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
-    stored_x: dict[tuple[str, ...], np.ndarray] = {}
-    if table.num_rows and "warm" in config.modes:
-        warm = table.filter(np.asarray(table.column("mode").to_pylist()) == "warm")
-        keys = zip(*(warm.column(k).to_pylist() for k in KEY_COLUMNS))
-        for key, outcome, x in zip(keys, warm.column("outcome").to_pylist(), warm.column("x").to_pylist()):
-            if x is not None and outcome in ("solved", "inaccurate"):
-                stored_x[key] = np.asarray(x, dtype=float)
+    stored_x = _stored_warm_solutions(table) if "warm" in config.modes else {}
     chunks: list[Chunk] = plan_chunks(loaded, config, finished, stored_x)
     n_planned = sum(c.n_cells for c in chunks)
-    n_total = sum(len(insts) for _, insts in loaded) * len(config.solvers) * len(config.profiles) * \
-        len(config.modes) * len(config.paths)
+    n_total = sum(len(insts) for _, insts in loaded) * len(all_cells(config))
     backend = "dask" if scheduler else "local"
     session: dict[str, Any] = {
         "session_id": uuid.uuid4().hex[:12], "started_unix_s": time.time(), "options": options or {},
-        "config": {**asdict(config), "policy": asdict(config.policy)},
+        "config": asdict(config),
         "execution": {"backend": backend, "n_workers": n_workers if not scheduler else None,
                       "scheduler": scheduler, "timing": config.timing},
+        # what every worker process runs with, whatever this process's environment says
+        "worker_thread_env": {var: child_environment()[var] for var in THREAD_ENV_VARS},
         "timer": {**timer_resolution_s(), "harness_overhead_s": harness_overhead_s()},
         "environment": environment_metadata(),
     }
@@ -161,6 +191,9 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
             bar.close()
     session["finished_unix_s"] = time.time()
     store.compact(session)
+    if unreadable:
+        # The readable datasets were replayed and are saved; now report the bad ones (exit 2).
+        raise DatasetError(f"{len(unreadable)} of {len(datasets)} datasets not replayed: " + "; ".join(unreadable))
     df, _ = store.load()
     return ReplayReport(out=str(out), session=session, n_cells_planned=n_planned,
                         n_cells_skipped=n_total - n_planned, n_rows_written=writer.written,

@@ -93,7 +93,7 @@ _MATRIX_FIELDS: list[tuple[str, pa.DataType]] = [
     field for m in MATRIX_NAMES for field in (
         (f"{m}_layout", pa.string()), (f"{m}_rows", pa.int32()), (f"{m}_cols", pa.int32()),
         (f"{m}_data", pa.binary()), (f"{m}_indices", pa.binary()), (f"{m}_indptr", pa.binary()))]
-#: A dense matrix with at most 1/PACK of its entries non-zero is stored "packed": its non-zero
+#: A dense G or A with at most 1/PACK of its entries non-zero is stored "packed": its non-zero
 #: values plus their row-major positions (the MPC's condensed G is ~97 % zeros; packing cut the
 #: logging cost by a third). The reader rebuilds the same dense array.
 _PACK_DENSITY_DIVISOR = 3
@@ -241,7 +241,9 @@ class RowBuffer:
             # Bit pattern 0 is exactly +0.0 (-0.0 and NaNs have bits set), so dropping those
             # entries and restoring them as +0.0 is lossless.
             bits = flat.view(np.uint64)
-            if flat.size < 2**31 and np.count_nonzero(bits) <= flat.size // _PACK_DENSITY_DIVISOR:
+            # P of the condensed MPC is full: do not spend a count on it.
+            if (name != "P" and flat.size < 2**31
+                    and np.count_nonzero(bits) <= flat.size // _PACK_DENSITY_DIVISOR):
                 positions = np.flatnonzero(bits)
                 row[f"{name}_data"] = flat[positions].astype("<f8", copy=False)  # fancy indexing copies
                 row[f"{name}_indices"] = positions.astype("<i4")

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import io
-import logging
 import re
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
@@ -32,8 +31,6 @@ from .writer import InstanceLogger
 
 __all__ = ["export_npz", "export_qpbenchmark", "load_npz_problem", "import_npz_dir", "list_npz_files", "ImportReport",
            "safe_file_stem", "qpbenchmark_class_name", "NPZ_KEYS"]
-
-_log = logging.getLogger(__name__)
 
 NPZ_KEYS: tuple[str, ...] = ("P", "q", "G", "h", "A", "b", "lb", "ub")
 _SET_NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")

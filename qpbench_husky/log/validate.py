@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,8 +20,6 @@ from .reader import Instance, RowDecodeError, open_dataset
 
 __all__ = ["validate_problem", "validate_instance", "validate_dataset", "iter_validation", "DatasetReport",
            "SYMMETRY_RTOL", "PSD_RTOL"]
-
-_log = logging.getLogger(__name__)
 
 #: |P - P'| <= SYMMETRY_RTOL * max(1, max|P|), elementwise. Builders that assemble P as
 #: M' W M are symmetric to rounding only; 1e-9 relative leaves room for that and nothing more.

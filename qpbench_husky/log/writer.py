@@ -51,8 +51,10 @@ class InstanceLogger:
     schema version and :func:`~qpbench_husky.envinfo.environment_metadata`.
 
     ``out_dir`` must not exist or be empty: one dataset per directory. ``compression`` is a
-    Parquet codec name: snappy by default, the fastest here that every Parquet reader knows
-    (zstd makes files ~20 % smaller but doubled the logging cost; see scripts/bench_logging.py).
+    Parquet codec name. None by default: on the condensed MPC's QPs snappy doubled the cost of
+    writing a chunk (54 vs 28 us of CPU per instance) and zstd quadrupled it, which would break
+    the 10 % budget of the closed loop; ``compact.compact_dataset`` recompresses a finished log
+    (zstd: ~3x smaller).
     A SIGKILL cannot tear a renamed file (the kernel holds its pages); ``fsync=True`` also
     flushes each chunk to the disk before the rename, against power loss, at ~1-3 ms a chunk.
 
@@ -65,7 +67,7 @@ class InstanceLogger:
 
     def __init__(self, out_dir: str | Path, dataset_meta: dict[str, Any],
                  chunk_instances: int = DEFAULT_CHUNK_INSTANCES, *, max_chunk_sim_s: float | None = 1.0,
-                 compression: str = "snappy", fsync: bool = False, background: bool = False) -> None:
+                 compression: str = "none", fsync: bool = False, background: bool = False) -> None:
         if chunk_instances < 1:
             raise InputError(f"chunk_instances must be at least 1, got {chunk_instances}")
         self.out_dir = Path(out_dir)
