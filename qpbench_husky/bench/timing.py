@@ -44,10 +44,12 @@ class RepeatPolicy:
 
 @dataclass(frozen=True)
 class Timing:
-    """Per-call wall times of the timed repeats, seconds, and what each timed call returned."""
+    """Per-call wall times of the timed repeats, seconds; ``records`` holds ``record(result)`` of each
+    timed call (when a ``record`` function was given) and ``last`` the last call's return value."""
 
     times_s: tuple[float, ...]
-    results: tuple[Any, ...]
+    records: tuple[Any, ...]
+    last: Any
 
     @property
     def min_s(self) -> float:
@@ -76,27 +78,34 @@ def gc_disabled() -> Iterator[None]:
             gc.enable()
 
 
-def time_call(fn: Callable[[], T], policy: RepeatPolicy) -> Timing:
+def time_call(fn: Callable[[], T], policy: RepeatPolicy, record: Callable[[T], Any] | None = None) -> Timing:
     """Time ``fn()`` under ``policy``: warm-up calls, then timed calls until both ``min_repeats``
-    were made and their total reaches ``min_total_s``, at most ``max_repeats``. Only the call itself
-    sits between the two clock reads; keeping its result happens outside."""
+    were made and their total reaches ``min_total_s``, at most ``max_repeats``.
+
+    Only the call sits between the two clock reads. Each result is dropped before the next call
+    (``record`` may keep a small summary of it): keeping whole results alive would make every call
+    allocate fresh, cache-cold memory, which costs a solver like PIQP ~5 % on these QPs.
+    """
     for _ in range(policy.warmup):
         fn()
     times: list[float] = []
-    results: list[Any] = []
+    records: list[Any] = []
     total = 0.0
+    result: Any = None
     clock = time.perf_counter
     with gc_disabled():
         for i in range(policy.max_repeats):
+            result = None  # free the previous answer first, as a plain loop would
             t0 = clock()
             result = fn()
             dt = clock() - t0
             times.append(dt)
-            results.append(result)
+            if record is not None:
+                records.append(record(result))
             total += dt
             if i + 1 >= policy.min_repeats and total >= policy.min_total_s:
                 break
-    return Timing(tuple(times), tuple(results))
+    return Timing(tuple(times), tuple(records), result)
 
 
 def timer_resolution_s(samples: int = 20000) -> dict[str, float]:

@@ -361,6 +361,14 @@ def _median_or_none(values: list[float | None]) -> float | None:
     return statistics.median(clean) if clean else None
 
 
+def _qpsolvers_split(sol: Any) -> tuple[float | None, float | None]:
+    return getattr(sol, "build_time", None), getattr(sol, "solve_time", None)
+
+
+def _native_split(res: Any) -> tuple[float, float]:
+    return res.update_time_s + res.convert_time_s, res.solve_time_s
+
+
 def _solve_qpsolvers(req: SolveRequest, send: Callable[[object], None]) -> SolveReply:
     from .timing import time_call
 
@@ -375,13 +383,13 @@ def _solve_qpsolvers(req: SolveRequest, send: Callable[[object], None]) -> Solve
     if sol is None:
         return SolveReply(found=False, exception="solver returned None", first_call_s=first)
     times: tuple[float, ...] = ()
-    timed_solutions: tuple[Any, ...] = (sol,)
+    splits: tuple[Any, ...] = (_qpsolvers_split(sol),)
     if req.timing:
         send(("first-call-done", first))
-        timing = time_call(call, req.policy)
-        times, timed_solutions = timing.times_s, timing.results
-    builds = [getattr(s, "build_time", None) for s in timed_solutions]
-    solves = [getattr(s, "solve_time", None) for s in timed_solutions]
+        timing = time_call(call, req.policy, record=_qpsolvers_split)
+        times, splits = timing.times_s, timing.records
+    builds = [b for b, _ in splits]
+    solves = [s for _, s in splits]
     return SolveReply(found=bool(sol.found), x=sol.x, y=sol.y, z=sol.z, z_box=sol.z_box,
                       status_text=_status_text(sol.extras or {}), first_call_s=first, times_s=times,
                       build_time_s=_median_or_none(builds), solve_time_s=_median_or_none(solves))
@@ -413,7 +421,7 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
                           first_call_s=time.perf_counter() - t0)
     first = time.perf_counter() - t0
     times: tuple[float, ...] = ()
-    timed_results: tuple[Any, ...] = (res,)
+    splits: tuple[Any, ...] = (_native_split(res),)
     if req.timing:
         send(("first-call-done", first))
 
@@ -422,10 +430,10 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
             backend.update(req.problem)
             return backend.solve(req.initvals)
 
-        timing = time_call(step, req.policy)
-        times, timed_results = timing.times_s, timing.results
-    solves = [r.solve_time_s for r in timed_results]
-    updates = [r.update_time_s + r.convert_time_s for r in timed_results]
+        timing = time_call(step, req.policy, record=_native_split)
+        times, splits = timing.times_s, timing.records
+    updates = [u for u, _ in splits]
+    solves = [s for _, s in splits]
     return SolveReply(found=bool(res.found), x=res.x, y=res.y, z=res.z, z_box=res.z_box,
                       status_text=str(res.status)[:80], first_call_s=first, times_s=times,
                       build_time_s=_median_or_none(updates), solve_time_s=_median_or_none(solves),

@@ -9,11 +9,12 @@ from typing import Any
 
 import numpy as np
 import qpsolvers
+import scipy.sparse as sp
 
 from .mpc_qp import DecisionLayout
 from .types import SolveOutcome
 
-__all__ = ["solve_checked", "shift_plan", "primal_violation"]
+__all__ = ["solve_checked", "as_solver_input", "shift_plan", "primal_violation"]
 
 log = logging.getLogger(__name__)
 
@@ -37,20 +38,34 @@ def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     return worst
 
 
+def as_solver_input(problem: qpsolvers.Problem, solver: str) -> qpsolvers.Problem:
+    """The problem in the matrix type ``solver`` accepts: solvers that take only dense matrices
+    (quadprog, daqp) get the sparse formulation's CSC matrices as dense arrays; qpsolvers would
+    refuse them. Anything else is returned unchanged."""
+    if solver in qpsolvers.sparse_solvers or not problem.has_sparse:
+        return problem
+    dense = [m.toarray() if sp.issparse(m) else m for m in (problem.P, problem.G, problem.A)]
+    return qpsolvers.Problem(dense[0], problem.q, dense[1], problem.h, dense[2], problem.b, problem.lb, problem.ub)
+
+
 def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray | None = None,
                   settings: dict[str, Any] | None = None) -> SolveOutcome:
     """Solve through ``qpsolvers.solve_problem`` and check the answer ourselves.
+
+    The problem is first put in a matrix type the solver accepts (:func:`as_solver_input`); that
+    conversion is not part of ``solve_time_s``.
 
     Returns an outcome whose status is "solved" only if the solver returned a finite x that
     satisfies the constraints within :data:`MAX_PRIMAL_VIOLATION`. ``used_fallback`` is left False:
     the caller decides what to apply when the status is not "solved".
     """
+    problem_in = as_solver_input(problem, solver)
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
             # qpsolvers warns on every dense->sparse conversion; the formulations are chosen on purpose.
             warnings.simplefilter("ignore")
-            sol = qpsolvers.solve_problem(problem, solver, initvals=initvals, **(settings or {}))
+            sol = qpsolvers.solve_problem(problem_in, solver, initvals=initvals, **(settings or {}))
     except Exception as exc:  # noqa: BLE001 - any solver error is an outcome, recorded with its text
         elapsed = time.perf_counter() - t0
         log.debug("solver %s raised %s", solver, exc)
