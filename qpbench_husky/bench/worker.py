@@ -463,6 +463,9 @@ def _die_with_parent() -> None:
 def _child_main() -> None:
     """Serve requests until the parent sends None or closes the pipe."""
     _die_with_parent()
+    # Ctrl-C reaches the whole process group: let the parent decide, or an interrupted solve would
+    # be recorded as a crash.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     proto_in = os.fdopen(os.dup(0), "rb")
     proto_out = os.fdopen(os.dup(1), "wb")
     devnull = os.open(os.devnull, os.O_RDONLY)
