@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "import": "import_",
     "validate": "validate",
     "replay": "replay",
+    "report": "report",
 }
 
 
