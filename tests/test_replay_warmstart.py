@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qpbench_husky.bench.warmstart import (WARM_COLD_NO_PREVIOUS, WARM_COLD_SIZE, WARM_SHIFTED,
-                                           WARM_UNSHIFTED_LAYOUT, input_index_from_meta, shift_solution)
+                                           WARM_UNSHIFTED_LAYOUT, layout_from_meta, shift_solution)
 from qpbench_husky.controller.mpc_qp import MPCConfig, decision_layout
 
 TROT_A = np.array([True, False, False, True])
@@ -17,21 +17,18 @@ def _schedule(start: int, horizon: int = 5) -> np.ndarray:
     return np.array([TROT_A if ((start + k) // 2) % 2 == 0 else ~TROT_A for k in range(horizon)])
 
 
-def _meta(step: int, formulation: str, with_layout: bool = False) -> tuple[dict, object]:
+def _meta(step: int, formulation: str) -> tuple[dict, object]:
     layout = decision_layout(_schedule(step), MPCConfig(), formulation)
     meta = {"formulation": formulation, "horizon": 5, "step_index": step, "contact_schedule": _schedule(step),
             "first_input_index": layout.first_input_index}
-    if with_layout:
-        meta["input_index"] = layout.input_index
     return meta, layout
 
 
 @pytest.mark.parametrize("formulation", ["dense", "sparse"])
-@pytest.mark.parametrize("with_layout", [False, True])
-def test_inputs_move_one_step_and_the_last_is_repeated(formulation: str, with_layout: bool) -> None:
-    meta0, lay0 = _meta(0, formulation, with_layout)
-    meta1, lay1 = _meta(1, formulation, with_layout)
-    np.testing.assert_array_equal(input_index_from_meta(meta0), lay0.input_index)
+def test_inputs_move_one_step_and_the_last_is_repeated(formulation: str) -> None:
+    meta0, lay0 = _meta(0, formulation)
+    meta1, lay1 = _meta(1, formulation)
+    np.testing.assert_array_equal(layout_from_meta(meta0).input_index, lay0.input_index)
     rng = np.random.default_rng(3)
     x0 = rng.standard_normal(lay0.n_var)
     x1, how = shift_solution(x0, meta0, meta1, lay1.n_var)
@@ -78,4 +75,4 @@ def test_fallbacks_are_named() -> None:
     assert how == WARM_COLD_NO_PREVIOUS
     # a first_input_index that the schedule does not reproduce is not trusted
     bad = dict(meta0, first_input_index=np.arange(16))
-    assert input_index_from_meta(bad) is None
+    assert layout_from_meta(bad) is None
