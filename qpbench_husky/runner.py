@@ -91,9 +91,8 @@ def failure_reason(state: RobotState, world: World,
     if cfg.terrain == "beam":
         foot_z = world.foot_positions()[:, 2]
         limit = BEAM_HEIGHT_M - FOOT_DROP_M
-        low = np.flatnonzero(foot_z < limit)
-        if low.size:
-            leg = int(low[0])
+        if foot_z.min() < limit:  # cheap test first: this runs every step
+            leg = int(np.flatnonzero(foot_z < limit)[0])
             return (f"foot {leg} slipped off the beam (centre at z = {foot_z[leg]:.3f} m, "
                     f"below {limit:.3f} m)")
     return None

@@ -174,7 +174,8 @@ class WalkingController:
         p, v, w = state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s
         if self.config.lever_arm_origin == "com":
             origin = self.kin.com()
-            v = v + np.cross(w, origin - p)
+            r = origin - p
+            v = v + (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0])
         else:
             origin = p
         x0 = np.concatenate([state.rpy_rad, origin, w, v])

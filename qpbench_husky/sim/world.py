@@ -280,11 +280,10 @@ class World:
         shank-fixed, laterally inward axis, so the leg's posture turns it."""
         states = pybullet.getLinkStates(self.robot_id, self._thruster_list, physicsClientId=self._cid)
         pos = np.array([s[4] for s in states])
-        axes = np.empty((4, 3))
-        for k, s in enumerate(states):
-            # Column 1 of the link rotation is the shank's y axis in the world frame.
-            rot = pybullet.getMatrixFromQuaternion(s[5])
-            axes[k] = (rot[1], rot[4], rot[7])
+        # Column 1 of the link rotation (the shank's y axis in the world frame), written out from
+        # the quaternion (x, y, z, w): cheaper than getMatrixFromQuaternion on this hot path.
+        axes = np.array([(2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + x * w))
+                         for x, y, z, w in (s[5] for s in states)])
         axes *= self._inward_sign[:, None]
         return pos, axes
 
@@ -323,7 +322,9 @@ class World:
         self.last_thrust_n = thrust
         if thrust.any():
             pos, axes = self.thruster_frames()
-            for k in np.flatnonzero(thrust):
+            for k in range(4):
+                if thrust[k] <= 0.0:
+                    continue
                 pybullet.applyExternalForce(rid, self._thruster_list[k], (axes[k] * thrust[k]).tolist(),
                                             pos[k].tolist(), pybullet.WORLD_FRAME, physicsClientId=cid)
         if self.config.pushes:
