@@ -23,6 +23,7 @@ __all__ = ["cli", "main", "COMMANDS"]
 
 #: command name -> module under qpbench_husky.cli defining a click command called ``command``.
 COMMANDS: dict[str, str] = {
+    "campaign": "campaign",
     "demo": "demo",
     "simulate": "simulate",
     "solvers": "solvers",
