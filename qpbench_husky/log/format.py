@@ -416,7 +416,7 @@ def decode_problem(cols: dict[str, Any], i: int) -> qpsolvers.Problem:
     matrices = {name: _decode_matrix(cols, name, i) for name in MATRIX_NAMES}
     vectors = {name: cols[name].row(i) for name in VECTOR_NAMES}
     if matrices["P"] is None or vectors["q"] is None:
-        raise ValueError(f"P or q is missing")
+        raise ValueError("P or q is missing")
     return qpsolvers.Problem(P=matrices["P"], q=vectors["q"], G=matrices["G"], h=vectors["h"],
                              A=matrices["A"], b=vectors["b"], lb=vectors["lb"], ub=vectors["ub"])
 

@@ -13,7 +13,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
 from ..controller.mpc_qp import pyramid_friction_ratio  # noqa: E402
 from ..robot.params import LEG_NAMES  # noqa: E402

@@ -11,7 +11,7 @@ Frames: x forward, y left, z up. Legs are indexed 0..3 = FL, FR, RL, RR. Left le
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -36,7 +36,7 @@ import scipy.sparse as spa
 from ...errors import InputError
 
 __all__ = ["NativeResult", "NativeBackend", "QPData", "RawResult", "PROFILE_EPS_ABS", "UnknownProfileError",
-           "UnknownNativeBackendError", "NeedsResetup", "MatrixChanges", "unpack_qp"]
+           "UnknownNativeBackendError", "NeedsResetup", "MatrixChanges", "unpack_qp", "csc_value_updates"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -134,6 +134,26 @@ class QPData:
         if M is None:
             return None
         return M.toarray() if spa.issparse(M) else np.asarray(M, dtype=float)
+
+
+def csc_value_updates(changes: MatrixChanges, data: QPData, p_layout: Any, constraint_layout: Any,
+                      constraint_blocks: Any, p_key: str, constraint_key: str) -> dict[str, np.ndarray]:
+    """New nonzero values of P and of the stacked constraint matrix, for solvers that update CSC data
+    in place (OSQP, Clarabel): ``{p_key: ..., constraint_key: ...}`` for what changed.
+    ``constraint_blocks`` is a callable giving the blocks the constraint layout stacks. Raises
+    :class:`NeedsResetup` when a sparsity pattern changed (the solver must be set up again)."""
+    out: dict[str, np.ndarray] = {}
+    if changes.P:
+        values = p_layout.data([data.P])
+        if values is None:
+            raise NeedsResetup("sparsity pattern of P changed")
+        out[p_key] = values
+    if changes.G or changes.A:
+        values = constraint_layout.data(constraint_blocks(data))
+        if values is None:
+            raise NeedsResetup("sparsity pattern of G or A changed")
+        out[constraint_key] = values
+    return out
 
 
 def _same_matrix(a: Any, b: Any) -> bool:

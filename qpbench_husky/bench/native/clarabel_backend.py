@@ -18,7 +18,7 @@ from typing import Any
 import clarabel
 import numpy as np
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult, csc_value_updates
 from .layout import StackedCSC
 
 __all__ = ["ClarabelBackend"]
@@ -75,17 +75,9 @@ class ClarabelBackend(NativeBackend):
             raise NeedsResetup("set of finite bounds changed")
         if not self._solver.is_data_update_allowed():
             raise NeedsResetup("Clarabel does not allow data updates with these settings")
-        kwargs: dict[str, Any] = {"q": data.q, "b": self._rhs(data)}
-        if changes.P:
-            Pdata = self._P_layout.data([data.P])
-            if Pdata is None:
-                raise NeedsResetup("sparsity pattern of P changed")
-            kwargs["P"] = Pdata
-        if changes.G or changes.A:
-            Adata = self._A_layout.data(self._blocks(data))
-            if Adata is None:
-                raise NeedsResetup("sparsity pattern of G or A changed")
-            kwargs["A"] = Adata
+        kwargs: dict[str, Any] = {"q": data.q, "b": self._rhs(data),
+                                  **csc_value_updates(changes, data, self._P_layout, self._A_layout,
+                                                      self._blocks, "P", "A")}
         start = time.perf_counter()
         self._solver.update(**kwargs)
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import osqp
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from .base import MatrixChanges, NativeBackend, QPData, RawResult, csc_value_updates
 from .layout import StackedCSC
 
 __all__ = ["OSQPBackend"]
@@ -75,17 +75,9 @@ class OSQPBackend(NativeBackend):
 
     def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
         lower, upper = self._layout_vectors(data)
-        kwargs: dict[str, Any] = {"q": data.q, "l": lower, "u": upper}
-        if changes.P:
-            Px = self._P_layout.data([data.P])
-            if Px is None:
-                raise NeedsResetup("sparsity pattern of P changed")
-            kwargs["Px"] = Px
-        if changes.G or changes.A:
-            Ax = self._A_layout.data(self._constraint_blocks(data))
-            if Ax is None:
-                raise NeedsResetup("sparsity pattern of G or A changed")
-            kwargs["Ax"] = Ax
+        kwargs: dict[str, Any] = {"q": data.q, "l": lower, "u": upper,
+                                  **csc_value_updates(changes, data, self._P_layout, self._A_layout,
+                                                      self._constraint_blocks, "Px", "Ax")}
         start = time.perf_counter()
         self._solver.update(**kwargs)  # new Px/Ax make OSQP refactor its KKT matrix
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
