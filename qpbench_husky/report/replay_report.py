@@ -4,8 +4,10 @@ Input: a results Parquet file written by ``qpbench-husky replay``. Output: Markd
 Every number in the report is read from the results file; nothing is typed in.
 
 Solver pick: among the (solver, path) pairs that solved *every* valid instance at the chosen profile
-and mode (our own KKT check), the one with the lowest p99 per-instance runtime; an MPC at 100 Hz is
-bounded by its slow solves, not its median. Ties go to the lower median.
+and mode (our own KKT check) and whose first MPC input is never more than :data:`MAX_DU0_N` off the
+reference solution's, the one with the lowest p99 per-instance runtime: an MPC at 100 Hz is bounded by
+its slow solves, not its median. Ties go to the lower median. The u_0 bound matters at the loose
+``default`` profile (tolerance 1), where answers 40 N off can still count as solved.
 """
 
 from __future__ import annotations
@@ -22,7 +24,11 @@ import pandas as pd  # noqa: E402
 from ..bench.results import read_results  # noqa: E402
 from ..bench.summary import summarize  # noqa: E402
 
-__all__ = ["pick_solver", "replay_report", "write_replay_report"]
+__all__ = ["pick_solver", "replay_report", "write_replay_report", "MAX_DU0_N"]
+
+#: Largest error of the first MPC input (N) a picked solver may make: 1 N is 1.5 % of the robot's
+#: 65 N weight, below what the legs' torque tracking resolves.
+MAX_DU0_N = 1.0
 
 _US = 1e6
 
@@ -31,7 +37,8 @@ def pick_solver(rows: list[dict[str, Any]], profile: str = "default", mode: str 
     """The summary row of the recommended (solver, path) for ``profile`` and ``mode``; None if no
     solver solved every instance."""
     ok = [r for r in rows if r["profile"] == profile and r["mode"] == mode and r["success_rate"] == 1.0
-          and r["runtime_s"]["p99"] is not None]
+          and r["runtime_s"]["p99"] is not None
+          and (r["first_input_error_n_max"] is None or r["first_input_error_n_max"] <= MAX_DU0_N)]
     if not ok:
         return None
     return min(ok, key=lambda r: (r["runtime_s"]["p99"], r["runtime_s"]["median"]))
@@ -61,9 +68,11 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def _runtime_plot(df: pd.DataFrame, profile: str, path: Path) -> None:
-    """Box plot of per-instance median runtimes per (solver, path, mode) at ``profile``."""
+    """Box plot of per-instance median runtimes per (formulation, solver, path, mode) at ``profile``."""
     sub = df[(df["profile"] == profile) & df["outcome"].isin(["solved", "inaccurate"]) & df["timed"].astype(bool)]
-    groups = sorted(sub.groupby(["solver", "path", "mode"]), key=lambda kv: kv[1]["runtime_median_s"].median())
+    sub = sub.assign(formulation=sub["formulation"].fillna("unknown"))
+    groups = sorted(sub.groupby(["formulation", "solver", "path", "mode"]),
+                    key=lambda kv: (kv[0][0], kv[1]["runtime_median_s"].median()))
     if not groups:
         return
     fig, ax = plt.subplots(figsize=(9, 0.35 * len(groups) + 1.5))
@@ -86,7 +95,6 @@ def _runtime_plot(df: pd.DataFrame, profile: str, path: Path) -> None:
 def replay_report(results_path: Path, figure_path: Path | None = None) -> tuple[str, dict[str, Any]]:
     """Markdown report and a JSON-serialisable summary of the campaign in ``results_path``."""
     df, sessions = read_results(results_path)
-    rows = summarize(df)
     env = sessions[-1].get("environment", {}) if sessions else {}
     datasets = sorted(df["dataset"].unique()) if "dataset" in df else []
     lines = [f"# Replay report: {', '.join(Path(d).name for d in datasets)}", "",
@@ -97,26 +105,38 @@ def replay_report(results_path: Path, figure_path: Path | None = None) -> tuple[
         lines += [f"Machine: {env.get('cpu_model')} ({env.get('cpu_count')} cores, governor "
                   f"{env.get('cpu_governor')}), {env.get('os')}, Python {env.get('python')}, "
                   f"qpsolvers {pk.get('qpsolvers')}, commit {env.get('git_commit')}.", ""]
-    picks = {}
-    for profile in sorted(df["profile"].unique()):
-        prof_rows = [r for r in rows if r["profile"] == profile]
-        lines += [f"## Profile `{profile}`", ""] + _table(prof_rows) + [""]
-        for mode in sorted({r["mode"] for r in prof_rows}):
-            best = pick_solver(rows, profile, mode)
-            picks[f"{profile}/{mode}"] = None if best is None else {
-                "solver": best["solver"], "path": best["path"], "p99_s": best["runtime_s"]["p99"],
-                "median_s": best["runtime_s"]["median"]}
-            text = ("no solver solved every instance" if best is None else
-                    f"**{best['solver']}** ({best['path']} path): p99 {_fmt_us(best['runtime_s']['p99'])} us, "
-                    f"median {_fmt_us(best['runtime_s']['median'])} us, all {best['n_cells']} instances solved")
-            lines += [f"Pick ({mode}): {text}.", ""]
+    picks: dict[str, Any] = {}
+    rows: list[dict[str, Any]] = []
+    # The formulation is the controller designer's choice, made before the solver's: one section each.
+    formulation = df["formulation"].fillna("unknown") if "formulation" in df else pd.Series("unknown", index=df.index)
+    for form in sorted(formulation.unique()):
+        sub_rows = summarize(df[formulation == form])
+        for r in sub_rows:
+            r["formulation"] = form
+        rows += sub_rows
+        n_inst = df.loc[formulation == form, "instance_id"].nunique()
+        for profile in sorted({r["profile"] for r in sub_rows}):
+            prof_rows = [r for r in sub_rows if r["profile"] == profile]
+            lines += [f"## {form} formulation, profile `{profile}` ({n_inst} instances)", ""] + _table(prof_rows) + [""]
+            for mode in sorted({r["mode"] for r in prof_rows}):
+                best = pick_solver(prof_rows, profile, mode)
+                key = f"{profile}/{mode}" if form in ("dense", "unknown") and len(set(formulation)) == 1 else \
+                    f"{form}/{profile}/{mode}"
+                picks[key] = None if best is None else {
+                    "solver": best["solver"], "path": best["path"], "p99_s": best["runtime_s"]["p99"],
+                    "median_s": best["runtime_s"]["median"]}
+                text = ("no solver solved every instance within the u_0 bound" if best is None else
+                        f"**{best['solver']}** ({best['path']} path): p99 {_fmt_us(best['runtime_s']['p99'])} us, "
+                        f"median {_fmt_us(best['runtime_s']['median'])} us, all {best['n_cells']} instances solved")
+                lines += [f"Pick ({mode}): {text}.", ""]
     if figure_path is not None and "default" in set(df["profile"]):
         _runtime_plot(df, "default", figure_path)
         lines += [f"![runtimes]({figure_path.name})", ""]
     lines += ["Runtimes are medians over repeats of one instance (then median, p90, p99, max over instances); "
               "sgm is the shifted geometric mean with a 10 us shift. \"solved\" means our own KKT check at the "
               "profile's tolerance passed and the cost matches the reference; du0 is the error of the first "
-              "MPC input against the reference solution.", ""]
+              f"MPC input against the reference solution. Pick: every instance solved, max du0 <= {MAX_DU0_N} N, "
+              "then the lowest p99.", ""]
     return "\n".join(lines), {"results": str(results_path), "picks": picks, "solvers": rows}
 
 
