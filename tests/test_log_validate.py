@@ -198,12 +198,12 @@ def test_inconsistent_stored_row_is_one_invalid_instance(tmp_path: Path) -> None
     chunk = tmp_path / "ds" / "chunk-000000.parquet"
     table = pq.read_table(chunk)
     rows = table.column("P_rows").to_pylist()
-    rows[1] = 79  # 6400 stored values no longer fit the recorded shape (79, 80)
+    rows[1] = 79  # the 3240 stored values of P's upper triangle no longer fit the shape (79, 80)
     table = table.set_column(table.schema.get_field_index("P_rows"), "P_rows", pa.array(rows, pa.int32()))
     pq.write_table(table, chunk)  # keeps the schema metadata, so the file is still ours
     report = validate_dataset(tmp_path / "ds")
     assert report.error is None and report.n_checked == 2
-    assert report.invalid == [("v-000001", ["P has 6400 values for shape (79, 80)"])]
+    assert report.invalid == [("v-000001", ["P has 3240 values for a symmetric (79, 80) upper triangle"])]
     result = run_cli("validate", str(tmp_path / "ds"))
     assert result.returncode == 1
-    assert f"{tmp_path / 'ds'}: v-000001: invalid: P has 6400 values for shape (79, 80)" in result.stdout
+    assert f"{tmp_path / 'ds'}: v-000001: invalid: P has 3240 values for a symmetric (79, 80) upper triangle" in result.stdout

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Mapping
@@ -236,6 +237,13 @@ class RowBuffer:
                 dense = dense.reshape(1, -1)
             if dense.ndim != 2:
                 raise ValueError(f"{name} must be 2-D, got shape {dense.shape}")
+            if name == "P" and dense.shape[0] == dense.shape[1] and _bitwise_symmetric(dense):
+                # P is most of a chunk's bytes (84 % for the condensed MPC); when it is exactly
+                # symmetric its upper triangle says everything, at half the copying and writing.
+                row[f"{name}_layout"] = "dense_sym"
+                row[f"{name}_data"] = dense[_triu_indices(dense.shape[0])].astype("<f8", copy=False)
+                row[f"{name}_rows"] = row[f"{name}_cols"] = int(dense.shape[0])
+                return
             row[f"{name}_layout"] = "dense"
             flat = np.ascontiguousarray(dense).reshape(-1)
             # Bit pattern 0 is exactly +0.0 (-0.0 and NaNs have bits set), so dropping those
@@ -379,6 +387,18 @@ def batch_columns(batch: pa.RecordBatch) -> dict[str, Any]:
     return out
 
 
+@functools.lru_cache(maxsize=16)
+def _triu_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row-major indices of the upper triangle (diagonal included) of an n x n matrix (cached)."""
+    return np.triu_indices(n)
+
+
+def _bitwise_symmetric(m: np.ndarray) -> bool:
+    """True if m equals its transpose bit for bit (so -0.0 vs +0.0 or NaN payloads count)."""
+    bits = np.ascontiguousarray(m).view(np.uint64)
+    return bool(np.array_equal(bits, bits.T))
+
+
 def _decode_matrix(cols: dict[str, Any], name: str, i: int) -> np.ndarray | spa.csc_matrix | None:
     layout = cols[f"{name}_layout"][i]
     if layout is None:
@@ -387,6 +407,14 @@ def _decode_matrix(cols: dict[str, Any], name: str, i: int) -> np.ndarray | spa.
     data = cols[f"{name}_data"].row(i)
     if rows is None or ncols is None or data is None:
         raise ValueError(f"{name} has layout {layout!r} but no shape or data")
+    if layout == "dense_sym":
+        if rows != ncols or data.size != rows * (rows + 1) // 2:
+            raise ValueError(f"{name} has {data.size} values for a symmetric ({rows}, {ncols}) upper triangle")
+        full = np.empty((rows, rows))
+        iu = _triu_indices(rows)
+        full[iu] = data
+        full[iu[1], iu[0]] = data  # the lower triangle is the upper one mirrored
+        return full
     if layout == "dense":
         positions = cols[f"{name}_indices"].row(i)
         if positions is None:
