@@ -46,7 +46,9 @@ def main() -> None:
     args = parser.parse_args()
     solver = args.solver or ("piqp" if args.formulation == "sparse" else "quadprog")
 
-    modes = ("off", "log", "log_background")
+    # log: what `simulate --log DIR` does (shared-memory logger, writer process);
+    # log_in_process: the plain InstanceLogger in the control loop, for comparison.
+    modes = ("off", "log", "log_in_process")
     with tempfile.TemporaryDirectory() as tmp:
         loop: dict[str, list[float]] = {m: [] for m in modes}
         total: dict[str, list[float]] = {m: [] for m in modes}
@@ -61,7 +63,7 @@ def main() -> None:
                 elif mode == "log":  # exactly what `simulate --log DIR` does
                     result = run_scenario(replace(base, log_dir=Path(tmp) / f"run{r}"))
                 else:
-                    with InstanceLogger(Path(tmp) / f"bg{r}", {"bench": "background"}, background=True) as logger:
+                    with InstanceLogger(Path(tmp) / f"inproc{r}", {"bench": "in process"}) as logger:
                         result = run_scenario(base, hooks=[logger])
                 total[mode].append(time.perf_counter() - start)
                 loop[mode].append(result.summary["wall_s"])
