@@ -33,13 +33,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECL
              "NUMEXPR_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy is imported (same as qpbench_husky.threads)
 
-import contextlib  # noqa: E402
-import gc  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
-from collections.abc import Iterator  # noqa: E402
 from typing import Any  # noqa: E402
 
 import click  # noqa: E402
@@ -51,6 +48,7 @@ from tqdm import tqdm  # noqa: E402
 from qpbench_husky.bench.classify import PROFILE_TOLERANCE  # noqa: E402
 from qpbench_husky.bench.kkt import kkt_residuals  # noqa: E402
 from qpbench_husky.bench.native import NATIVE_BACKENDS, native_backend  # noqa: E402
+from qpbench_husky.bench.timing import gc_disabled  # noqa: E402
 from qpbench_husky.envinfo import environment_metadata  # noqa: E402
 from qpbench_husky.errors import InputError  # noqa: E402
 from qpbench_husky.threads import limit_threads  # noqa: E402
@@ -95,18 +93,6 @@ def convert(problem: qpsolvers.Problem, matrix_format: str) -> qpsolvers.Problem
                              problem.lb, problem.ub)
 
 
-@contextlib.contextmanager
-def gc_paused() -> Iterator[None]:
-    """Garbage collection off inside the block (a collection would land in one timed call)."""
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-
-
 def _checked(problem: qpsolvers.Problem, x: Any, y: Any, z: Any, z_box: Any, tol: float) -> bool:
     report = kkt_residuals(problem, x, y, z, z_box)
     return report.x_finite and report.max_residual() < tol
@@ -143,7 +129,7 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
                     s, path = divmod(int(slot), 2)
                     name = solvers[s]
                     if path == 0:
-                        with gc_paused():
+                        with gc_disabled():
                             start = time.perf_counter()
                             sol = qpsolvers.solve_problem(problem, solver=name, **backends[name].options)
                             elapsed = time.perf_counter() - start
@@ -154,7 +140,7 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
                                                                              sol.z_box, tol)
                     else:
                         backend = backends[name]
-                        with gc_paused():
+                        with gc_disabled():
                             start = time.perf_counter()
                             kind = backend.update(problem)
                             result = backend.solve()
