@@ -13,8 +13,8 @@ thrusts when thrust is disabled. (A prototype found quadprog failing on ~13 % of
 
 The cost penalises the deviation from a nominal input (m g / n_stance up per stance leg, zero thrust)
 by default. The paper writes u' R u; with horizon 5 that drags the vertical forces toward zero and the
-robot sags and collapses (prototype finding 1), so ``input_cost="absolute"`` keeps the paper's form
-available but is not the default.
+robot sags (prototype finding 1; here the standing base sinks 7.5 cm in 2 s, ``scripts/ablations.py``),
+so ``input_cost="absolute"`` keeps the paper's form available but is not the default.
 
 Two formulations, chosen by name:
 

@@ -59,14 +59,14 @@ class WalkingConfig:
     swing_kd: float = 1.0
     stance_kd: float = 0.3
     #: Rate of the leg plan (swing IK, J^T f); the joint PD runs every simulator step in between.
-    #: The MPC rate by default: gait events fall on MPC steps, and IK at 1 kHz doubled the beam
-    #: walk's wall time (measured 4.45 s against 2.32 s for 10 s).
+    #: The MPC rate by default: gait events fall on MPC steps, and IK at 1 kHz doubles the beam
+    #: walk's wall time (``scripts/ablations.py``: 3.61 s against 1.86 s for 10 s).
     leg_plan_rate_hz: float = 100.0
     #: "com" (the paper): d_i, r_i and the state's position are taken from Pinocchio's whole-body
     #: CoM, which sits 2.7 cm behind and 4.6 cm below the base origin here (knees point back).
     #: "base": the base origin. The prototype preferred "base"; in our model "base" stands with a
-    #: steady 0.09 rad pitch error (the MPC balances the wrong point) and its beam walk peaked at
-    #: 18 N of thrust against 5-6 N with "com", so we follow the paper.
+    #: steady 0.09 rad pitch error (the MPC balances the wrong point) and its beam walk peaks at
+    #: 18.4 N of thrust against 6.05 N with "com" (``scripts/ablations.py``), so we follow the paper.
     lever_arm_origin: str = "com"
     #: "trunk" or "composite"; see WalkingController._model_inertia.
     inertia_model: str = "trunk"
@@ -118,7 +118,8 @@ class WalkingController:
         the legs do not turn with the body; the composite inertia of the whole robot (Pinocchio's
         CCRBA, about diag(0.054, 0.138, 0.127) kg m^2) then overstates what the ground forces act
         against by about 3x, and the MPC's corrections overshoot by that factor: we measured a
-        period-2 oscillation at the MPC rate and a fall within 0.7-1.2 s of standing.
+        period-2 oscillation at the MPC rate and a fall after 1.07 s of standing
+        (``scripts/ablations.py``).
         "composite": the whole-body composite inertia about the CoM.
         """
         if self.config.inertia_model == "composite":
