@@ -61,9 +61,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    from qpbench_husky.robot import DEFAULT_PARAMS, Kinematics
+
+    kin = Kinematics()
+    base = np.array([0.0, 0.0, DEFAULT_PARAMS.stand_height_m])
+    kin.update(base, np.array([0.0, 0.0, 0.0, 1.0]), DEFAULT_PARAMS.nominal_joint_angles_rad())
+    inertia = {"trunk_diag_kg_m2": np.round(np.diag(kin.trunk_inertia(base)), 4).tolist(),
+               "composite_diag_kg_m2": np.round(np.diag(kin.composite_inertia()), 4).tolist(),
+               "com_minus_base_m": np.round(kin.com() - base, 4).tolist()}
     stand = WalkingConfig(gait=TrotGait(start_s=1e9), v_des_m_s=0.0)  # the gait never starts
     walk = WalkingConfig()
     out = {
+        "model_at_the_standing_pose": inertia,
         "stand_trunk_inertia": run(stand, "flat", 2.0, False),
         "stand_composite_inertia": run(replace(stand, inertia_model="composite"), "flat", 2.0, False),
         "stand_com_origin": run(stand, "flat", 2.0, False),
