@@ -88,3 +88,23 @@ def test_killing_the_producer_keeps_every_published_instance(tmp_path: Path) -> 
     assert steps == list(range(len(steps)))      # nothing out of order or duplicated
     assert len(steps) >= published + 1           # every instance reported as logged was kept
     assert not (tmp_path / "ds" / "_manifest.json").exists()
+
+
+def test_a_producer_that_never_closes_does_not_hang_and_loses_nothing(tmp_path: Path) -> None:
+    script = textwrap.dedent(f"""
+        import sys, numpy as np
+        sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r})
+        from qpbench_husky.log.shm_writer import SharedMemoryInstanceLogger
+        from qpbench_husky.log.synthetic import mpc_shaped_problem, mpc_step_meta, solved_outcome
+        if __name__ == "__main__":
+            rng = np.random.default_rng(0)
+            logger = SharedMemoryInstanceLogger(sys.argv[1], {{}})
+            for k in range(30):
+                p = mpc_shaped_problem(rng)
+                logger(p, solved_outcome(p, rng), mpc_step_meta(rng, k))
+    """)
+    path = tmp_path / "forgetful.py"
+    path.write_text(script)
+    subprocess.run([sys.executable, str(path), str(tmp_path / "ds")], check=True, timeout=60)
+    assert len(open_dataset(tmp_path / "ds")) == 30
+    assert (tmp_path / "ds" / "_manifest.json").exists()  # closed at interpreter exit

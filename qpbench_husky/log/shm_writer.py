@@ -22,6 +22,7 @@ instance that reached shared memory. If the writer dies, the producer raises at 
 
 from __future__ import annotations
 
+import atexit
 import logging
 import mmap
 import multiprocessing
@@ -252,6 +253,10 @@ class SharedMemoryInstanceLogger:
         self._proc.start()
         child.close()
         self._closed = False
+        # A producer that never calls close() must not leave the interpreter waiting for the writer
+        # at exit (it would wait for records forever): close it first. Runs before multiprocessing's
+        # own exit handler, which joins the children.
+        atexit.register(self.close)
 
     def _writer_failed(self) -> None:
         self._shutdown()
@@ -322,6 +327,7 @@ class SharedMemoryInstanceLogger:
 
     def _shutdown(self) -> None:
         self._closed = True
+        atexit.unregister(self.close)
         self._proc.join(timeout=120)
         if self._proc.is_alive():
             self._proc.terminate()
