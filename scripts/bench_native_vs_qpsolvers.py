@@ -243,11 +243,6 @@ def main(dataset: Path | None, foreign: Path, solvers: str, profile: str, matrix
 
 
 if __name__ == "__main__":
-    try:
-        main(standalone_mode=False)
-    except click.UsageError as exc:
-        click.echo(f"bench_native_vs_qpsolvers: error: {exc.format_message()}", err=True)
-        sys.exit(2)
-    except InputError as exc:
-        click.echo(f"bench_native_vs_qpsolvers: error: {exc}", err=True)
-        sys.exit(2)
+    from qpbench_husky.cli.main import run_command
+
+    run_command(main, prog="bench_native_vs_qpsolvers")

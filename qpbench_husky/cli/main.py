@@ -19,7 +19,7 @@ import click  # noqa: E402
 
 from ..errors import InputError, QpbenchError  # noqa: E402
 
-__all__ = ["cli", "main", "COMMANDS"]
+__all__ = ["cli", "main", "run_command", "COMMANDS"]
 
 #: command name -> module under qpbench_husky.cli defining a click command called ``command``.
 COMMANDS: dict[str, str] = {
@@ -56,21 +56,27 @@ def cli(verbose: int) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point."""
+def run_command(command: click.Command, argv: list[str] | None = None, prog: str = "qpbench-husky") -> None:
+    """Run a click command with the package's exit policy and exit: one line ``PROG: error: ...``
+    and status 2 for bad input (click usage errors, :class:`InputError`), status 1 for other
+    :class:`QpbenchError`, 130 on abort. Scripts in ``scripts/`` use it too."""
     try:
-        rc = cli.main(args=argv, standalone_mode=False)
+        rc = command.main(args=argv, standalone_mode=False)
     except click.exceptions.Abort:
-        click.echo("qpbench-husky: aborted", err=True)
+        click.echo(f"{prog}: aborted", err=True)
         sys.exit(130)
     except click.UsageError as exc:
-        # click's own bad-option errors: one line naming the problem, exit 2.
-        click.echo(f"qpbench-husky: error: {exc.format_message()}", err=True)
+        click.echo(f"{prog}: error: {exc.format_message()}", err=True)
         sys.exit(2)
     except InputError as exc:
-        click.echo(f"qpbench-husky: error: {exc}", err=True)
+        click.echo(f"{prog}: error: {exc}", err=True)
         sys.exit(2)
     except QpbenchError as exc:
-        click.echo(f"qpbench-husky: error: {exc}", err=True)
+        click.echo(f"{prog}: error: {exc}", err=True)
         sys.exit(1)
     sys.exit(rc if isinstance(rc, int) else 0)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point."""
+    run_command(cli, argv)
