@@ -32,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "validate": "validate",
     "replay": "replay",
     "report": "report",
+    "pick": "pick",
 }
 
 

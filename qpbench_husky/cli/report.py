@@ -1,4 +1,5 @@
-"""``qpbench-husky report RESULTS``: a Markdown comparison report and a solver pick from a replay."""
+"""``qpbench-husky report RESULTS... --out DIR``: Markdown and self-contained HTML reports from
+replay and closed-loop results (any mix), and the solver pick at the default target."""
 
 from __future__ import annotations
 
@@ -11,21 +12,23 @@ __all__ = ["command"]
 
 
 @click.command(name="report")
-@click.argument("results", type=click.Path(path_type=Path))
-@click.option("--out", "out_md", type=click.Path(path_type=Path), default=None,
-              help="Markdown file to write (default: RESULTS with .md); a runtime plot goes beside it.")
-@click.option("--json", "as_json", is_flag=True, help="Print the per-solver summary and picks as JSON.")
-def command(results: Path, out_md: Path | None, as_json: bool) -> None:
-    """Write the comparison report of the replay results in RESULTS and print the solver pick."""
-    from ..report.replay_report import write_replay_report
+@click.argument("results", nargs=-1, type=click.Path(path_type=Path))
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True,
+              help="Directory to write report.md (figures in DIR/figures/) and the self-contained report.html.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report summary (sections, figures, pick) as JSON.")
+def command(results: tuple[Path, ...], out_dir: Path, as_json: bool) -> None:
+    """Write DIR/report.md and DIR/report.html from RESULTS: replay results (qpbench-husky replay) and
+    closed-loop results, in any mix; the kind of each file is read from its metadata. The pick in the
+    report uses the default target (10 ms period, slowdown 1, margin 0.2); see `qpbench-husky pick`."""
+    from ..report.build import write_report
 
-    out_md = out_md or results.with_suffix(".md")
-    summary = write_replay_report(results, out_md)
+    summary = write_report(list(results), out_dir)
     if as_json:
-        click.echo(json.dumps(summary))
+        click.echo(json.dumps(summary, default=str))
         return
-    click.echo(f"report: {out_md}")
-    for key, pick in summary["picks"].items():
-        text = "no solver solved every instance" if pick is None else (
-            f"{pick['solver']} ({pick['path']}): p99 {pick['p99_s'] * 1e6:.0f} us, median {pick['median_s'] * 1e6:.0f} us")
-        click.echo(f"  pick {key}: {text}")
+    click.echo(f"report: {summary['report_md']}, {summary['report_html']}")
+    best = summary["pick"]
+    click.echo("pick: no configuration qualifies" if best is None else
+               f"pick: {best['solver']} ({best['path']} path, {best['profile']}, {best['formulation']}, "
+               f"{best['mode']}): p99 {best['p99_s'] * 1e6:.0f} us, max {best['max_s'] * 1e6:.0f} us, "
+               f"{best['n_solved']}/{best['n_instances']} instances solved")

@@ -1,1 +1,2 @@
-"""report"""
+"""Report layer: comparison reports (Markdown and self-contained HTML) and the embedded solver pick,
+read from replay and closed-loop results. Nothing below this layer imports it."""

@@ -1,0 +1,142 @@
+"""Solver facts that rule a solver in or out of an embedded build (report layer).
+
+One table, :data:`SOLVER_FACTS`, one :class:`SolverFacts` per solver qpsolvers can call here, each
+entry with the source it was taken from. These are properties of the solver's code and license, not
+measurements: measured facts about generated C (code size, allocations after setup) come from the
+replay results' ``codegen`` rows and win over this table where present (see ``report.pick``).
+
+Field meanings:
+
+* ``license``: SPDX identifier of the solver's license; ``license_kind`` is ``permissive`` (BSD,
+  MIT, Apache: closed-source firmware may link it) or ``copyleft`` (GPL: linking obliges the firmware
+  to be released under the GPL).
+* ``language``: what the solver core is written in.
+* ``codegen``: the solver (or its own tool chain) generates problem-specific embeddable code.
+* ``dynamic_memory_after_setup``: the solve allocates heap memory once set up (True), it does not
+  (False), or its documentation does not say (None: counts as "not shown free" in the pick).
+* ``warm_start``: the solver uses a primal initial guess (qpsolvers' ``initvals``).
+* ``matrices``: ``dense``, ``sparse`` or ``dense+sparse``, as qpsolvers calls the solver.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import pandas as pd
+
+__all__ = ["SolverFacts", "SOLVER_FACTS", "solver_facts", "facts_table", "FACT_FIELDS"]
+
+
+@dataclass(frozen=True)
+class SolverFacts:
+    """Facts of one solver; ``sources`` maps each field name to where it was read."""
+
+    solver: str
+    license: str
+    license_kind: str  # "permissive" | "copyleft"
+    language: str
+    codegen: bool
+    dynamic_memory_after_setup: bool | None
+    warm_start: bool
+    matrices: str
+    sources: dict[str, str]
+
+
+#: The fields every entry must source.
+FACT_FIELDS: tuple[str, ...] = ("license", "language", "codegen", "dynamic_memory_after_setup", "warm_start",
+                                "matrices")
+
+# Sources are written without a URL scheme on purpose: the HTML report must not link out to
+# anything, and "github.com/org/repo LICENSE" is as precise for a reader.
+_QPS = "qpsolvers 4.x, qpsolvers/solvers/{}_.py: docstring of initvals"
+_QPS_MAT = "qpsolvers 4.x, qpsolvers.dense_solvers / qpsolvers.sparse_solvers (qpbench-husky solvers)"
+
+SOLVER_FACTS: dict[str, SolverFacts] = {f.solver: f for f in (
+    SolverFacts(
+        "clarabel", "Apache-2.0", "permissive", "Rust", False, None, False, "sparse",
+        {"license": "github.com/oxfordcontrol/Clarabel.rs LICENSE.md",
+         "language": "github.com/oxfordcontrol/Clarabel.rs (Rust crate; Python wheel built with PyO3)",
+         "codegen": "Clarabel.rs README: no code generator of its own (CVXPYgen can target it)",
+         "dynamic_memory_after_setup": "not stated in the Clarabel documentation",
+         "warm_start": _QPS.format("clarabel") + " ('not used by Clarabel')",
+         "matrices": _QPS_MAT}),
+    SolverFacts(
+        "daqp", "MIT", "permissive", "C", True, False, True, "dense",
+        {"license": "github.com/darnstrom/daqp LICENSE",
+         "language": "github.com/darnstrom/daqp README: 'written in C and is library free'",
+         "codegen": "github.com/darnstrom/daqp codegen/: renders a solver workspace as C source",
+         "dynamic_memory_after_setup": "Arnstrom, Bemporad, Axehill, IEEE TAC 67(8) 2022: workspace "
+                                       "allocated once, solves use it in place",
+         "warm_start": _QPS.format("daqp"), "matrices": _QPS_MAT}),
+    SolverFacts(
+        "highs", "MIT", "permissive", "C++", False, None, True, "sparse",
+        {"license": "github.com/ERGO-Code/HiGHS LICENSE.txt",
+         "language": "github.com/ERGO-Code/HiGHS (C++11)",
+         "codegen": "HiGHS documentation: no code generation",
+         "dynamic_memory_after_setup": "not stated in the HiGHS documentation",
+         "warm_start": _QPS.format("highs"), "matrices": _QPS_MAT}),
+    SolverFacts(
+        "osqp", "Apache-2.0", "permissive", "C", True, False, True, "sparse",
+        {"license": "osqp.org: 'Its license is Apache 2.0'",
+         "language": "osqp.org: self-contained C, no external library",
+         "codegen": "osqp.org: 'generate customized embeddable C code'",
+         "dynamic_memory_after_setup": "osqp.org: generated code needs 'no memory manager'; the library "
+                                       "allocates in setup only",
+         "warm_start": _QPS.format("osqp"), "matrices": _QPS_MAT}),
+    SolverFacts(
+        "piqp", "BSD-2-Clause", "permissive", "C++ (header-only, Eigen)", False, False, False, "dense+sparse",
+        {"license": "github.com/PREDICT-EPFL/piqp README: 'BSD 2-Clause License'",
+         "language": "github.com/PREDICT-EPFL/piqp README: 'header only C++ 14 leveraging the Eigen library'",
+         "codegen": "github.com/PREDICT-EPFL/piqp README: no code generator listed among the features",
+         "dynamic_memory_after_setup": "github.com/PREDICT-EPFL/piqp README: 'Allocation free problem updates "
+                                       "and re-solves'",
+         "warm_start": _QPS.format("piqp") + " ('not used by PIQP')", "matrices": _QPS_MAT}),
+    SolverFacts(
+        "proxqp", "BSD-2-Clause", "permissive", "C++ (Eigen)", False, None, True, "dense+sparse",
+        {"license": "github.com/Simple-Robotics/proxsuite LICENSE",
+         "language": "github.com/Simple-Robotics/proxsuite (C++17 with Eigen)",
+         "codegen": "proxsuite documentation: no code generation",
+         "dynamic_memory_after_setup": "not stated in the proxsuite documentation",
+         "warm_start": _QPS.format("proxqp"), "matrices": _QPS_MAT}),
+    SolverFacts(
+        "quadprog", "GPL-2.0-or-later", "copyleft", "C (from Turlach's Fortran), Cython wrapper", False, True,
+        False, "dense",
+        {"license": "pypi.org/project/quadprog: license GPLv2+",
+         "language": "github.com/quadprog/quadprog quadprog/ (C sources of the Goldfarb-Idnani code)",
+         "codegen": "github.com/quadprog/quadprog: no code generation",
+         "dynamic_memory_after_setup": "github.com/quadprog/quadprog quadprog/quadprog.pyx: no setup step, "
+                                       "work arrays are allocated on every call",
+         "warm_start": _QPS.format("quadprog") + " ('not used by quadprog')", "matrices": _QPS_MAT}),
+    SolverFacts(
+        "scs", "MIT", "permissive", "C", False, None, True, "sparse",
+        {"license": "github.com/cvxgrp/scs LICENSE.txt",
+         "language": "github.com/cvxgrp/scs (C89)",
+         "codegen": "SCS documentation: no code generation",
+         "dynamic_memory_after_setup": "not stated in the SCS documentation",
+         "warm_start": _QPS.format("scs"), "matrices": _QPS_MAT}),
+)}
+
+
+def solver_facts(solver: str) -> SolverFacts | None:
+    """The facts of ``solver`` (qpsolvers name), None for a solver this table does not cover."""
+    return SOLVER_FACTS.get(solver)
+
+
+def _yes_no(value: bool | None) -> str:
+    return "unknown" if value is None else ("yes" if value else "no")
+
+
+def facts_table(solvers: list[str] | None = None) -> pd.DataFrame:
+    """The table as a DataFrame, one row per solver (all, or those in ``solvers``), with a
+    ``sources`` column joining each field's source."""
+    rows = []
+    for name, facts in sorted(SOLVER_FACTS.items()):
+        if solvers is not None and name not in solvers:
+            continue
+        d = asdict(facts)
+        rows.append({"solver": name, "license": f"{d['license']} ({d['license_kind']})",
+                     "language": d["language"], "code generation": _yes_no(d["codegen"]),
+                     "dynamic memory after setup": _yes_no(d["dynamic_memory_after_setup"]),
+                     "warm start": _yes_no(d["warm_start"]), "matrices": d["matrices"],
+                     "sources": "; ".join(f"{k}: {v}" for k, v in d["sources"].items())})
+    return pd.DataFrame(rows)
