@@ -20,7 +20,9 @@ Format (paths relative to the directory the command runs in)::
     paths = ["qpsolvers"]
     out = "out/beam-replay.parquet"          # required
     [report]
-    out = "out/beam-replay.md"               # optional (default: the results path with .md)
+    out = "out/beam-replay"                  # optional: a directory gets report.md and report.html of
+                                             #   every results file of the campaign; a .md path a
+                                             #   replay-only Markdown report (the default: results .md)
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["SimulateStep", "Campaign", "load_campaign", "run_campaign", "DEMO"]
+__all__ = ["SimulateStep", "Campaign", "load_campaign", "parse_campaign", "run_campaign", "DEMO", "demo_toml",
+           "demo_campaign"]
 
 log = logging.getLogger(__name__)
 
@@ -78,12 +81,19 @@ def _strings(value: Any, key: str, source: str) -> tuple[str, ...]:
 def load_campaign(path: Path) -> Campaign:
     """Parse and check a campaign file; :class:`InputError` names the file and the problem."""
     try:
-        data = tomllib.loads(Path(path).read_text())
+        text = Path(path).read_text()
     except OSError as exc:
         raise InputError(f"{path}: cannot read campaign ({exc.strerror or exc})") from None
+    return parse_campaign(text, str(path))
+
+
+def parse_campaign(text: str, source: str) -> Campaign:
+    """Parse and check a campaign's TOML text; errors name ``source``."""
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
-    src = str(path)
+        raise InputError(f"{source}: not valid TOML ({exc})") from None
+    src = source
     if not isinstance(data.get("name"), str):
         raise InputError(f"{src}: a campaign needs a name")
     replay = data.get("replay")
@@ -148,16 +158,111 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
     datasets = [s.log for s in campaign.simulate] + list(campaign.datasets)
     campaign.replay_out.parent.mkdir(parents=True, exist_ok=True)
     replay(datasets, config, campaign.replay_out, progress=progress, options={"campaign": campaign.name})
-    report_md = campaign.report_out or campaign.replay_out.with_suffix(".md")
-    summary = write_replay_report(campaign.replay_out, report_md)
-    return {"campaign": campaign.name, "simulations": simulations, "report": str(report_md),
-            "picks": summary["picks"]}
+    report_out = campaign.report_out or campaign.replay_out.with_suffix(".md")
+    if report_out.suffix == ".md":  # a single Markdown replay report (the older form of [report] out)
+        summary = write_replay_report(campaign.replay_out, report_out)
+        return {"campaign": campaign.name, "simulations": simulations, "report": str(report_out),
+                "picks": summary["picks"]}
+    # [report] out = DIR: report.md and report.html from every results file of the campaign.
+    from .report.build import write_report
+
+    summary = write_report([campaign.replay_out, *_closed_loop_outs(campaign)], report_out)
+    return {"campaign": campaign.name, "simulations": simulations, "report": summary["report_md"],
+            "report_html": summary["report_html"], "picks": summary["picks"], "pick": summary["pick"],
+            "configurations": summary["configurations"]}
 
 
-#: ``qpbench-husky demo``: log a 10 s beam walk (quadprog in the loop), replay it across every
-#: installed solver, cold and warm, through qpsolvers and the native APIs, and report.
-DEMO = Campaign(
-    name="demo", description="10 s beam walk logged, replayed across all solvers, reported",
-    simulate=(SimulateStep("beam", Path("out/demo/beam-dense-10s"), {"duration_s": 10.0}),),
-    replay_out=Path("out/demo/replay.parquet"), modes=("cold", "warm"), paths=("qpsolvers", "native"),
-    report_out=Path("out/demo/report.md"))
+def _closed_loop_outs(campaign: Campaign) -> list[Path]:
+    """The closed-loop results files of the campaign that exist."""
+    outs = {Path(getattr(step, "out")) for step in getattr(campaign, "closed_loop", ())}
+    return sorted(p for p in outs if p.exists())
+
+
+def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None) -> str:
+    """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate the beam
+    walk and a 15 N push with quadprog, logging their QPs; replay them across every installed solver;
+    run every solver in the closed loop (beam and push, thrust on and off), the max-push bisection
+    and the max-slowdown search for three solvers; report into ``out_dir``. ``quick``: 2 s runs,
+    cold replays only, no bisections (about a minute). ``duration_s`` caps every run's length."""
+    def dur(full: float, short: float) -> float:
+        value = short if quick else full
+        return value if duration_s is None else min(value, duration_s)
+
+    modes = '["cold"]' if quick else '["cold", "warm"]'
+    text = f"""# The main job, as `qpbench-husky demo` runs it (its built-in copy is qpbench_husky.campaign.demo_toml()):
+# simulate the scenarios with quadprog and log every MPC QP, replay the QPs across every installed
+# solver, run every solver in the closed loop, and write the report with the solver pick.
+name = "demo"
+description = "beam walk and push logged with quadprog, replayed across all solvers, closed loop across solvers, reported"
+
+[[simulate]]
+scenario = "beam"
+log = "{out_dir}/beam-dense"
+duration_s = {dur(10.0, 2.0)}
+
+[[simulate]]
+scenario = "push"
+log = "{out_dir}/push-dense"
+push_force_n = 15.0
+duration_s = {dur(3.0, 2.0)}
+
+[replay]
+solvers = "all"
+settings = ["default"]
+modes = {modes}
+paths = ["qpsolvers", "native"]
+out = "{out_dir}/replay.parquet"
+
+[[closed_loop]]
+solvers = "all"
+settings = ["default"]
+formulations = ["dense"]
+modes = ["cold"]
+scenarios = ["beam", "push"]
+thrust = ["on", "off"]
+seeds = 1
+push_force_n = 15.0
+latency = "off"
+duration_s = {dur(5.0, 2.0)}
+out = "{out_dir}/closed_loop.parquet"
+"""
+    if not quick:
+        text += f"""
+[[closed_loop]]
+solvers = ["quadprog", "daqp", "proxqp"]
+settings = ["default"]
+formulations = ["dense"]
+modes = ["cold"]
+scenarios = ["push"]
+thrust = ["on", "off"]
+seeds = 1
+max_push = true
+duration_s = {dur(3.0, 2.0)}
+out = "{out_dir}/closed_loop.parquet"
+
+[[closed_loop]]
+solvers = ["quadprog", "daqp", "proxqp"]
+settings = ["default"]
+formulations = ["dense"]
+modes = ["cold"]
+scenarios = ["beam"]
+thrust = ["on"]
+seeds = 1
+latency = "measured"
+max_slowdown = true
+duration_s = {dur(3.0, 2.0)}
+out = "{out_dir}/closed_loop.parquet"
+"""
+    return text + f"""
+[report]
+out = "{out_dir}"
+"""
+
+
+def demo_campaign(out_dir: str | Path = "out/demo", quick: bool = False, duration_s: float | None = None) -> Campaign:
+    """The main job's campaign writing into ``out_dir`` (see :func:`demo_toml`)."""
+    return parse_campaign(demo_toml(str(out_dir), quick, duration_s), "built-in demo campaign")
+
+
+#: ``qpbench-husky demo``: the default campaign (:func:`demo_toml`).
+DEMO = demo_campaign()

@@ -131,3 +131,15 @@ def closed_loop_results(out: Path, solvers: tuple[str, ...] = ("quadprog", "daqp
                     "max_slowdown": beam["period_ms"] * 1e-3 / beam["solve_time_max_s"]})
         rows.append(row)
     return write_closed_loop(out, rows)
+
+
+_BUILT: dict[str, tuple[Path, Path]] = {}
+
+
+def report_inputs(tmp_path_factory: Any) -> tuple[Path, Path]:
+    """(replay results, closed-loop results), built once per test session and shared by the report,
+    pick and browser tests."""
+    if "inputs" not in _BUILT:
+        base = tmp_path_factory.mktemp("report_inputs")
+        _BUILT["inputs"] = (replay_results(base / "replay.parquet"), closed_loop_results(base / "closed_loop.parquet"))
+    return _BUILT["inputs"]

@@ -1,19 +1,22 @@
-"""``qpbench-husky demo`` (what ``make demo`` runs): the project's main job on its built-in defaults.
+"""``qpbench-husky demo`` (what ``make demo`` runs): the project's main job, the default campaign.
 
-It runs the :data:`~qpbench_husky.campaign.DEMO` campaign (the same as ``runners/demo.toml``):
+It runs :func:`~qpbench_husky.campaign.demo_campaign` (the same as ``runners/demo.toml``):
 
-1. simulate the beam walk (10 s, quadprog in the loop, dense formulation), logging every MPC QP;
-2. replay the logged QPs across every installed solver at the default profile, cold and warm
-   (step order, previous solution shifted), through qpsolvers and through the native APIs;
-3. write the comparison report and print the solver pick.
+1. simulate the beam walk (10 s) and a 15 N lateral push (3 s) with quadprog in the loop, logging
+   every MPC QP;
+2. replay the logged QPs across every installed solver at the default profile, cold and warm,
+   through qpsolvers and through the native APIs;
+3. run every solver in the closed loop (beam and push, thrust on and off), the max-push bisection
+   and the max-slowdown search for three solvers;
+4. write ``report.md`` and the self-contained ``report.html`` and print the solver pick.
 
-Everything goes to ``--out`` (default ``out/demo``). Rerunning reuses a complete log and resumes the
-replay, so an interrupted demo costs only what was not done.
+Everything goes to ``--out`` (default ``out/demo``). Rerunning reuses complete logs and resumes the
+replay and the closed loop, so an interrupted demo costs only what was not done. ``--quick`` runs
+2 s scenarios, cold replays only and no bisections (about a minute).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -21,13 +24,13 @@ import click
 
 from ..errors import InputError
 
-__all__ = ["command"]
+__all__ = ["command", "print_picks"]
 
 
 def print_picks(picks: dict, report: str) -> None:
     """One line per (profile, mode): the recommended solver, then where the full report is."""
     for key, pick in picks.items():
-        text = "no solver solved every instance" if pick is None else (
+        text = "no solver qualified" if pick is None else (
             f"{pick['solver']} ({pick['path']} path): p99 {pick['p99_s'] * 1e6:.0f} us, "
             f"median {pick['median_s'] * 1e6:.0f} us per QP")
         click.echo(f"solver pick, {key}: {text}")
@@ -36,28 +39,50 @@ def print_picks(picks: dict, report: str) -> None:
 
 @click.command(name="demo")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("out/demo"), show_default=True,
-              help="Directory for the QP log, the replay results and the report.")
-@click.option("--duration", "duration_s", type=float, default=10.0, show_default=True,
-              help="Simulated seconds of beam walking (100 QPs per second).")
-@click.option("--json", "as_json", is_flag=True, help="Print the simulation summary and the picks as JSON.")
+              help="Directory for the QP logs, the results and the report.")
+@click.option("--quick", is_flag=True, help="2 s scenarios, cold replays only, no bisections (about a minute).")
+@click.option("--duration", "duration_s", type=float, default=None,
+              help="Cap on the simulated seconds of every run (default: the campaign's own).")
+@click.option("--json", "as_json", is_flag=True, help="Print the simulation summaries, report paths and picks as JSON.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars on stderr.")
-def command(out_dir: Path, duration_s: float, as_json: bool, progress: bool) -> None:
-    """Log a 10 s beam walk's QPs, replay them across all solvers, report and pick a solver."""
-    from ..campaign import DEMO, SimulateStep, run_campaign
-    from ..runner import summary_table
+def command(out_dir: Path, quick: bool, duration_s: float | None, as_json: bool, progress: bool) -> None:
+    """Simulate the scenarios with quadprog logging their QPs, replay them across all solvers, run the
+    solvers in the closed loop, write report.md and report.html, and print the solver pick."""
+    import dataclasses
 
-    if not duration_s > 0:
+    from ..campaign import Campaign, demo_campaign, run_campaign
+    from .pick import format_verdicts
+
+    if duration_s is not None and not duration_s > 0:
         raise InputError(f"duration must be a positive number of seconds, got {duration_s}")
-    campaign = dataclasses.replace(
-        DEMO, simulate=(SimulateStep("beam", out_dir / f"beam-dense-{duration_s:g}s", {"duration_s": duration_s}),),
-        replay_out=out_dir / "replay.parquet", report_out=out_dir / "report.md")
-    click.echo(f"demo: beam walk {duration_s:g} s -> QP log -> replay across all solvers -> report, in {out_dir}",
-               err=True)
+    campaign = demo_campaign(out_dir, quick=quick, duration_s=duration_s)
+    # ---- closed-loop part: conditional on the campaign runner's [[closed_loop]] support ----------
+    # Campaigns without a closed_loop field parse the demo's [[closed_loop]] sections but cannot run
+    # them; the report then shows the replay only. Remove this check once closed-loop campaigns exist.
+    if "closed_loop" not in {f.name for f in dataclasses.fields(Campaign)}:
+        click.echo("demo: this build runs no closed-loop campaign sections; the report covers the replay", err=True)
+    # -----------------------------------------------------------------------------------------------
+    click.echo(f"demo: scenarios logged with quadprog -> replay across all solvers -> closed loop -> report, "
+               f"in {out_dir}", err=True)
     result = run_campaign(campaign, progress=progress)
-    simulation = result["simulations"][0]
     if as_json:
-        click.echo(json.dumps({"simulation": simulation, "report": result["report"], "picks": result["picks"]}))
+        click.echo(json.dumps({"simulation": result["simulations"][0], "simulations": result["simulations"],
+                               "report": result["report"], "report_html": result.get("report_html"),
+                               "picks": result["picks"], "pick": result.get("pick")}, default=str))
         return
-    if simulation is not None:
-        click.echo(summary_table(simulation))
-    print_picks(result["picks"], result["report"])
+    for sim in result["simulations"]:
+        if sim is not None:
+            end = "survived" if sim["survived"] else f"fell at {sim['t_fail_s']} s"
+            click.echo(f"simulated {sim['scenario']} {sim['t_end_s']:g} s with {sim['solver']}: {end}, "
+                       f"{sim['wall_s']:.1f} s wall")
+    best = result.get("pick")
+    if best is None:
+        click.echo("solver pick (10 ms period, slowdown 1, margin 0.2): no configuration qualifies")
+    else:
+        click.echo(f"solver pick (10 ms period, slowdown 1, margin 0.2): {best['solver']} ({best['path']} path, "
+                   f"{best['profile']}, {best['formulation']}, {best['mode']}): p99 {best['p99_s'] * 1e6:.0f} us, "
+                   f"max {best['max_s'] * 1e6:.0f} us, {best['n_solved']}/{best['n_instances']} instances solved")
+        click.echo(f"every configuration (qpbench-husky pick {out_dir}/*.parquet for another target):")
+        for line in format_verdicts(result["configurations"]):
+            click.echo(f"  {line}")
+    click.echo(f"report: {result['report']} and {result.get('report_html')}")
