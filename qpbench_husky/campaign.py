@@ -179,11 +179,13 @@ def _closed_loop_outs(campaign: Campaign) -> list[Path]:
 
 
 def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None) -> str:
-    """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate the beam
-    walk and a 15 N push with quadprog, logging their QPs; replay them across every installed solver;
-    run every solver in the closed loop (beam and push, thrust on and off), the max-push bisection
-    and the max-slowdown search for three solvers; report into ``out_dir``. ``quick``: 2 s runs,
-    cold replays only, no bisections (about a minute). ``duration_s`` caps every run's length."""
+    """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate an 8 s
+    beam walk and a 2 s walk with a 15 N push with quadprog, logging their 1000 QPs; replay them
+    across every installed solver (cold and warm, qpsolvers and native paths); run every solver in
+    the closed loop (beam and push, thrust on and off, 4 s), the max-push bisection and the
+    max-slowdown search for three solvers; report into ``out_dir``. ``quick``: 250 QPs, cold replays
+    only, 2 s closed-loop runs, no bisections (about a minute on an idle machine). ``duration_s``
+    caps every run's length."""
     def dur(full: float, short: float) -> float:
         value = short if quick else full
         return value if duration_s is None else min(value, duration_s)
@@ -198,13 +200,13 @@ description = "beam walk and push logged with quadprog, replayed across all solv
 [[simulate]]
 scenario = "beam"
 log = "{out_dir}/beam-dense"
-duration_s = {dur(10.0, 2.0)}
+duration_s = {dur(8.0, 1.0)}
 
 [[simulate]]
 scenario = "push"
 log = "{out_dir}/push-dense"
 push_force_n = 15.0
-duration_s = {dur(3.0, 2.0)}
+duration_s = {dur(2.0, 1.5)}
 
 [replay]
 solvers = "all"
@@ -223,7 +225,7 @@ thrust = ["on", "off"]
 seeds = 1
 push_force_n = 15.0
 latency = "off"
-duration_s = {dur(5.0, 2.0)}
+duration_s = {dur(4.0, 2.0)}
 out = "{out_dir}/closed_loop.parquet"
 """
     if not quick:

@@ -2,7 +2,7 @@
 
 It runs :func:`~qpbench_husky.campaign.demo_campaign` (the same as ``runners/demo.toml``):
 
-1. simulate the beam walk (10 s) and a 15 N lateral push (3 s) with quadprog in the loop, logging
+1. simulate the beam walk (8 s) and a walk with a 15 N lateral push (2 s) with quadprog in the loop, logging
    every MPC QP;
 2. replay the logged QPs across every installed solver at the default profile, cold and warm,
    through qpsolvers and through the native APIs;
@@ -11,8 +11,9 @@ It runs :func:`~qpbench_husky.campaign.demo_campaign` (the same as ``runners/dem
 4. write ``report.md`` and the self-contained ``report.html`` and print the solver pick.
 
 Everything goes to ``--out`` (default ``out/demo``). Rerunning reuses complete logs and resumes the
-replay and the closed loop, so an interrupted demo costs only what was not done. ``--quick`` runs
-2 s scenarios, cold replays only and no bisections (about a minute).
+replay and the closed loop, so an interrupted demo costs only what was not done. ``--quick`` logs
+250 QPs, replays them cold only, runs 2 s closed-loop scenarios and no bisections (about a minute on
+an idle machine).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def print_picks(picks: dict, report: str) -> None:
 @click.command(name="demo")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("out/demo"), show_default=True,
               help="Directory for the QP logs, the results and the report.")
-@click.option("--quick", is_flag=True, help="2 s scenarios, cold replays only, no bisections (about a minute).")
+@click.option("--quick", is_flag=True, help="250 QPs replayed cold, 2 s closed-loop runs, no bisections (about a minute).")
 @click.option("--duration", "duration_s", type=float, default=None,
               help="Cap on the simulated seconds of every run (default: the campaign's own).")
 @click.option("--json", "as_json", is_flag=True, help="Print the simulation summaries, report paths and picks as JSON.")

@@ -15,7 +15,7 @@ qualifies only if every rule holds:
    (:data:`MAX_DU0_N`), measured (a replay without a reference cannot qualify).
 4. **closed loop**: it kept the robot up in every closed-loop run of the same (solver, profile,
    formulation, mode); where runs with latency emulated at slowdown ``S`` exist, those are the ones
-   that count. A case (scenario, thrust, push, seed, latency, slowdown) in which *no* configuration
+   that count, else the latency-free runs and those emulating a CPU no slower than the target. A case (scenario, thrust, push, seed, latency, slowdown) in which *no* configuration
    kept the robot up is the robot's limit, not the solver's (the paper's push without thrusters), so
    it counts for none. A configuration never run in the loop passes this rule and says so.
 5. optional filters from :mod:`.facts` (or, for generated C, the measured ``allocates_after_setup``):
@@ -123,8 +123,12 @@ def _closed_loop_rule(runs: pd.DataFrame, rules: PickRules, survivable: set[str]
     """Did the configuration keep the robot up in every closed-loop run that counts?"""
     if runs.empty:
         return True, "not run in the closed loop", {"loop_runs": 0, "loop_survived": 0}
-    emulated = runs[(runs["latency"].astype(str) != "off") & np.isclose(runs["slowdown"].astype(float), rules.slowdown)]
-    counted = emulated if not emulated.empty else runs
+    latency_off = runs["latency"].astype(str) == "off"
+    slowdown = runs["slowdown"].astype(float)
+    emulated = runs[~latency_off & np.isclose(slowdown, rules.slowdown)]
+    # Without runs at the target's slowdown: the latency-free runs and those on CPUs no slower than
+    # the target (a fall at 4x latency says nothing about a target at 1x).
+    counted = emulated if not emulated.empty else runs[latency_off | (slowdown <= rules.slowdown)]
     where = f"latency emulated at slowdown {rules.slowdown:g}" if not emulated.empty else "closed-loop"
     limit = ~_case_keys(counted).isin(survivable)
     skipped = f" ({int(limit.sum())} more where no solver kept it up)" if limit.any() else ""

@@ -1,0 +1,182 @@
+"""The embedded solver pick's rules, on synthetic results (one rule broken at a time)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from qpbench_husky.cli import main as cli_main
+from qpbench_husky.errors import InputError
+from qpbench_husky.report.inputs import ResultsSet
+from qpbench_husky.report.pick import PickRules, pick_configurations
+
+N = 20
+
+
+def replay_rows(solver: str, time_s: float, *, path: str = "qpsolvers", residual: float = 1e-10,
+                du0: float = 1e-6, outcome: str = "solved", spike_s: float | None = None, **extra) -> list[dict]:
+    rows = []
+    for i in range(N):
+        rows.append({"dataset": "d", "instance_id": f"i{i:03d}", "solver": solver, "path": path,
+                     "profile": "default", "formulation": "dense", "mode": "cold", "outcome": outcome,
+                     "timed": True, "runtime_median_s": spike_s if (spike_s and i == N - 1) else time_s,
+                     "first_call_s": time_s, "primal_residual": residual, "dual_residual": residual,
+                     "duality_gap": residual, "first_input_error_n": du0, **extra})
+    return rows
+
+
+def loop_row(solver: str, survived: bool, *, scenario: str = "push", thrust: bool = True, latency: str = "off",
+             slowdown: float = 1.0) -> dict:
+    return {"experiment": "run", "solver": solver, "profile": "default", "formulation": "dense", "mode": "cold",
+            "scenario": scenario, "thrust": thrust, "seed": 0, "push_force_n": 15.0, "latency": latency,
+            "slowdown": slowdown, "period_ms": 10.0, "on_miss": "hold", "status": "ok", "survived": survived,
+            "t_fail_s": None if survived else 1.4, "fail_reason": None if survived else "|roll| 0.81 rad exceeds 0.8 rad",
+            "error": None}
+
+
+def results(replay: list[dict], loop: list[dict] | None = None) -> ResultsSet:
+    return ResultsSet(replay=pd.DataFrame(replay), closed_loop=pd.DataFrame(loop or []))
+
+
+def by_solver(entries: list[dict]) -> dict[str, dict]:
+    return {e["solver"]: e for e in entries}
+
+
+def test_a_solver_that_fails_only_in_the_closed_loop_is_out():
+    res = results(replay_rows("daqp", 50e-6) + replay_rows("osqp", 40e-6),
+                  [loop_row("daqp", True), loop_row("osqp", False)])
+    entries = pick_configurations(res, PickRules())
+    got = by_solver(entries)
+    assert got["daqp"]["qualified"] and got["daqp"]["rank"] == 1
+    assert not got["osqp"]["qualified"] and got["osqp"]["rank"] is None
+    assert got["osqp"]["reasons_failed"] == [got["osqp"]["reason"]]  # timing and accuracy passed
+    assert "fell in 1/1" in got["osqp"]["reason"] and "roll" in got["osqp"]["reason"]
+    assert entries[0]["solver"] == "daqp"  # qualified first, although osqp is faster
+
+
+def test_a_solver_that_fits_only_without_the_margin():
+    res = results(replay_rows("proxqp", 1e-3, spike_s=9e-3))  # one 9 ms solve in a 10 ms period
+    strict = pick_configurations(res, PickRules(margin=0.2))[0]
+    assert not strict["qualified"] and "9,000 us > budget 8,000 us" in strict["reason"]
+    loose = pick_configurations(res, PickRules(margin=0.0))[0]
+    assert loose["qualified"] and "<= budget 10,000 us" in loose["reason"]
+
+
+def test_slowdown_scales_the_measured_times():
+    res = results(replay_rows("daqp", 1e-3))
+    assert pick_configurations(res, PickRules(slowdown=7.9))[0]["qualified"]
+    slow = pick_configurations(res, PickRules(slowdown=8.5))[0]
+    assert not slow["qualified"] and "x slowdown 8.5 = 8,500 us" in slow["reason"]
+
+
+def test_tolerance_first_input_and_failed_instances():
+    res = results(replay_rows("a", 1e-4, residual=1e-5) + replay_rows("b", 1e-4, du0=3.0)
+                  + replay_rows("c", 1e-4, outcome="failed"))
+    got = by_solver(pick_configurations(res, PickRules(tolerance=1e-6)))
+    assert "0/20 instances with residuals <= 1e-06" in got["a"]["reason"]
+    assert by_solver(pick_configurations(res, PickRules(tolerance=1e-4)))["a"]["qualified"]
+    assert "max |du0| 3 N > 1 N" in got["b"]["reason"]
+    assert not got["c"]["qualified"] and "no solve time for 20/20" in got["c"]["reason"]
+
+
+def test_ranking_is_time_margin_then_accuracy():
+    res = results(replay_rows("slow", 2e-4) + replay_rows("fast_coarse", 1e-4, du0=0.5)
+                  + replay_rows("fast_fine", 1e-4, du0=1e-3))
+    order = [e["solver"] for e in pick_configurations(res, PickRules())]
+    assert order == ["fast_fine", "fast_coarse", "slow"]
+
+
+def test_closed_loop_cases_that_defeat_every_solver_count_for_none_and_emulated_latency_wins():
+    both_fall = [loop_row("daqp", False, thrust=False), loop_row("osqp", False, thrust=False)]
+    res = results(replay_rows("daqp", 5e-5) + replay_rows("osqp", 5e-5), both_fall + [loop_row("daqp", True)])
+    got = by_solver(pick_configurations(res, PickRules()))
+    assert got["daqp"]["qualified"] and "1 more where no solver kept it up" in got["daqp"]["reason"]
+    # Runs with latency emulated at the target's slowdown replace the latency-free ones.
+    loop = [loop_row("daqp", True), loop_row("osqp", True), loop_row("daqp", True, latency="measured", slowdown=4.0),
+            loop_row("osqp", False, latency="measured", slowdown=4.0)]
+    res = results(replay_rows("daqp", 5e-5) + replay_rows("osqp", 5e-5), loop)
+    assert by_solver(pick_configurations(res, PickRules(slowdown=1.0)))["osqp"]["qualified"]
+    at4 = by_solver(pick_configurations(res, PickRules(slowdown=4.0)))
+    assert at4["daqp"]["qualified"] and not at4["osqp"]["qualified"]
+    assert "latency emulated at slowdown 4" in at4["osqp"]["reason"]
+
+
+def test_license_and_dynamic_memory_filters_use_the_facts_table():
+    res = results(replay_rows("quadprog", 5e-5) + replay_rows("daqp", 5e-5) + replay_rows("clarabel", 5e-5))
+    lic = by_solver(pick_configurations(res, PickRules(license="permissive")))
+    assert not lic["quadprog"]["qualified"] and "GPL-2.0-or-later is copyleft" in lic["quadprog"]["reason"]
+    assert lic["daqp"]["qualified"] and lic["clarabel"]["qualified"]
+    mem = by_solver(pick_configurations(res, PickRules(no_dynamic_memory=True)))
+    assert "allocates memory after setup" in mem["quadprog"]["reason"]
+    assert "not documented" in mem["clarabel"]["reason"] and mem["daqp"]["qualified"]
+
+
+def test_codegen_ranks_generated_c_on_its_own_timings_or_refuses():
+    plain = results(replay_rows("osqp", 5e-5))
+    with pytest.raises(InputError, match="--codegen: the results hold no generated-C timings"):
+        pick_configurations(plain, PickRules(codegen=True))
+    rows = (replay_rows("osqp", 5e-5)
+            + replay_rows("osqp", 9e-3, path="codegen", c_solve_time_s=2e-5, code_size_bytes=40_000,
+                          data_size_bytes=8_000, allocates_after_setup=False)
+            + replay_rows("daqp", 9e-3, path="codegen-float32", c_solve_time_s=1e-5, code_size_bytes=20_000,
+                          data_size_bytes=4_000, allocates_after_setup=True))
+    entries = pick_configurations(results(rows), PickRules(codegen=True, no_dynamic_memory=True))
+    assert {e["path"] for e in entries} == {"codegen", "codegen-float32"}
+    got = by_solver(entries)
+    assert got["osqp"]["qualified"] and got["osqp"]["max_s"] == pytest.approx(2e-5)  # time inside C, not 9 ms
+    assert got["osqp"]["code_size_bytes"] == 40_000
+    assert "allocates memory after setup" in got["daqp"]["reason"]  # measured, overriding the facts table
+
+
+def test_bad_rules_are_input_errors():
+    for kwargs, msg in (({"slowdown": 0}, "--slowdown"), ({"margin": 1.0}, "--margin"),
+                        ({"period_ms": -1}, "--period-ms"), ({"tolerance": 0}, "--tolerance")):
+        with pytest.raises(InputError, match=msg):
+            PickRules(**kwargs)
+
+
+def test_pick_command_prints_every_configuration_with_its_reason(tmp_path: Path, capsys: pytest.CaptureFixture):
+    from report_support import write_closed_loop
+
+    from qpbench_husky.bench.results import ResultsStore
+
+    store = ResultsStore(tmp_path / "r.parquet")
+    rows = replay_rows("daqp", 5e-5) + replay_rows("quadprog", 6e-5)
+    store.append(rows, {"session_id": "t"})
+    store.compact()
+    loop = write_closed_loop(tmp_path / "cl.parquet", [loop_row("daqp", True), loop_row("quadprog", False)])
+    with pytest.raises(SystemExit) as code:
+        cli_main.main(["pick", str(tmp_path / "r.parquet"), str(loop), "--period-ms", "10", "--slowdown", "2"])
+    assert code.value.code == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("target: 10 ms period, slowdown 2, margin 0.2 -> 8,000 us per solve; 1 of 2")
+    assert out[1].startswith("  1. PASS daqp qpsolvers default dense cold: p99 50 us")
+    assert out[2].startswith("  -. FAIL quadprog") and "fell in 1/1" in out[2]
+    with pytest.raises(SystemExit) as code:
+        cli_main.main(["pick", str(tmp_path / "r.parquet"), "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert [e["qualified"] for e in data["configurations"]] == [True, True] and data["rules"]["budget_s"] == 0.008
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["pick"], "no results files given"),
+    (["pick", "RESULTS", "--slowdown", "0"], "--slowdown must be a positive factor"),
+    (["pick", "RESULTS", "--codegen"], "--codegen: the results hold no generated-C timings"),
+    (["pick", "NOPE"], "no such results file"),
+])
+def test_pick_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture, argv, message):
+    from qpbench_husky.bench.results import ResultsStore
+
+    store = ResultsStore(tmp_path / "r.parquet")
+    store.append(replay_rows("daqp", 5e-5), {"session_id": "t"})
+    store.compact()
+    argv = [a.replace("RESULTS", str(tmp_path / "r.parquet")).replace("NOPE", str(tmp_path / "x.parquet"))
+            for a in argv]
+    with pytest.raises(SystemExit) as code:
+        cli_main.main(argv)
+    assert code.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and "Traceback" not in err[0]
