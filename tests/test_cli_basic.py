@@ -123,16 +123,16 @@ def test_record_renders_frames_following_the_robot(tmp_path: Path, suffix: str,
 def test_demo_logs_replays_reports_and_resumes(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "demo"
     with pytest.raises(SystemExit) as code:
-        cli_main.main(["demo", "--out", str(out), "--duration", "0.3", "--json", "--no-progress"])
+        cli_main.main(["demo", "--quick", "--out", str(out), "--duration", "0.3", "--json", "--no-progress"])
     assert code.value.code == 0
     first = json.loads(capsys.readouterr().out)
     assert first["simulation"]["scenario"] == "beam" and first["simulation"]["survived"]
-    assert (out / "report.md").exists() and (out / "replay.parquet").exists()
+    assert (out / "report.md").exists() and (out / "report.html").exists() and (out / "replay.parquet").exists()
     pick = first["picks"]["default/cold"]
     assert pick is not None and pick["p99_s"] > 0
     # A second run reuses the complete log and the finished replay cells.
     with pytest.raises(SystemExit) as code:
-        cli_main.main(["demo", "--out", str(out), "--duration", "0.3", "--json", "--no-progress"])
+        cli_main.main(["demo", "--quick", "--out", str(out), "--duration", "0.3", "--json", "--no-progress"])
     assert code.value.code == 0
     second = json.loads(capsys.readouterr().out)
     assert second["simulation"] is None and second["picks"] == first["picks"]

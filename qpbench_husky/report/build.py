@@ -78,9 +78,12 @@ def build_document(results: ResultsSet, rules: PickRules | None = None) -> tuple
     summary = T.replay_summary(replay)
     n_inst = replay.groupby(["dataset", "instance_id"]).ngroups if not replay.empty else 0
     sources = ", ".join(f"`{Path(p).name}` ({k})" for p, k in results.sources)
+    n_runs = int((loop["experiment"] == "run").sum()) if not loop.empty else 0
+    n_searches = len(loop) - n_runs
     doc = Document("qpbench-husky report", (
-        f"From {sources}: {len(replay)} replay cells on {n_inst} MPC QP instances and {len(loop)} closed-loop runs. "
-        "Times in microseconds (us) per QP, forces in newtons (N), angles in radians (rad)."))
+        f"From {sources}: {len(replay)} replay cells on {n_inst} MPC QP instances, {n_runs} closed-loop runs and "
+        f"{n_searches} max-push / max-slowdown searches. Times in microseconds (us) per QP, forces in newtons (N), "
+        "angles in radians (rad)."))
 
     s = Section("summary", "Summary")
     s.add(Paragraph(_pick_sentence(best, rules) if entries else

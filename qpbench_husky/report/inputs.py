@@ -74,6 +74,7 @@ def results_kind(path: str | Path) -> str:
 
 
 def _read_closed_loop(path: Path) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
+    """The contract's columns, read from the main file and any part files (later rows win)."""
     kv = _metadata(path)
     try:
         version = int(kv[META_VERSION_KEY])
