@@ -98,7 +98,7 @@ def runtime_ecdf(replay: pd.DataFrame) -> Figure | None:
         return None
     sub, profile, mode = _cold(replay)
     forms = sorted(sub["formulation"].unique())
-    fig, axes = plt.subplots(len(forms), 1, figsize=(_WIDTH_IN, 3.6 * len(forms)), squeeze=False)
+    fig, axes = plt.subplots(len(forms), 1, figsize=(_WIDTH_IN, 4.4 * len(forms)), squeeze=False)
     for ax, form in zip(axes[:, 0], forms):
         cells = sub[sub["formulation"] == form]
         for (solver, path), g in sorted(cells.groupby(["solver", "path"])):
@@ -132,7 +132,7 @@ def performance_profile(replay: pd.DataFrame) -> Figure | None:
     sub = sub.assign(config=list(zip(sub["solver"], sub["path"])),
                      t=instance_times_s(sub).where(sub["outcome"] == "solved"))
     forms = sorted(sub["formulation"].unique())
-    fig, axes = plt.subplots(len(forms), 1, figsize=(_WIDTH_IN, 3.6 * len(forms)), squeeze=False)
+    fig, axes = plt.subplots(len(forms), 1, figsize=(_WIDTH_IN, 4.4 * len(forms)), squeeze=False)
     drawn = False
     for ax, form in zip(axes[:, 0], forms):
         table = sub[sub["formulation"] == form].pivot_table(index=["dataset", "instance_id"], columns="config",
