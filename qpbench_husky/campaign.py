@@ -226,6 +226,7 @@ seeds = 1
 push_force_n = 15.0
 latency = "off"
 duration_s = {dur(4.0, 2.0)}
+workers = 2
 out = "{out_dir}/closed_loop.parquet"
 """
     if not quick:
@@ -240,6 +241,7 @@ thrust = ["on", "off"]
 seeds = 1
 max_push = true
 duration_s = {dur(3.0, 2.0)}
+workers = 2
 out = "{out_dir}/closed_loop.parquet"
 
 [[closed_loop]]
@@ -253,6 +255,7 @@ seeds = 1
 latency = "measured"
 max_slowdown = true
 duration_s = {dur(3.0, 2.0)}
+workers = 2
 out = "{out_dir}/closed_loop.parquet"
 """
     return text + f"""

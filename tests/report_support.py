@@ -55,8 +55,12 @@ def closed_loop_row(scenario: str, solver: str, *, thrust: bool = True, duration
                     push_force_n: float | None = None, seed: int = 0, experiment: str = "run",
                     period_ms: float = 10.0) -> dict[str, Any]:
     """One real closed-loop run as a contract row (status ok; latency off, slowdown 1)."""
-    from qpbench_husky.runner import run_scenario
-    from qpbench_husky.scenarios import RunOptions
+    try:  # the run loop's home since the closed-loop work; before it, the package top level
+        from qpbench_husky.closedloop.runner import run_scenario
+        from qpbench_husky.closedloop.scenarios import RunOptions
+    except ImportError:
+        from qpbench_husky.runner import run_scenario
+        from qpbench_husky.scenarios import RunOptions
 
     solve_s: list[float] = []
     mpc_t: list[float] = []

@@ -14,6 +14,7 @@ from report_support import report_inputs, write_closed_loop
 import qpsolvers
 from qpbench_husky.cli import main as cli_main
 from qpbench_husky.report.build import SECTION_ANCHORS, write_report
+from qpbench_husky.report.document import heading_slug
 from qpbench_husky.report.facts import FACT_FIELDS, SOLVER_FACTS, facts_table
 
 FIGURES = ("runtime_ecdf", "performance_profile", "solve_time_trajectory", "accuracy_runtime_pareto",
@@ -37,9 +38,11 @@ def test_every_section_and_figure_is_in_both_renderings(built) -> None:
     assert summary["sections"] == list(SECTION_ANCHORS)
     assert summary["figures"] == list(FIGURES)
     md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
-    for anchor in SECTION_ANCHORS:
+    titles = re.findall(r"^## (.+)$", md, flags=re.M)[1:]  # after "Contents"
+    assert len(titles) == len(SECTION_ANCHORS)
+    for anchor, title in zip(SECTION_ANCHORS, titles):
         assert f'<a id="{anchor}"></a>' in md and f'<section id="{anchor}">' in page
-        assert f"](#{anchor})" in md and f'href="#{anchor}"' in page  # table of contents
+        assert f"](#{heading_slug(title)})" in md and f'href="#{anchor}"' in page  # table of contents
     for name in FIGURES:
         width, height = _png_size((out / "figures" / f"{name}.png").read_bytes())
         assert width >= 500 and height >= 250

@@ -21,7 +21,7 @@ import pandas as pd
 from .figures import Figure
 
 __all__ = ["Paragraph", "Table", "Section", "Document", "render_markdown", "render_html",
-           "write_atomic"]
+           "write_atomic", "heading_slug"]
 
 
 @dataclass(frozen=True)
@@ -85,10 +85,16 @@ def _md_table(frame: pd.DataFrame) -> str:
     return clean.to_markdown(index=False, disable_numparse=True)
 
 
+def heading_slug(title: str) -> str:
+    """The anchor a code-hosting site gives a Markdown heading: lower case, punctuation dropped,
+    spaces to hyphens (so the table of contents links work there too)."""
+    return re.sub(r"[^\w\- ]", "", title.lower()).replace(" ", "-")
+
+
 def render_markdown(doc: Document, figure_dir: str = "figures") -> str:
     """Markdown text; figures are referenced as ``{figure_dir}/{name}.png``."""
     lines = [f"# {doc.title}", "", doc.lead, "", "## Contents", ""]
-    lines += [f"{i}. [{s.title}](#{s.anchor})" for i, s in enumerate(doc.sections, 1)] + [""]
+    lines += [f"{i}. [{s.title}](#{heading_slug(s.title)})" for i, s in enumerate(doc.sections, 1)] + [""]
     for s in doc.sections:
         lines += [f'<a id="{s.anchor}"></a>', "", f"## {s.title}", ""]
         for b in s.blocks:
