@@ -167,3 +167,20 @@ def test_report_command_prints_paths_and_the_pick(built, tmp_path: Path, capsys:
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == f"report: {tmp_path / 'r' / 'report.md'}, {tmp_path / 'r' / 'report.html'}"
     assert lines[1].startswith("pick: ") and "instances solved" in lines[1]
+
+
+def test_measured_generated_c_facts_appear_when_the_codegen_work_is_present(built, tmp_path: Path) -> None:
+    pytest.importorskip("qpbench_husky.codegen.facts", reason="the generated-C paths are not in this build")
+    from qpbench_husky.report.build import build_document
+    from qpbench_husky.report.inputs import load_results
+
+    _, _, replay, _ = built
+    res = load_results([replay])
+    c_rows = res.replay[res.replay["path"] == "qpsolvers"].assign(
+        path="codegen", c_solve_time_s=12e-6, code_size_bytes=40_000, data_size_bytes=9_000,
+        allocates_after_setup=False)
+    res.replay = pd.concat([res.replay, c_rows], ignore_index=True)
+    doc, _ = build_document(res)
+    facts = next(s for s in doc.sections if s.anchor == "facts")
+    measured = facts.blocks[1].frame
+    assert set(measured["solver"]) == set(c_rows["solver"]) and (measured["c_solve_max_us"] == 12.0).all()

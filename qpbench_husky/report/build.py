@@ -58,6 +58,24 @@ def picks_by_profile(entries: list[dict[str, Any]]) -> dict[str, dict[str, Any] 
     return out
 
 
+def _codegen_table(replay: pd.DataFrame) -> pd.DataFrame | None:
+    """The embedded-C facts measured in the replay (``codegen`` paths), None when there are none."""
+    if replay.empty or "c_solve_time_s" not in replay:
+        return None
+    try:  # the generated-C work's own summary of its rows
+        from ..codegen.facts import codegen_facts
+    except ImportError:
+        return None
+    table = codegen_facts(replay)
+    if table.empty:
+        return None
+    for col in ("c_solve_median_s", "c_solve_p99_s", "c_solve_max_s", "python_call_median_s"):
+        table[col[:-2] + "_us"] = table.pop(col).map(lambda v: None if pd.isna(v) else round(v * 1e6, 1))
+    for col in ("du0_median_n", "du0_max_n"):
+        table[col] = table[col].map(T.sci)
+    return table
+
+
 def _pick_sentence(best: dict[str, Any] | None, rules: PickRules) -> str:
     if best is None:
         return (f"**No configuration qualifies** for a {rules.period_ms:g} ms period at slowdown {rules.slowdown:g} "
@@ -182,6 +200,10 @@ def build_document(results: ResultsSet, rules: PickRules | None = None) -> tuple
                      | (set(loop["solver"]) if not loop.empty else set()))
     s.add(Table(facts_table(present or None), "Properties that rule a solver in or out of an embedded build, each "
                                               "with its source (`qpbench_husky/report/facts.py`)."))
+    measured = _codegen_table(replay)
+    if measured is not None:
+        s.add(Table(measured, "Measured on the generated-C paths: solve time inside C (us), code and data size, "
+                              "whether any call allocated after setup, first-input error (N)."))
     doc.sections.append(s)
 
     s = Section("method", "Method")

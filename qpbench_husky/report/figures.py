@@ -42,10 +42,10 @@ class Figure:
 
 
 def _png(fig: plt.Figure) -> bytes:
-    fig.tight_layout()
     buf = io.BytesIO()
-    # bbox "tight" keeps legends placed below the axes inside the image.
-    fig.savefig(buf, format="png", dpi=_DPI, bbox_inches="tight")
+    # Figures use the constrained layout, which makes room for legends placed below the axes: one
+    # layout pass, no second draw for a tight bounding box.
+    fig.savefig(buf, format="png", dpi=_DPI)
     plt.close(fig)
     return buf.getvalue()
 
@@ -85,7 +85,14 @@ def _style(solver: str, path: str) -> dict:
 
 
 def _legend_below(ax: plt.Axes, ncol: int = 4) -> None:
-    ax.legend(fontsize=7, ncol=ncol, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
+    """One legend under the figure (the constrained layout makes room for it): the lines would hide
+    data inside the axes, and a phone-width image has no room beside them."""
+    seen: dict[str, object] = {}
+    for axes in ax.figure.axes:  # every panel's entries, once each
+        for handle, label in zip(*axes.get_legend_handles_labels()):
+            seen.setdefault(label, handle)
+    ax.figure.legend(list(seen.values()), list(seen), fontsize=7, ncol=ncol, loc="outside lower center",
+                     frameon=False)
 
 
 def _period_line(ax: plt.Axes, vertical: bool = True) -> None:
@@ -98,7 +105,8 @@ def runtime_ecdf(replay: pd.DataFrame) -> Figure | None:
         return None
     sub, profile, mode = _cold(replay)
     forms = sorted(sub["formulation"].unique())
-    fig, axes = plt.subplots(len(forms), 1, figsize=(_WIDTH_IN, 4.4 * len(forms)), squeeze=False)
+    fig, axes = plt.subplots(len(forms), 1, layout="constrained", figsize=(_WIDTH_IN, 4.4 * len(forms)),
+                             squeeze=False)
     for ax, form in zip(axes[:, 0], forms):
         cells = sub[sub["formulation"] == form]
         for (solver, path), g in sorted(cells.groupby(["solver", "path"])):
@@ -116,7 +124,7 @@ def runtime_ecdf(replay: pd.DataFrame) -> Figure | None:
         ax.set_ylabel("fraction of instances")
         ax.set_title(f"{form} formulation, profile {profile}, {mode}", fontsize=10)
         ax.grid(alpha=0.3, which="both")
-        _legend_below(ax)
+    _legend_below(axes[0, 0])
     return Figure("runtime_ecdf", "Runtime ECDF per solver",
                   "Read how many instances each solver finishes within a time: curves further left are faster, a "
                   "curve that stays below 1 failed on some instances, and everything must sit left of the red "
@@ -132,7 +140,8 @@ def performance_profile(replay: pd.DataFrame) -> Figure | None:
     sub = sub.assign(config=list(zip(sub["solver"], sub["path"])),
                      t=instance_times_s(sub).where(sub["outcome"] == "solved"))
     forms = sorted(sub["formulation"].unique())
-    fig, axes = plt.subplots(len(forms), 1, figsize=(_WIDTH_IN, 4.4 * len(forms)), squeeze=False)
+    fig, axes = plt.subplots(len(forms), 1, layout="constrained", figsize=(_WIDTH_IN, 4.4 * len(forms)),
+                             squeeze=False)
     drawn = False
     for ax, form in zip(axes[:, 0], forms):
         table = sub[sub["formulation"] == form].pivot_table(index=["dataset", "instance_id"], columns="config",
@@ -154,7 +163,7 @@ def performance_profile(replay: pd.DataFrame) -> Figure | None:
         ax.set_ylabel("fraction solved within tau")
         ax.set_title(f"{form} formulation, profile {profile}, {mode}", fontsize=10)
         ax.grid(alpha=0.3, which="both")
-        _legend_below(ax)
+    _legend_below(axes[0, 0])
     if not drawn:
         plt.close(fig)
         return None
@@ -172,7 +181,7 @@ def solve_time_along_trajectory(replay: pd.DataFrame) -> Figure | None:
     sizes = sub.groupby("dataset")["instance_id"].nunique()
     dataset = str(sizes.idxmax())
     cells = sub[sub["dataset"] == dataset].sort_values("t_s")
-    fig, ax = plt.subplots(figsize=(_WIDTH_IN, 4.2))
+    fig, ax = plt.subplots(layout="constrained", figsize=(_WIDTH_IN, 4.2))
     answered = cells[cells["outcome"].isin(["solved", "inaccurate"])]
     answered = answered.assign(t=instance_times_s(answered))
     # One line per solver (its faster path) keeps the figure readable.
@@ -210,7 +219,7 @@ def accuracy_runtime_pareto(replay: pd.DataFrame) -> Figure | None:
     if points.empty:
         return None
     points["du0"] = points["du0"].clip(lower=1e-12)  # exact answers still show on a log axis
-    fig, ax = plt.subplots(figsize=(_WIDTH_IN, 4.8))
+    fig, ax = plt.subplots(layout="constrained", figsize=(_WIDTH_IN, 4.8))
     markers = dict(zip(sorted(points["profile"].unique()), "osD^v"))
     for (solver, profile), g in points.groupby(["solver", "profile"]):
         ax.scatter(g["t"] * _US, g["du0"], marker=markers[profile], s=28, color=_color(solver), alpha=0.85)
@@ -270,7 +279,7 @@ def closed_loop_trajectories(loop: pd.DataFrame) -> list[Figure]:
         if "push_force_n" in sc and sc["push_force_n"].notna().any():
             sc = sc[sc["push_force_n"] == sc["push_force_n"].max()]
         with_config = sc.duplicated("solver").any()
-        fig, axes = plt.subplots(3, 1, figsize=(_WIDTH_IN, 7.2), sharex=True)
+        fig, axes = plt.subplots(3, 1, layout="constrained", figsize=(_WIDTH_IN, 7.2), sharex=True)
         for _, row in sc.sort_values("solver").iterrows():
             label = _run_label(row, with_config)
             style = {"lw": 1.1, "label": label, "color": _color(str(row["solver"]))}
@@ -313,7 +322,7 @@ def push_with_without_thrust(loop: pd.DataFrame) -> Figure | None:
     for col, value in zip(pairs.index.names, key):
         mask &= (push[col].isna() if pd.isna(value) else push[col] == value).to_numpy()
     pair = push[mask]
-    fig, axes = plt.subplots(3, 1, figsize=(_WIDTH_IN, 7.2), sharex=True)
+    fig, axes = plt.subplots(3, 1, layout="constrained", figsize=(_WIDTH_IN, 7.2), sharex=True)
     for _, row in pair.sort_values("thrust", ascending=False).iterrows():
         style = "-" if row["thrust"] else "--"
         label = ("with thrust" if row["thrust"] else "without thrust") + (
@@ -336,7 +345,7 @@ def push_with_without_thrust(loop: pd.DataFrame) -> Figure | None:
 
 
 def _bars(table: pd.DataFrame, ylabel: str, title: str, ref: float | None = None) -> plt.Figure:
-    fig, ax = plt.subplots(figsize=(_WIDTH_IN, 4.0))
+    fig, ax = plt.subplots(layout="constrained", figsize=(_WIDTH_IN, 4.0))
     table.plot.bar(ax=ax, rot=30, width=0.75)
     if ref is not None:
         ax.axhline(ref, color="r", ls=":", lw=1)
