@@ -166,7 +166,8 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
     # [report] out = DIR: report.md and report.html from every results file of the campaign.
     from .report.build import write_report
 
-    summary = write_report([campaign.replay_out, *_closed_loop_outs(campaign)], report_out)
+    replayed = [campaign.replay_out] if campaign.replay_out is not None else []
+    summary = write_report([*replayed, *_closed_loop_outs(campaign)], report_out)
     return {"campaign": campaign.name, "simulations": simulations, "report": summary["report_md"],
             "report_html": summary["report_html"], "picks": summary["picks"], "pick": summary["pick"],
             "configurations": summary["configurations"]}

@@ -10,7 +10,7 @@ or no file at all is an :class:`~qpbench_husky.errors.InputError` naming the fil
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -105,6 +105,16 @@ def _read_closed_loop(path: Path) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
     return df, sessions if isinstance(sessions, list) else []
 
 
+def _closed_loop_reader() -> Callable[[Path], tuple[pd.DataFrame, list[dict[str, Any]]]]:
+    """The closed-loop layer's own reader where this build has it, else this module's reader of the
+    same column contract."""
+    try:
+        from ..closedloop.results import read_closed_loop_results
+    except ImportError:
+        return _read_closed_loop
+    return read_closed_loop_results
+
+
 def load_results(paths: Sequence[str | Path]) -> ResultsSet:
     """Read every file in ``paths`` (any mix of kinds); :class:`InputError` if none is given or one
     is not a results file. Every file is checked before any is read, so a typo fails fast."""
@@ -117,7 +127,7 @@ def load_results(paths: Sequence[str | Path]) -> ResultsSet:
             df, sess = read_results(path)
             replay.append(df.assign(source=str(path)))
         else:
-            df, sess = _read_closed_loop(path)
+            df, sess = _closed_loop_reader()(path)
             closed.append(df.assign(source=str(path)))
         sessions += [(str(path), s) for s in sess if isinstance(s, dict)]
     return ResultsSet(
