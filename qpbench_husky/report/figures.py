@@ -91,6 +91,9 @@ def _legend_below(ax: plt.Axes, ncol: int = 4) -> None:
     for axes in ax.figure.axes:  # every panel's entries, once each
         for handle, label in zip(*axes.get_legend_handles_labels()):
             seen.setdefault(label, handle)
+    # About 150 characters of 7-point text fit across the figure: fewer columns for long labels.
+    longest = max((len(label) for label in seen), default=1)
+    ncol = max(1, min(ncol, 150 // (longest + 8)))
     ax.figure.legend(list(seen.values()), list(seen), fontsize=7, ncol=ncol, loc="outside lower center",
                      frameon=False)
 
@@ -255,10 +258,8 @@ def _runs(loop: pd.DataFrame) -> pd.DataFrame:
     return runs[runs["trace_t_s"].map(lambda v: v is not None and len(v) > 0)]
 
 
-def _run_label(row: pd.Series, with_config: bool) -> str:
-    text = str(row["solver"])
-    if with_config:
-        text += f" {row['formulation']}/{row['mode']}/{row['profile']}"
+def _run_label(row: pd.Series, varying: list[str]) -> str:
+    text = " ".join([str(row["solver"]), *(str(row[c]) for c in varying)])
     if not row["survived"]:
         text += f" (fell at {float(row['t_fail_s']):.2f} s)" if pd.notna(row.get("t_fail_s")) else " (fell)"
     return text
@@ -278,11 +279,13 @@ def closed_loop_trajectories(loop: pd.DataFrame) -> list[Figure]:
         sc = sc[sc["seed"] == sc["seed"].min()]
         if "push_force_n" in sc and sc["push_force_n"].notna().any():
             sc = sc[sc["push_force_n"] == sc["push_force_n"].max()]
-        with_config = sc.duplicated("solver").any()
+        # Name only the configuration columns that differ between the overlaid runs.
+        varying = [c for c in ("formulation", "mode", "profile") if sc[c].nunique() > 1]
         fig, axes = plt.subplots(3, 1, layout="constrained", figsize=(_WIDTH_IN, 7.2), sharex=True)
         for _, row in sc.sort_values("solver").iterrows():
-            label = _run_label(row, with_config)
-            style = {"lw": 1.1, "label": label, "color": _color(str(row["solver"]))}
+            label = _run_label(row, varying)
+            style = {"lw": 1.1, "label": label, "color": _color(str(row["solver"])),
+                     "ls": "--" if row["formulation"] == "sparse" else "-"}
             axes[0].plot(row["trace_t_s"], row["trace_y_m"], **style)
             axes[1].plot(row["trace_t_s"], row["trace_roll_rad"], **style)
             axes[2].plot(row["trace_t_s"], row["trace_thrust_total_n"], **style)
