@@ -7,7 +7,7 @@ with exit status 1.
 
 from __future__ import annotations
 
-__all__ = ["QpbenchError", "InputError", "DatasetError", "SchemaVersionError", "SolverError"]
+__all__ = ["QpbenchError", "InputError", "DatasetError", "SchemaVersionError", "SolverError", "OutputError"]
 
 
 class QpbenchError(Exception):
@@ -28,3 +28,8 @@ class SchemaVersionError(DatasetError):
 
 class SolverError(QpbenchError):
     """A solver could not be called (not installed, bad settings)."""
+
+
+class OutputError(QpbenchError):
+    """Writing an output failed in mid-run (disk full, folder removed or made read-only): CLI exit 1.
+    Everything finished before the failure is kept, so rerunning the same command resumes."""

@@ -156,7 +156,7 @@ def _controller_trace(controller: Controller) -> dict[str, np.ndarray]:
 def _open_log(options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig) -> StepHook | None:
     if options.log_dir is None:
         return None
-    from .log.writer import logger_for_run  # only runs that log need pyarrow
+    from .log.run_logger import logger_for_run  # only runs that log need pyarrow
 
     meta = {"scenario": spec.name, "description": spec.description, "terrain": spec.terrain,
             "world_config": world_config}

@@ -18,7 +18,8 @@ from qpbench_husky.errors import DatasetError, InputError, SchemaVersionError
 from qpbench_husky.log.format import DATASET_META_FILE, MANIFEST_FILE, SCHEMA_VERSION
 from qpbench_husky.log.reader import open_dataset
 from qpbench_husky.log.synthetic import mpc_shaped_problem, mpc_step_meta, solved_outcome
-from qpbench_husky.log.writer import InstanceLogger, logger_for_run
+from qpbench_husky.log.run_logger import logger_for_run
+from qpbench_husky.log.writer import InstanceLogger
 
 KEYS = ("P", "q", "G", "h", "A", "b", "lb", "ub")
 

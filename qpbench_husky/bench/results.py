@@ -5,12 +5,17 @@ Layout for ``--out results.parquet``:
 * ``results.parquet``: the compacted table (one row per finished cell);
 * ``results.parquet.parts/part-<session>-<n>.parquet``: rows written since the last compaction.
 
-Every file is written to a temporary name in the same directory and moved into place with
-``os.replace``, so a reader (or a process killed at any instant) sees either the old file or the new
-one, never half of one. A campaign killed with SIGKILL therefore loses at most the rows of its last
-unwritten part; rerunning the same command reads the main file plus all parts, skips the cells it
-finds (by :data:`KEY_COLUMNS`) and runs the rest. Compaction merges the parts into the main file
-(the later row wins for a duplicated key) and then deletes them.
+Every file is written with :func:`qpbench_husky.atomic.atomic_write` (a temporary name in the same
+directory moved into place with ``os.replace``), so a reader (or a process killed at any instant)
+sees either the old file or the new one, never half of one. A campaign killed with SIGKILL therefore
+loses at most the rows of its last unwritten part; rerunning the same command reads the main file
+plus all parts, skips the cells it finds (by :data:`KEY_COLUMNS`) and runs the rest. Compaction
+merges the parts into the main file (the later row wins for a duplicated key) and then deletes
+exactly the parts it merged. Appending and compacting hold a file lock (``filelock``) so that two
+processes never interleave them; a whole campaign holds :meth:`ResultsStore.exclusive`, so a second
+identical run waits and then skips what the first one finished.
+
+Layer: bench.
 
 Each file's Parquet key-value metadata holds ``qpbench_husky.schema_version`` (files of another
 version are refused), ``qpbench_husky.kind`` and ``qpbench_husky.sessions``: a JSON list, one entry
@@ -20,19 +25,20 @@ executed).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
-import os
 import re
-import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+from filelock import FileLock, Timeout
 
-from ..errors import DatasetError, InputError, SchemaVersionError
+from ..atomic import atomic_write, check_writable_dir
+from ..errors import DatasetError, InputError, OutputError, SchemaVersionError
 
 __all__ = ["SCHEMA_VERSION", "RESULTS_SCHEMA", "KEY_COLUMNS", "ResultsStore", "read_results",
            "META_VERSION_KEY", "META_SESSIONS_KEY"]
@@ -86,11 +92,13 @@ RESULTS_SCHEMA = pa.schema([
     # solution, for later analysis and for warm starts of a resumed sequence
     ("x", pa.list_(_F64)),
 ])
-_COLUMN_NAMES = frozenset(RESULTS_SCHEMA.names)
+#: How long an append or a compaction waits for another process's (seconds): compacting a large
+#: results file takes a few seconds; much longer means a process is stuck holding the lock.
+LOCK_TIMEOUT_S = 600.0
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
 
-def _file_metadata(path: Path) -> dict[bytes, bytes]:
+def _file_metadata(path: Path, kind: str, schema_version: int) -> dict[bytes, bytes]:
     try:
         meta = pq.read_metadata(path)
     except (OSError, pa.ArrowException) as exc:
@@ -102,11 +110,11 @@ def _file_metadata(path: Path) -> dict[bytes, bytes]:
         version = int(kv[META_VERSION_KEY])
     except ValueError:
         raise SchemaVersionError(f"{path}: unreadable schema version {kv[META_VERSION_KEY]!r}") from None
-    if version != SCHEMA_VERSION:
+    if version != schema_version:
         raise SchemaVersionError(f"{path}: results schema version {version} is not supported "
-                                 f"(this code reads version {SCHEMA_VERSION})")
-    if kv.get(META_KIND_KEY, KIND.encode()) != KIND.encode():
-        raise DatasetError(f"{path}: not a replay results file ({kv[META_KIND_KEY]!r})")
+                                 f"(this code reads version {schema_version})")
+    if kv.get(META_KIND_KEY, kind.encode()) != kind.encode():
+        raise DatasetError(f"{path}: not a {kind} file ({kv[META_KIND_KEY].decode(errors='replace')!r})")
     return kv
 
 
@@ -118,32 +126,6 @@ def _sessions_of(kv: Mapping[bytes, bytes]) -> list[dict[str, Any]]:
     return sessions if isinstance(sessions, list) else []
 
 
-def _read_table(path: Path) -> tuple[pa.Table, list[dict[str, Any]]]:
-    kv = _file_metadata(path)
-    try:
-        table = pq.read_table(path)
-    except (OSError, pa.ArrowException) as exc:
-        raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
-    missing = [f.name for f in RESULTS_SCHEMA if f.name not in table.column_names]
-    if missing:
-        raise DatasetError(f"{path}: results file lacks column {missing[0]!r}")
-    return table.select(RESULTS_SCHEMA.names).cast(RESULTS_SCHEMA), _sessions_of(kv)
-
-
-def _write_atomic(table: pa.Table, path: Path, sessions: list[dict[str, Any]]) -> None:
-    meta = {META_VERSION_KEY: str(SCHEMA_VERSION).encode(), META_KIND_KEY: KIND.encode(),
-            META_SESSIONS_KEY: json.dumps(sessions, default=str).encode()}
-    table = table.replace_schema_metadata(meta)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _merge_sessions(*lists: list[dict[str, Any]]) -> list[dict[str, Any]]:
     seen: dict[str, dict[str, Any]] = {}
     for sessions in lists:
@@ -152,95 +134,178 @@ def _merge_sessions(*lists: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return list(seen.values())
 
 
-def _dedupe(table: pa.Table) -> pa.Table:
-    """Keep the last row of every cell key."""
-    if table.num_rows == 0:
-        return table
-    keys = list(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS)))
-    last: dict[tuple[Any, ...], int] = {}
-    for i, key in enumerate(keys):
-        last[key] = i
-    if len(last) == table.num_rows:
-        return table
-    return table.take(pa.array(sorted(last.values())))
-
-
 class ResultsStore:
-    """The results of one campaign at ``path`` (see the module docstring)."""
+    """The results of one campaign at ``path`` (see the module docstring).
 
-    def __init__(self, path: str | Path) -> None:
+    ``schema``, ``kind``, ``key_columns`` and ``schema_version`` describe the table; the defaults
+    are the replay's (:data:`RESULTS_SCHEMA`, ``replay-results``, :data:`KEY_COLUMNS`,
+    :data:`SCHEMA_VERSION`); other results (e.g. closed-loop runs) pass their own. ``writable``
+    False opens for reading only (no writability check, no lock file created).
+
+    Appending a part and compacting hold a file lock (``.<name>.lock`` beside the file), so that
+    several processes can share one store; :meth:`exclusive` serialises whole campaigns.
+    """
+
+    def __init__(self, path: str | Path, *, schema: pa.Schema = RESULTS_SCHEMA, kind: str = KIND,
+                 key_columns: tuple[str, ...] = KEY_COLUMNS, schema_version: int = SCHEMA_VERSION,
+                 writable: bool = True) -> None:
         self.path = Path(path)
         self.parts_dir = self.path.with_name(self.path.name + ".parts")
+        self.schema = schema
+        self.kind = kind
+        self.key_columns = tuple(key_columns)
+        self.schema_version = int(schema_version)
+        self.writable = writable
+        missing = [k for k in self.key_columns if k not in schema.names]
+        if missing:
+            raise ValueError(f"key column {missing[0]!r} is not in the schema")
         if self.path.exists() and self.path.is_dir():
             raise InputError(f"--out {self.path}: is a directory, expected a .parquet file path")
-        if not self.path.parent.is_dir():
-            raise InputError(f"--out {self.path}: directory {self.path.parent} does not exist")
-        if not os.access(self.path.parent, os.W_OK):
-            raise InputError(f"--out {self.path}: directory {self.path.parent} is not writable")
+        if writable:
+            check_writable_dir(self.path.parent, f"--out {self.path}")
         self._part_counter = 0
+        self._lock = FileLock(str(self.path.with_name(f".{self.path.name}.lock")), timeout=LOCK_TIMEOUT_S)
+        self._campaign_lock = FileLock(str(self.path.with_name(f".{self.path.name}.campaign.lock")))
+
+    # -- locking --------------------------------------------------------------------------------------
+
+    def _locked(self) -> Any:
+        """The append/compaction lock (nothing for a read-only store: it cannot create the lock file)."""
+        return self._lock if self.writable else contextlib.nullcontext()
+
+    @contextlib.contextmanager
+    def exclusive(self) -> Iterator[None]:
+        """Hold the store for one whole campaign: a second process running the same campaign on the
+        same file waits here (with a warning) and then finds the first one's cells finished,
+        instead of both running every cell."""
+        try:
+            self._campaign_lock.acquire(timeout=0)
+        except Timeout:
+            log.warning("%s: another process is writing these results; waiting for it to finish "
+                        "(the cells it finishes will be skipped)", self.path)
+            self._campaign_lock.acquire()
+        try:
+            yield
+        finally:
+            self._campaign_lock.release()
+
+    # -- files ----------------------------------------------------------------------------------------
 
     def _part_files(self) -> list[Path]:
         if not self.parts_dir.is_dir():
             return []
         return sorted(p for p in self.parts_dir.iterdir() if _PART_RE.match(p.name))
 
-    def load(self) -> tuple[pa.Table, list[dict[str, Any]]]:
-        """Every finished row (main file plus parts, deduplicated) and every session recorded."""
+    def _read_table(self, path: Path) -> tuple[pa.Table, list[dict[str, Any]]]:
+        kv = _file_metadata(path, self.kind, self.schema_version)
+        try:
+            table = pq.read_table(path)
+        except (OSError, pa.ArrowException) as exc:
+            raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
+        missing = [f.name for f in self.schema if f.name not in table.column_names]
+        if missing:
+            raise DatasetError(f"{path}: results file lacks column {missing[0]!r}")
+        return table.select(self.schema.names).cast(self.schema), _sessions_of(kv)
+
+    def _write_table(self, table: pa.Table, path: Path, sessions: list[dict[str, Any]]) -> None:
+        meta = {META_VERSION_KEY: str(self.schema_version).encode(), META_KIND_KEY: self.kind.encode(),
+                META_SESSIONS_KEY: json.dumps(sessions, default=str).encode()}
+        table = table.replace_schema_metadata(meta)
+        try:
+            atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"), fsync=False)
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
+
+    def _dedupe(self, table: pa.Table) -> pa.Table:
+        """Keep the last row of every cell key."""
+        if table.num_rows == 0:
+            return table
+        keys = list(zip(*(table.column(k).to_pylist() for k in self.key_columns)))
+        last: dict[tuple[Any, ...], int] = {}
+        for i, key in enumerate(keys):
+            last[key] = i
+        if len(last) == table.num_rows:
+            return table
+        return table.take(pa.array(sorted(last.values())))
+
+    def _load_files(self, files: list[Path]) -> tuple[pa.Table, list[dict[str, Any]]]:
         tables: list[pa.Table] = []
         sessions: list[list[dict[str, Any]]] = []
-        for f in ([self.path] if self.path.exists() else []) + self._part_files():
-            table, sess = _read_table(f)
+        for f in files:
+            table, sess = self._read_table(f)
             tables.append(table)
             sessions.append(sess)
         if not tables:
-            return RESULTS_SCHEMA.empty_table(), []
-        return _dedupe(pa.concat_tables(tables)), _merge_sessions(*sessions)
+            return self.schema.empty_table(), []
+        return self._dedupe(pa.concat_tables(tables)), _merge_sessions(*sessions)
+
+    def _current_files(self) -> list[Path]:
+        return ([self.path] if self.path.exists() else []) + self._part_files()
+
+    # -- the API --------------------------------------------------------------------------------------
+
+    def load(self) -> tuple[pa.Table, list[dict[str, Any]]]:
+        """Every finished row (main file plus parts, deduplicated) and every session recorded."""
+        with self._locked():
+            return self._load_files(self._current_files())
 
     def finished_keys(self) -> set[tuple[str, ...]]:
-        """Keys (:data:`KEY_COLUMNS`) of every cell already recorded."""
+        """Keys (``key_columns``) of every cell already recorded."""
         table, _ = self.load()
-        return set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
+        return set(zip(*(table.column(k).to_pylist() for k in self.key_columns))) if table.num_rows else set()
 
     def append(self, rows: Iterable[Mapping[str, Any]], session: Mapping[str, Any]) -> int:
-        """Write ``rows`` as a new part file (atomically); returns the number of rows written."""
+        """Write ``rows`` as a new part file (atomically); returns the number of rows written.
+        :class:`~qpbench_husky.errors.OutputError` if the file system refuses the write."""
+        names = frozenset(self.schema.names)
         clean = []
         for row in rows:
-            unknown = set(row) - _COLUMN_NAMES
+            unknown = set(row) - names
             if unknown:
                 raise ValueError(f"unknown results column(s) {sorted(unknown)}")
             clean.append(dict(row))
         if not clean:
             return 0
-        table = pa.Table.from_pylist(clean, schema=RESULTS_SCHEMA)
-        self.parts_dir.mkdir(exist_ok=True)
-        self._part_counter += 1
-        name = f"part-{session['session_id']}-{self._part_counter:06d}.parquet"
-        _write_atomic(table, self.parts_dir / name, [dict(session)])
+        table = pa.Table.from_pylist(clean, schema=self.schema)
+        with self._lock:
+            try:
+                self.parts_dir.mkdir(exist_ok=True)
+            except OSError as exc:
+                raise OutputError(f"{self.parts_dir}: cannot write results ({exc.strerror or exc})") from None
+            self._part_counter += 1
+            name = f"part-{session['session_id']}-{self._part_counter:06d}.parquet"
+            self._write_table(table, self.parts_dir / name, [dict(session)])
         return len(clean)
 
     def compact(self, session: Mapping[str, Any] | None = None) -> int:
-        """Merge the parts into the main file (atomically), then delete them; returns the row count."""
-        table, sessions = self.load()
-        if session is not None:
-            sessions = _merge_sessions(sessions, [dict(session)])
-        parts = self._part_files()
-        _write_atomic(table, self.path, sessions)
-        for p in parts:
-            p.unlink(missing_ok=True)
-        if self.parts_dir.is_dir():
-            for stale in self.parts_dir.glob(".*.tmp"):  # left by a writer killed mid-write
-                stale.unlink(missing_ok=True)
-            try:
-                self.parts_dir.rmdir()
-            except OSError:
-                log.debug("%s not empty; left in place", self.parts_dir)
+        """Merge the parts into the main file (atomically), then delete exactly the parts merged
+        (one written meanwhile by another process stays for the next compaction); returns the row
+        count of the main file."""
+        with self._lock:
+            files = self._current_files()
+            table, sessions = self._load_files(files)
+            if session is not None:
+                sessions = _merge_sessions(sessions, [dict(session)])
+            self._write_table(table, self.path, sessions)
+            for p in files:
+                if p != self.path:
+                    p.unlink(missing_ok=True)
+            if self.parts_dir.is_dir():
+                # Under the lock no append is in progress: a temporary here was left by a writer killed
+                # mid-write.
+                for stale in self.parts_dir.glob(".*.tmp"):
+                    stale.unlink(missing_ok=True)
+                try:
+                    self.parts_dir.rmdir()
+                except OSError:
+                    log.debug("%s not empty; left in place", self.parts_dir)
         return table.num_rows
 
 
 def read_results(path: str | Path) -> tuple[Any, list[dict[str, Any]]]:
     """Results as a pandas DataFrame (main file plus any parts) and the recorded sessions."""
     path = Path(path)
-    store = ResultsStore(path)
+    store = ResultsStore(path, writable=False)
     if not path.exists() and not store._part_files():
         raise DatasetError(f"{path}: no such results file")
     table, sessions = store.load()

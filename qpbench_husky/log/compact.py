@@ -20,8 +20,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import InputError
-from .atomic import UMASK, atomic_write, atomic_write_text
-from .format import DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY, SCHEMA_VERSION, chunk_file_name
+from ..atomic import UMASK, atomic_write, atomic_write_text
+from .format import (CHECKSUM_KEY, DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
+                     SCHEMA_VERSION, chunk_checksum, chunk_file_name)
 from .reader import open_dataset
 
 __all__ = ["compact_dataset"]
@@ -73,7 +74,8 @@ def compact_dataset(src: str | Path, dst: str | Path, *, every: int = 1, chunk_i
             steps = table.column("step_index").drop_null()
             chunks.append({"file": name, "n_instances": table.num_rows,
                            "first_step": steps[0].as_py() if len(steps) else None,
-                           "last_step": steps[-1].as_py() if len(steps) else None})
+                           "last_step": steps[-1].as_py() if len(steps) else None,
+                           CHECKSUM_KEY: chunk_checksum(work / name)})
             pending, n_pending = [], 0
 
         for path in dataset.files:

@@ -24,7 +24,7 @@ import qpsolvers
 import scipy.sparse as spa
 
 from ..errors import DatasetError, InputError
-from .atomic import atomic_write, atomic_write_text
+from ..atomic import atomic_write, atomic_write_text
 from .format import MATRIX_NAMES
 from .reader import Instance
 from .writer import InstanceLogger

@@ -1,12 +1,15 @@
 """Lazy reader of QP-instance datasets: one row group in memory at a time.
 
-``open_dataset(path)`` reads only metadata (``_dataset.json``, the manifest and every chunk's
-Parquet footer, which also detects truncated chunks). ``Dataset.iter_instances`` then loads, per
-row group, the few filter columns first and the matrices only of the rows that pass.
+Layer: log. ``open_dataset(path)`` reads only metadata (``_dataset.json``, the manifest and every
+chunk's Parquet footer, which also detects truncated chunks). ``Dataset.iter_instances`` then loads,
+per row group, the few filter columns first and the matrices only of the rows that pass.
+``Dataset.iter_checked`` also verifies each chunk's checksum (from the manifest) and yields an error
+in place of each bad row or chunk instead of raising, so a caller can go on with the rest.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from collections.abc import Collection, Iterator, Sequence
@@ -20,11 +23,13 @@ import pyarrow.parquet as pq
 import qpsolvers
 
 from ..errors import DatasetError, InputError, SchemaVersionError
-from .format import (CHUNK_PREFIX, DATASET_META_FILE, FILTER_COLUMNS, FORMAT_NAME, INSTANCE_SCHEMA,
-                     MANIFEST_FILE, PARQUET_METADATA_KEY, SCHEMA_VERSION, batch_columns, decode_meta,
-                     decode_problem, read_json_file)
+from .decode import batch_columns, decode_meta, decode_problem
+from .format import (CHECKSUM_KEY, CHUNK_PREFIX, DATASET_META_FILE, FILTER_COLUMNS, FORMAT_NAME,
+                     INSTANCE_SCHEMA, MANIFEST_FILE, PARQUET_METADATA_KEY, SCHEMA_VERSION, chunk_checksum,
+                     read_json_file)
 
-__all__ = ["Instance", "Dataset", "open_dataset", "parse_contact_mask", "ContactMaskLike", "RowDecodeError"]
+__all__ = ["Instance", "Dataset", "open_dataset", "parse_contact_mask", "ContactMaskLike", "RowDecodeError",
+           "ChunkChecksumError"]
 
 _log = logging.getLogger(__name__)
 
@@ -34,11 +39,14 @@ ContactMaskLike = Sequence[bool] | np.ndarray | str
 
 @dataclass(frozen=True)
 class Instance:
-    """One logged QP: the problem, its metadata (see ``format.decode_meta``) and a unique id."""
+    """One logged QP: the problem, its metadata (see :func:`~.decode.decode_meta`) and a unique id."""
 
     problem: qpsolvers.Problem
     meta: dict[str, Any]
     instance_id: str
+    #: Set (to the reason) when the instance comes from a chunk that fails its checksum: it decodes,
+    #: but its numbers are not the ones written. Only :meth:`Dataset.iter_checked` sets it.
+    integrity_error: str | None = None
 
     @property
     def solution(self) -> qpsolvers.Solution | None:
@@ -51,13 +59,25 @@ class Instance:
 
 
 class RowDecodeError(DatasetError):
-    """One stored row cannot be turned into a problem (inconsistent arrays)."""
+    """One stored row cannot be turned into a problem (inconsistent arrays). ``meta`` is the row's
+    metadata when that part decoded (else None)."""
 
-    def __init__(self, path: Path, instance_id: str, reason: str) -> None:
+    def __init__(self, path: Path, instance_id: str, reason: str, meta: dict[str, Any] | None = None) -> None:
         super().__init__(f"{path}: instance {instance_id}: {reason}")
         self.path = path
         self.instance_id = instance_id
         self.reason = reason
+        self.meta = meta
+
+
+class ChunkChecksumError(DatasetError):
+    """A chunk file's bytes do not match the checksum its manifest recorded: the file was altered
+    or damaged after it was written."""
+
+    def __init__(self, path: Path, expected: str, actual: str) -> None:
+        super().__init__(f"{path}: chunk fails its checksum (sha256 {actual[:12]}..., the manifest says "
+                         f"{expected[:12]}...): the file is corrupt")
+        self.path = path
 
 
 @dataclass(frozen=True)
@@ -66,6 +86,15 @@ class _Chunk:
     n_rows: int
     #: per row group: (n_rows, min step_index or None, max step_index or None)
     row_groups: tuple[tuple[int, int | None, int | None], ...]
+    #: SHA-256 from the manifest; None when the manifest gives none (no manifest, older writer)
+    checksum: str | None = None
+
+    def checksum_error(self) -> ChunkChecksumError | None:
+        """The mismatch, if the file's bytes differ from the recorded checksum."""
+        if self.checksum is None:
+            return None
+        actual = chunk_checksum(self.path)
+        return None if actual == self.checksum else ChunkChecksumError(self.path, self.checksum, actual)
 
 
 def parse_contact_mask(mask: ContactMaskLike) -> np.ndarray:
@@ -156,6 +185,14 @@ class Dataset:
     def __len__(self) -> int:
         return sum(chunk.n_rows for chunk in self._chunks)
 
+    def check_not_empty(self) -> None:
+        """``DatasetError`` saying so if the dataset holds no instance (nothing to validate, replay
+        or export)."""
+        if len(self) == 0:
+            why = (f"its {MANIFEST_FILE} lists no chunk" if self.complete
+                   else "no chunk was written before its writer stopped")
+            raise DatasetError(f"{self.path}: empty dataset: no instances ({why})")
+
     def __repr__(self) -> str:
         return f"Dataset({str(self.path)!r}, {len(self)} instances, complete={self.complete})"
 
@@ -173,21 +210,35 @@ class Dataset:
         step index or mask) do not match. A row whose arrays are inconsistent raises
         ``DatasetError`` naming it.
         """
-        for item in self._iter_decoded(scenario, step_range, contact_mask):
+        for item in self.iter_checked(scenario, step_range, contact_mask, verify=False):
             if isinstance(item, DatasetError):
                 raise item
             yield item
 
-    def _iter_decoded(self, scenario: str | Collection[str] | None = None,
-                      step_range: tuple[int | None, int | None] | None = None,
-                      contact_mask: ContactMaskLike | None = None) -> Iterator[Instance | DatasetError]:
-        """Like ``iter_instances`` but yields a ``DatasetError`` in place of each undecodable row
-        and carries on (the validator reports them one by one)."""
+    def iter_checked(self, scenario: str | Collection[str] | None = None,
+                     step_range: tuple[int | None, int | None] | None = None,
+                     contact_mask: ContactMaskLike | None = None, *,
+                     verify: bool = True) -> Iterator[Instance | DatasetError]:
+        """Like :meth:`iter_instances` but never raises for bad data: yields a
+        :class:`RowDecodeError` in place of each undecodable row, a ``DatasetError`` for a chunk
+        or row group that cannot be read, and carries on. With ``verify`` each chunk's bytes are
+        checked against the manifest's checksum first; a mismatch yields a
+        :class:`ChunkChecksumError`, then the chunk's instances with ``integrity_error`` set."""
         scenarios = None if scenario is None else ({scenario} if isinstance(scenario, str) else set(scenario))
         start, stop = step_range if step_range is not None else (None, None)
         mask = None if contact_mask is None else parse_contact_mask(contact_mask)
         filtering = scenarios is not None or step_range is not None or mask is not None
         for chunk in self._chunks:
+            integrity_error = None
+            if verify:
+                try:
+                    mismatch = chunk.checksum_error()
+                except OSError as exc:
+                    yield DatasetError(f"{chunk.path}: unreadable ({exc.strerror or exc})")
+                    continue
+                if mismatch is not None:
+                    yield mismatch
+                    integrity_error = f"{chunk.path.name} fails its checksum (the file is corrupt)"
             try:
                 parquet = pq.ParquetFile(chunk.path)
             except (OSError, pa.ArrowException) as exc:
@@ -209,7 +260,7 @@ class Dataset:
                         continue
                     if rows is not None:
                         table = table.take(pa.array(rows))
-                    yield from self._decode_table(table, chunk.path)
+                    yield from self._decode_table(table, chunk.path, integrity_error)
                     del table  # drop this row group before reading the next
 
     @staticmethod
@@ -230,18 +281,24 @@ class Dataset:
         return np.flatnonzero(keep)
 
     @staticmethod
-    def _decode_table(table: pa.Table, path: Path) -> Iterator[Instance | DatasetError]:
-        for batch in table.to_batches():
-            cols = batch_columns(batch)
+    def _decode_table(table: pa.Table, path: Path, integrity_error: str | None) -> Iterator[Instance | DatasetError]:
+        try:
+            batches = table.to_batches()
+            decoded = [(batch, batch_columns(batch)) for batch in batches]
+        except (ValueError, TypeError, pa.ArrowException) as exc:
+            yield DatasetError(f"{path}: undecodable columns ({str(exc).splitlines()[0]})")
+            return
+        for batch, cols in decoded:
             ids = cols["instance_id"]
             for i in range(batch.num_rows):
+                meta = None
                 try:
-                    problem = decode_problem(cols, i)
                     meta = decode_meta(cols, i)
+                    problem = decode_problem(cols, i)
                 except (ValueError, TypeError) as exc:  # ours, scipy's or json's refusal of the data
-                    yield RowDecodeError(path, ids[i], str(exc))
+                    yield RowDecodeError(path, ids[i], str(exc), meta)
                     continue
-                yield Instance(problem=problem, meta=meta, instance_id=ids[i])
+                yield Instance(problem=problem, meta=meta, instance_id=ids[i], integrity_error=integrity_error)
 
 
 def open_dataset(path: str | Path) -> Dataset:
@@ -274,7 +331,9 @@ def _open_directory(path: Path) -> Dataset:
         missing = sorted(set(listed) - {p.name for p in files})
         if missing:
             raise DatasetError(f"{path / missing[0]}: listed in {MANIFEST_FILE} but missing")
-    chunks = [_open_chunk(p, expect_header=True)[0] for p in files]
+    checksums = {c.get("file"): c.get(CHECKSUM_KEY) for c in (manifest or {}).get("chunks", []) if isinstance(c, dict)}
+    chunks = [dataclasses.replace(_open_chunk(p, expect_header=True)[0], checksum=checksums.get(p.name))
+              for p in files]
     if manifest is not None and manifest.get("n_instances") not in (None, sum(c.n_rows for c in chunks)):
         raise DatasetError(f"{path / MANIFEST_FILE}: lists {manifest.get('n_instances')} instances, "
                            f"chunks hold {sum(c.n_rows for c in chunks)}")

@@ -1,10 +1,12 @@
 """Checks that a QP is well formed, and that a dataset's instances are.
 
-:func:`validate_problem` is also what the replay harness calls before benchmarking an instance.
+Layer: log. :func:`validate_problem` is also what the replay harness calls before benchmarking an
+instance; :func:`validate_instance` adds the logged metadata (state, reference, stored solution).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,19 +17,31 @@ import qpsolvers
 import scipy.sparse as spa
 import scipy.sparse.linalg as spla
 
-from ..errors import DatasetError
-from .reader import Instance, RowDecodeError, open_dataset
+from ..errors import DatasetError, InputError
+from .reader import ChunkChecksumError, Instance, RowDecodeError, open_dataset
 
 __all__ = ["validate_problem", "validate_instance", "validate_dataset", "iter_validation", "DatasetReport",
-           "SYMMETRY_RTOL", "PSD_RTOL"]
+           "SYMMETRY_RTOL", "PSD_RTOL", "MAX_RTOL", "check_rtol"]
 
 #: |P - P'| <= SYMMETRY_RTOL * max(1, max|P|), elementwise. Builders that assemble P as
 #: M' W M are symmetric to rounding only; 1e-9 relative leaves room for that and nothing more.
 SYMMETRY_RTOL = 1e-9
 #: The smallest eigenvalue of (P + P')/2 must be >= -PSD_RTOL * max(1, largest |eigenvalue|).
 PSD_RTOL = 1e-9
+#: Largest tolerance accepted: a relative tolerance of 10 % already waves through matrices that are
+#: visibly asymmetric or indefinite; anything larger disables the check in all but name.
+MAX_RTOL = 0.1
 #: Above this size the PSD check uses an iterative eigensolver instead of a dense one.
 _DENSE_EIG_MAX_N = 2000
+
+
+def check_rtol(name: str, value: float) -> float:
+    """``value`` if it is a usable relative tolerance (finite, 0 <= value <= :data:`MAX_RTOL`), else
+    :class:`~qpbench_husky.errors.InputError` naming ``name`` (NaN would silently disable a check,
+    a negative value flag every instance)."""
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= MAX_RTOL):
+        raise InputError(f"{name} must be a number between 0 and {MAX_RTOL:g}, got {value!r}")
+    return float(value)
 
 
 def _shape(matrix: Any) -> tuple[int, ...]:
@@ -186,6 +200,19 @@ def validate_instance(instance: Instance, **tolerances: float) -> list[str]:
     x0 = meta.get("x0")
     if x0 is not None and x0.shape != (12,):
         problems.append(f"x0 has {x0.size} entries, expected 12")
+    # Logged state and reference feed analyses (and must never feed a warm start): NaN or inf there
+    # is a broken log. A stored solution may be non-finite only where the log says the in-loop solve
+    # returned that (status "nonfinite"): then it is a faithful record.
+    fields = ["x0", "x_ref"] + ([] if meta.get("status") == "nonfinite" else ["x", "y", "z", "z_box"])
+    for name in fields:
+        value = meta.get(name)
+        if value is not None and not np.all(np.isfinite(np.asarray(value, dtype=float))):
+            bad = ~np.isfinite(np.asarray(value, dtype=float).ravel())
+            label = name if name in ("x0", "x_ref") else f"stored solution {name}"
+            problems.append(f"{label} has {int(bad.sum())} non-finite entries, first at index "
+                            f"{int(np.flatnonzero(bad)[0])}")
+    if instance.integrity_error is not None:
+        problems.append(instance.integrity_error)
     return problems
 
 
@@ -200,16 +227,19 @@ class DatasetReport:
     schema_version: int | None = None
     complete: bool | None = None
     invalid: list[tuple[str, list[str]]] = field(default_factory=list)
+    #: one message per chunk whose bytes fail the manifest's checksum
+    corrupt: list[str] = field(default_factory=list)
     error: str | None = None
 
     @property
     def ok(self) -> bool:
-        return self.error is None and not self.invalid
+        return self.error is None and not self.invalid and not self.corrupt
 
     def to_json(self) -> dict[str, Any]:
         return {"path": str(self.path), "n_instances": self.n_instances, "n_checked": self.n_checked,
                 "n_invalid": len(self.invalid), "schema_version": self.schema_version, "complete": self.complete,
-                "error": self.error, "invalid": [{"instance_id": i, "problems": p} for i, p in self.invalid]}
+                "error": self.error, "corrupt_chunks": self.corrupt,
+                "invalid": [{"instance_id": i, "problems": p} for i, p in self.invalid]}
 
 
 def iter_validation(path: str | Path, **tolerances: float) -> Iterator[tuple[DatasetReport, str | None]]:
@@ -225,8 +255,17 @@ def iter_validation(path: str | Path, **tolerances: float) -> Iterator[tuple[Dat
     report.n_instances = len(dataset)
     report.schema_version = dataset.schema_version
     report.complete = dataset.complete
+    try:
+        dataset.check_not_empty()
+    except DatasetError as exc:
+        report.error = str(exc)
+    yield report, None
     seen: set[str] = set()
-    for item in dataset._iter_decoded():
+    for item in dataset.iter_checked(verify=True):
+        if isinstance(item, ChunkChecksumError):
+            report.corrupt.append(str(item))
+            yield report, None
+            continue
         report.n_checked += 1
         if isinstance(item, RowDecodeError):
             report.invalid.append((item.instance_id, [item.reason]))
@@ -236,7 +275,8 @@ def iter_validation(path: str | Path, **tolerances: float) -> Iterator[tuple[Dat
             report.error = str(item)
             yield report, None
             continue
-        problems = validate_instance(item, **tolerances)
+        # The chunk was reported once; its instances are judged on their content.
+        problems = [p for p in validate_instance(item, **tolerances) if p != item.integrity_error]
         if item.instance_id in seen:
             problems.append("duplicate instance id")
         seen.add(item.instance_id)

@@ -11,7 +11,6 @@ manifest, whose absence tells a reader the run did not end cleanly.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import time
@@ -30,11 +29,12 @@ import scipy.sparse as spa
 from ..controller.types import SolveOutcome, StepMeta
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError, QpbenchError
-from .atomic import atomic_write, atomic_write_text
-from .format import (DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
-                     SCHEMA_VERSION, RowBuffer, chunk_file_name, to_jsonable)
+from ..atomic import atomic_write, atomic_write_text
+from .encode import RowBuffer
+from .format import (CHECKSUM_KEY, DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
+                     SCHEMA_VERSION, chunk_checksum, chunk_file_name, to_jsonable)
 
-__all__ = ["InstanceLogger", "logger_for_run", "DEFAULT_CHUNK_INSTANCES"]
+__all__ = ["InstanceLogger", "prepare_log_directory", "DEFAULT_CHUNK_INSTANCES"]
 
 _log = logging.getLogger(__name__)
 
@@ -170,12 +170,14 @@ class InstanceLogger:
         start = time.perf_counter()
         try:
             atomic_write(self.out_dir / name, lambda tmp: self._write_parquet(table, tmp), fsync=self.fsync)
+            # From the file just written (still in the page cache): what a reader will verify.
+            checksum = chunk_checksum(self.out_dir / name)
         except OSError as exc:
             raise DatasetError(f"{self.out_dir / name}: cannot write chunk ({exc})") from exc
         steps = table.column("step_index").drop_null()
         self._chunks.append({"file": name, "n_instances": table.num_rows,
                              "first_step": steps[0].as_py() if len(steps) else None,
-                             "last_step": steps[-1].as_py() if len(steps) else None})
+                             "last_step": steps[-1].as_py() if len(steps) else None, CHECKSUM_KEY: checksum})
         self._n_written += table.num_rows
         if self._executor is not None:
             self._background_time_s += time.perf_counter() - start
@@ -242,25 +244,3 @@ def prepare_log_directory(out_dir: Path) -> None:
         raise InputError(f"{out_dir}: not a directory")
     if any(out_dir.iterdir()):
         raise InputError(f"{out_dir}: log directory is not empty (one dataset per directory)")
-
-
-def logger_for_run(options: Any, dataset_meta: dict[str, Any], in_process: bool = False, **kwargs: Any) -> Any:
-    """The logger for a closed-loop run: dataset directory ``options.log_dir``, with the run's
-    options (a dataclass such as ``RunOptions``) stored under ``dataset_meta["run_options"]``.
-
-    By default a :class:`~qpbench_husky.log.shm_writer.SharedMemoryInstanceLogger`: the control loop
-    only copies each step's arrays into shared memory and a writer process does the rest, which
-    keeps logging within 10 % of the loop's wall time (the in-process logger costs 12-14 % here).
-    ``in_process=True`` gives a plain :class:`InstanceLogger`. ``kwargs`` go to the logger.
-    """
-    log_dir = getattr(options, "log_dir", None)
-    if log_dir is None:
-        raise InputError("no log directory given (RunOptions.log_dir is None)")
-    meta = dict(dataset_meta)
-    if dataclasses.is_dataclass(options) and not isinstance(options, type):
-        meta.setdefault("run_options", to_jsonable(options))
-    if in_process:
-        return InstanceLogger(Path(log_dir), meta, **kwargs)
-    from .shm_writer import SharedMemoryInstanceLogger
-
-    return SharedMemoryInstanceLogger(Path(log_dir), meta, **kwargs)

@@ -2,7 +2,7 @@
 
 :class:`Recorder` grabs a frame whenever simulated time passes the next frame time (``fps`` frames
 per simulated second) and writes a GIF (Pillow) or MP4 (ffmpeg via imageio-ffmpeg) when closed.
-The file appears atomically (:func:`~qpbench_husky.log.atomic.atomic_write`): the video is encoded
+The file appears atomically (:func:`~qpbench_husky.atomic.atomic_write`): the video is encoded
 into a hidden temporary file in the same directory and renamed into place when complete, so a
 crash never leaves half a video.
 
@@ -23,7 +23,7 @@ import imageio_ffmpeg
 import numpy as np
 import pybullet
 
-from ..log.atomic import atomic_write
+from ..atomic import atomic_write
 from .world import World
 
 __all__ = ["Recorder", "CameraSettings"]
