@@ -58,7 +58,8 @@ def test_cost_error_against_reference(box) -> None:
     assert all(np.isnan(v) for v in cost_error(-9.0, None))
 
 
-@pytest.mark.parametrize("found, expected", [(True, "inaccurate"), (False, "failed")])
+# found=True with a NaN x is invalid output: failed, like no answer at all
+@pytest.mark.parametrize("found, expected", [(True, "failed"), (False, "failed")])
 def test_nan_answer_is_never_solved(box, found: bool, expected: str) -> None:
     problem, ref = box
     x = np.array([0.5, np.nan, -1.0])

@@ -59,7 +59,7 @@ def test_outcomes_and_residuals_on_qps_with_known_solutions(box_run: Path, tmp_p
         wrong = by[(f"STEP{k}", fake("wrong_but_found"))]
         assert wrong.found and wrong.outcome == "inaccurate" and wrong.primal_residual > 0.05
         nan = by[(f"STEP{k}", fake("nan_but_found"))]
-        assert nan.found and nan.outcome in ("inaccurate", "failed")
+        assert nan.found and nan.outcome == "failed"  # found but NaN: invalid output
         crash = by[(f"STEP{k}", fake("segfault"))]
         assert crash.outcome == "crashed" and "SIGSEGV" in crash.error
         hang = by[(f"STEP{k}", fake("hang"))]

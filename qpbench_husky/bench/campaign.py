@@ -196,7 +196,7 @@ def _instance_columns(task: InstanceTask) -> dict[str, Any]:
         "step_index": int(step) if step is not None else None,
         "t_s": float(t_s) if t_s is not None else None,
         "contact_mask": "".join("1" if m else "0" for m in np.asarray(mask).ravel()) if mask is not None else None,
-        **_problem_sizes(task.instance.problem),
+        **(_problem_sizes(task.instance.problem) if task.instance.problem is not None else {}),
     }
 
 
@@ -314,7 +314,7 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         inst = task.instance
         base = {**_instance_columns(task), **{k: execution.get(k) for k in ("session_id", "backend", "n_workers")},
                 "seed": config.seed}
-        problems = _validation_errors(inst.problem)
+        problems = list(inst.invalid) or _validation_errors(inst.problem)
         if problems:
             log.info("%s: invalid instance, not sent to solvers: %s", inst.instance_id, "; ".join(problems))
             yield _invalid_rows(task, base, problems)

@@ -7,10 +7,11 @@ Outcome taxonomy (the harness adds the last three; this module decides the first
   rule qpbenchmark uses for its success rate: ``found and r_p < tol and r_d < tol and r_g < tol``,
   plus our sign check of the multipliers), and the cost is within the tolerance of the reference
   (``|cost - cost_ref| <= tol * max(1, |cost_ref|)``; skipped when the reference is unreliable);
-* ``inaccurate``: the solver said found but one of those checks fails, including a found answer with
-  NaN/inf entries or a found answer to a problem that has none (infeasible, unbounded, non-convex);
+* ``inaccurate``: the solver said found but one of those checks fails, including a found answer to a
+  problem that has none (infeasible, unbounded, non-convex);
 * ``infeasible-reported``: the solver reported (primal or dual) infeasibility;
-* ``failed``: the solver raised, or returned without claiming a solution;
+* ``failed``: the solver raised, returned without claiming a solution, or claimed one but gave no x
+  or an x with NaN/inf entries (invalid output: there is nothing a controller could apply);
 * ``crashed``, ``timeout``, ``invalid-input``: decided by the harness (worker died, ran past its time
   limit, instance rejected by the validator before any solver saw it).
 
@@ -100,10 +101,8 @@ def classify(found: bool | None, x: Any, kkt: KKTReport | None, reference: Refer
         return "infeasible-reported"
     if not found:
         return "failed"
-    if x is None or kkt is None or not kkt.x_finite:
-        return "inaccurate"
-    if not np.all(np.isfinite(np.asarray(x, dtype=float))):
-        return "inaccurate"
+    if x is None or kkt is None or not kkt.x_finite or not np.all(np.isfinite(np.asarray(x, dtype=float))):
+        return "failed"  # found=True with no usable x is invalid output, not a near miss
     if reference is not None and reference.status in _NO_OPTIMUM:
         return "inaccurate"
     within = (kkt.primal_residual < tol.primal and kkt.dual_residual < tol.dual and kkt.duality_gap < tol.gap

@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 
 from ..envinfo import environment_metadata
-from ..errors import DatasetError, InputError
+from ..errors import DatasetError, InputError, OutputError
 from ..threads import THREAD_ENV_VARS
 from .campaign import CampaignConfig, Chunk, all_cells, plan_chunks
 from .execute import run_local
 from .results import KEY_COLUMNS, ResultsStore
-from .sources import load_instances
+from .sources import Source, load_source
 from .summary import SGM_SHIFT_S, summarize
 from .timing import harness_overhead_s, timer_resolution_s
 from .worker import child_environment
@@ -67,6 +67,8 @@ class _Writer:
         self.buffer: list[dict[str, Any]] = []
         self.last_flush = time.monotonic()
         self.written = 0
+        #: the write failure that stopped the run; nothing more is written after one
+        self.error: OutputError | None = None
 
     def __call__(self, rows: list[dict[str, Any]]) -> None:
         self.buffer.extend(rows)
@@ -76,7 +78,13 @@ class _Writer:
             self.flush()
 
     def flush(self) -> None:
-        self.written += self.store.append(self.buffer, self.session)
+        if self.error is not None:
+            return
+        try:
+            self.written += self.store.append(self.buffer, self.session)
+        except OutputError as exc:
+            self.error = exc
+            raise
         self.buffer = []
         self.last_flush = time.monotonic()
 
@@ -104,15 +112,23 @@ def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
     return out
 
 
-def _load_all(datasets: Sequence[str | Path], limit: int | None) -> tuple[list[tuple[str, list[Any]]], list[str]]:
-    """Readable datasets, and one message per unreadable one; raises if none is readable."""
+def _load_all(datasets: Sequence[str | Path], limit: int | None) -> tuple[list[Source], list[str]]:
+    """Readable datasets, and one message per unreadable one (or unreadable chunk of one); raises if
+    none is readable. Warns about each incomplete dataset (its writer was killed or still runs)."""
     loaded, unreadable = [], []
     for path in datasets:
         try:
-            loaded.append(load_instances(path, limit))
+            source = load_source(path, limit)
         except DatasetError as exc:
             log.info("skipping unreadable dataset: %s", exc)
             unreadable.append(str(exc))
+            continue
+        loaded.append(source)
+        if source.errors:  # replayed only in part
+            unreadable.append(f"{path}: {len(source.errors)} chunks unreadable ({'; '.join(source.errors)})")
+        if not source.complete:
+            log.warning("%s: incomplete dataset (its writer did not close: killed or still running); "
+                        "replaying the %d instances it holds", path, source.n_instances)
     if not loaded:
         raise DatasetError(unreadable[0] if len(unreadable) == 1 else "no dataset readable: " + "; ".join(unreadable))
     return loaded, unreadable
@@ -141,6 +157,14 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
     if limit is not None and limit < 1:
         raise InputError(f"--limit must be >= 1, got {limit}")
     loaded, unreadable = _load_all(datasets, limit)
+    with store.exclusive():  # a second identical campaign waits, then skips what this one finished
+        return _run(store, loaded, unreadable, datasets, config, out, n_workers, scheduler, progress, options,
+                    started)
+
+
+def _run(store: ResultsStore, loaded: list[Source], unreadable: list[str], datasets: Sequence[str | Path],
+         config: CampaignConfig, out: str | Path, n_workers: int, scheduler: str | None, progress: bool,
+         options: dict[str, Any] | None, started: float) -> ReplayReport:
     if "native" in config.paths:
         from .native import NATIVE_BACKENDS
 
@@ -151,9 +175,9 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
     table, _ = store.load()
     finished = set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
     stored_x = _stored_warm_solutions(table) if "warm" in config.modes else {}
-    chunks: list[Chunk] = plan_chunks(loaded, config, finished, stored_x)
+    chunks: list[Chunk] = plan_chunks([(s.label, s.instances) for s in loaded], config, finished, stored_x)
     n_planned = sum(c.n_cells for c in chunks)
-    n_total = sum(len(insts) for _, insts in loaded) * len(all_cells(config))
+    n_total = sum(len(s.instances) for s in loaded) * len(all_cells(config))
     backend = "dask" if scheduler else "local"
     session: dict[str, Any] = {
         "session_id": uuid.uuid4().hex[:12], "started_unix_s": time.time(), "options": options or {},
@@ -164,6 +188,10 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
         "worker_thread_env": {var: child_environment()[var] for var in THREAD_ENV_VARS},
         "timer": {**timer_resolution_s(), "harness_overhead_s": harness_overhead_s()},
         "environment": environment_metadata(),
+        # what was read: an incomplete dataset (writer killed) or invalid instances stay visible here
+        "datasets": [{"dataset": s.label, "n_instances": s.n_instances, "n_replayed": len(s.instances),
+                      "complete": s.complete, "n_invalid": sum(1 for i in s.instances if i.invalid),
+                      "unreadable": s.errors} for s in loaded],
     }
     execution = {"session_id": session["session_id"], "backend": backend,
                  "n_workers": n_workers if not scheduler else None}
@@ -174,6 +202,32 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
 
         bar = tqdm(total=n_planned, unit="cell", desc="replay", leave=False)
     writer = _Writer(store, session, bar)
+    try:
+        _execute(chunks, config, n_workers, scheduler, writer, execution, session)
+    except OutputError as exc:
+        raise OutputError(f"{exc}; the {writer.written} cells saved before it (and all earlier results) are kept: "
+                          "rerun the same command to resume") from None
+    finally:
+        if bar is not None:
+            bar.close()
+    session["finished_unix_s"] = time.time()
+    try:
+        store.compact(session)
+    except OutputError as exc:  # every row is in its part file: nothing lost, the next run compacts
+        raise OutputError(f"{exc}; all {writer.written} cells of this run are saved in {store.parts_dir}") from None
+    if unreadable:
+        # The readable data was replayed and is saved; now report the bad parts (exit 2).
+        raise DatasetError(f"{len(unreadable)} of {len(datasets)} datasets not replayed (or only in part): "
+                           + "; ".join(unreadable))
+    df, _ = store.load()
+    return ReplayReport(out=str(out), session=session, n_cells_planned=n_planned,
+                        n_cells_skipped=n_total - n_planned, n_rows_written=writer.written,
+                        wall_time_s=time.monotonic() - started, summary=summarize(df.to_pandas()))
+
+
+def _execute(chunks: list[Chunk], config: CampaignConfig, n_workers: int, scheduler: str | None, writer: _Writer,
+             execution: dict[str, Any], session: dict[str, Any]) -> None:
+    """Run the chunks, handing rows to ``writer``; whatever finished is flushed even if the run stops."""
     try:
         if chunks:
             if scheduler:
@@ -186,15 +240,4 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
                                 "contended (use --no-timing, or one worker)", n_workers)
                 run_local(chunks, config, n_workers, writer, execution)
     finally:
-        writer.flush()
-        if bar is not None:
-            bar.close()
-    session["finished_unix_s"] = time.time()
-    store.compact(session)
-    if unreadable:
-        # The readable datasets were replayed and are saved; now report the bad ones (exit 2).
-        raise DatasetError(f"{len(unreadable)} of {len(datasets)} datasets not replayed: " + "; ".join(unreadable))
-    df, _ = store.load()
-    return ReplayReport(out=str(out), session=session, n_cells_planned=n_planned,
-                        n_cells_skipped=n_total - n_planned, n_rows_written=writer.written,
-                        wall_time_s=time.monotonic() - started, summary=summarize(df.to_pandas()))
+        writer.flush()  # a no-op after a write failure

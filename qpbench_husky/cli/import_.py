@@ -23,17 +23,24 @@ __all__ = ["command"]
 def command(src_dir: Path, out: Path, scenario: str | None, as_json: bool) -> int:
     """Import every *.npz problem of DIR (qpsolvers format: keys P q G h A b lb ub, absent ones
     stored as 0-d None) into a dataset the replay harness reads. Unreadable files are reported one
-    line each and skipped (exit 2); the readable ones are kept."""
+    line each and skipped (exit 2); the readable ones are kept. Each problem is validated as it is
+    imported: an invalid one (non-symmetric or non-PSD P, NaN entries, mismatched dimensions) is
+    imported as it is, with one line on stderr saying why (the replay records it as invalid-input)."""
     files = list_npz_files(src_dir)
     with tqdm(total=len(files), unit="file", file=sys.stderr, desc=f"import {src_dir.name}", disable=None) as bar:
-        report = import_npz_dir(src_dir, out, scenario=scenario, on_file=lambda _path: bar.update(1))
+        def invalid(stem: str, defects: list[str]) -> None:
+            bar.write(f"{src_dir / stem}.npz: invalid: {'; '.join(defects)}", file=sys.stderr)
+
+        report = import_npz_dir(src_dir, out, scenario=scenario, on_file=lambda _path: bar.update(1),
+                                on_invalid=invalid)
     for line in report.errors:
         click.echo(f"qpbench-husky: error: {line}", err=True)
     if as_json:
         click.echo(json.dumps({"out": str(out), "n_imported": len(report.imported), "imported": report.imported,
-                               "errors": report.errors}, indent=1))
+                               "errors": report.errors,
+                               "invalid": [{"name": n, "problems": d} for n, d in report.invalid]}, indent=1))
     else:
-        click.echo(f"{len(report.imported)} problems imported into {out}"
+        click.echo(f"{len(report.imported)} problems imported into {out}, {len(report.invalid)} of them invalid"
                    + (f"; {len(report.errors)} files skipped" if report.errors else ""))
     return 2 if report.errors else 0
 

@@ -2,7 +2,8 @@
 
 Errors a user can fix (:class:`~qpbench_husky.errors.InputError`) print one line and exit 2;
 other deliberate errors (:class:`~qpbench_husky.errors.QpbenchError`) exit 1; never a traceback for
-either. Unexpected exceptions still show their traceback: those are bugs to report.
+either. An ``OSError`` that reaches the top (a path that cannot be written) prints one line too: exit 2
+when the path is at fault (permission, read-only, missing), 1 otherwise. Unexpected exceptions still show their traceback: those are bugs to report.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from ..threads import pin_threads_env
 
 pin_threads_env()  # before numpy or any solver is imported
 
+import errno  # noqa: E402
 import importlib  # noqa: E402
 import logging  # noqa: E402
 import sys  # noqa: E402
@@ -33,6 +35,11 @@ COMMANDS: dict[str, str] = {
     "replay": "replay",
     "report": "report",
 }
+
+
+#: OSError numbers that mean "this path cannot be used as given" (bad input, exit 2).
+_PATH_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOENT, errno.ENOTDIR, errno.EISDIR,
+                          errno.EEXIST})
 
 
 class _LazyGroup(click.Group):
@@ -74,6 +81,13 @@ def run_command(command: click.Command, argv: list[str] | None = None, prog: str
     except QpbenchError as exc:
         click.echo(f"{prog}: error: {exc}", err=True)
         sys.exit(1)
+    except OSError as exc:
+        # A file the user named cannot be opened or written (read-only folder, /proc, a missing
+        # directory): one line naming it. Status 2 for a path the user can fix, 1 for the rest
+        # (disk full, I/O error). Commands that write incrementally catch their own first.
+        where = f"{exc.filename}: " if exc.filename else ""
+        click.echo(f"{prog}: error: {where}{exc.strerror or exc}", err=True)
+        sys.exit(2 if exc.errno in _PATH_ERRNOS else 1)
     sys.exit(rc if isinstance(rc, int) else 0)
 
 

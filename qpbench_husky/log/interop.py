@@ -6,14 +6,19 @@
 - qpbenchmark: a Parquet file in qpbenchmark's ``ProblemList`` layout (row-major flattened
   dense P, G, A; vectors; ``name``) plus a small test-set module next to it, so that
   ``qpbenchmark DIR/<set_name>.py run`` benchmarks the instances.
+
+Layer: log. Exports are all or nothing: an error leaves no partial file in the target folder.
 """
 
 from __future__ import annotations
 
 import io
+import os
 import re
+import shutil
+import tempfile
 import zipfile
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,13 +28,13 @@ import pyarrow.parquet as pq
 import qpsolvers
 import scipy.sparse as spa
 
-from ..errors import DatasetError, InputError
-from ..atomic import atomic_write, atomic_write_text
+from ..errors import DatasetError, InputError, OutputError
+from ..atomic import atomic_write, atomic_write_text, check_writable_dir
 from .format import MATRIX_NAMES
 from .reader import Instance
 from .writer import InstanceLogger
 
-__all__ = ["export_npz", "export_qpbenchmark", "load_npz_problem", "import_npz_dir", "list_npz_files", "ImportReport",
+__all__ = ["prepare_export_dir", "export_npz", "export_qpbenchmark", "load_npz_problem", "import_npz_dir", "list_npz_files", "ImportReport",
            "safe_file_stem", "qpbenchmark_class_name", "NPZ_KEYS"]
 
 NPZ_KEYS: tuple[str, ...] = ("P", "q", "G", "h", "A", "b", "lb", "ub")
@@ -60,22 +65,47 @@ def _npz_bytes(problem: qpsolvers.Problem) -> bytes:
     return buffer.getvalue()
 
 
-def export_npz(instances: Iterable[Instance], out_dir: str | Path) -> Iterator[Path]:
-    """Write each instance as ``out_dir/<instance_id>.npz`` (atomically); yields the paths.
-
-    Sparse matrices are densified (the npz format is dense); values stay bit-exact."""
+def prepare_export_dir(out_dir: str | Path) -> Path:
+    """Create the export folder ``out_dir`` if needed; ``InputError`` if it cannot be created or
+    written (checked by writing, which also catches read-only mounts, ``/proc`` and ``/sys``)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    used: set[str] = set()
-    for instance in instances:
-        stem = safe_file_stem(instance.instance_id)
-        if stem in used:
-            raise DatasetError(f"two instances map to the file name {stem}.npz")
-        used.add(stem)
-        path = out / f"{stem}.npz"
-        data = _npz_bytes(instance.problem)
-        atomic_write(path, lambda tmp, data=data: tmp.write_bytes(data), fsync=False)
-        yield path
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"export DIR {out}: cannot create it ({exc.strerror or exc})") from None
+    check_writable_dir(out, f"export DIR {out}")
+    return out
+
+
+def export_npz(instances: Iterable[Instance], out_dir: str | Path) -> list[Path]:
+    """Write each instance as ``out_dir/<instance_id>.npz``; returns the paths.
+
+    All or nothing: the files are written into a hidden staging folder inside ``out_dir`` and moved
+    into place only once every instance is written, so an error raised by ``instances`` (e.g. an
+    invalid instance refused) or by the file system leaves no file behind. Sparse matrices are
+    densified (the npz format is dense); values stay bit-exact. ``OutputError`` if writing fails."""
+    out = prepare_export_dir(out_dir)
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=".export-", dir=out))
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write ({exc.strerror or exc})") from None
+    try:
+        used: set[str] = set()
+        for instance in instances:
+            stem = safe_file_stem(instance.instance_id)
+            if stem in used:
+                raise DatasetError(f"two instances map to the file name {stem}.npz")
+            used.add(stem)
+            (staging / f"{stem}.npz").write_bytes(_npz_bytes(instance.problem))
+        paths = []
+        for stem in used:
+            os.replace(staging / f"{stem}.npz", out / f"{stem}.npz")
+            paths.append(out / f"{stem}.npz")
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write ({exc.strerror or exc}); no file exported") from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return sorted(paths)
 
 
 def load_npz_problem(path: str | Path) -> qpsolvers.Problem:
@@ -85,6 +115,7 @@ def load_npz_problem(path: str | Path) -> qpsolvers.Problem:
     to float64. ``DatasetError`` naming the file if it is not a readable npz of a problem.
     """
     path = Path(path)
+    _check_archive_signature(path)
     try:
         archive = np.load(path, allow_pickle=False)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
@@ -116,13 +147,38 @@ def load_npz_problem(path: str | Path) -> qpsolvers.Problem:
     return qpsolvers.Problem(**values)
 
 
+def _check_archive_signature(path: Path) -> None:
+    """``DatasetError`` saying what the file is if it is neither a zip archive (.npz) nor a .npy."""
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(64)
+    except OSError as exc:
+        raise DatasetError(f"{path}: unreadable ({exc.strerror or exc})") from None
+    if head.startswith((b"PK\x03\x04", b"PK\x05\x06", b"\x93NUMPY")):
+        return
+    if not head:
+        raise DatasetError(f"{path}: empty file, not an .npz archive")
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        raise DatasetError(f"{path}: not an .npz archive (no zip signature)") from None
+    if text.isprintable() or all(c.isprintable() or c.isspace() for c in text):
+        first = text.strip().splitlines()[0][:30] if text.strip() else ""
+        raise DatasetError(f"{path}: a text file, not an .npz archive (it starts with {first!r})")
+    raise DatasetError(f"{path}: not an .npz archive (no zip signature)")
+
+
 @dataclass
 class ImportReport:
-    """What :func:`import_npz_dir` did. ``errors`` holds one line per file it could not read."""
+    """What :func:`import_npz_dir` did. ``errors`` holds one line per file it could not read (not
+    imported); ``invalid`` the imported problems that fail
+    :func:`~qpbench_husky.log.validate.validate_problem`, with why (the replay records them as
+    ``invalid-input``)."""
 
     out: Path
     imported: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    invalid: list[tuple[str, list[str]]] = field(default_factory=list)
 
 
 def _natural_key(path: Path) -> list[int | str]:
@@ -139,14 +195,19 @@ def list_npz_files(src_dir: str | Path) -> list[Path]:
 
 
 def import_npz_dir(src_dir: str | Path, out: str | Path, *, scenario: str | None = None,
-                   chunk_instances: int = 100, on_file: Callable[[Path], None] | None = None) -> ImportReport:
+                   chunk_instances: int = 100, on_file: Callable[[Path], None] | None = None,
+                   on_invalid: Callable[[str, list[str]], None] | None = None) -> ImportReport:
     """Turn every ``*.npz`` in ``src_dir`` (natural sort order) into a dataset at ``out``.
 
     Instances get ``instance_id`` = ``source_name`` = the file stem, ``step_index`` stays null
     (they are not from a run of ours), and ``scenario`` the given label. Unreadable files are
-    skipped and listed in ``ImportReport.errors``; the readable ones are kept. ``on_file`` is
-    called after each file (progress bars).
+    skipped and listed in ``ImportReport.errors``; the readable ones are kept. Each problem is
+    validated as it is imported: an invalid one (non-symmetric or non-PSD P, NaN entries, mismatched
+    dimensions...) is imported as it is and listed in ``ImportReport.invalid``, and ``on_invalid``
+    is called with its name and defects. ``on_file`` is called after each file (progress bars).
     """
+    from .validate import validate_problem
+
     src = Path(src_dir)
     files = list_npz_files(src)
     if not files:
@@ -166,6 +227,11 @@ def import_npz_dir(src_dir: str | Path, out: str | Path, *, scenario: str | None
                 report.errors.append(str(exc))
                 continue
             report.imported.append(path.stem)
+            defects = validate_problem(problem)
+            if defects:
+                report.invalid.append((path.stem, defects))
+                if on_invalid is not None:
+                    on_invalid(path.stem, defects)
     return report
 
 
@@ -215,8 +281,7 @@ def export_qpbenchmark(instances: Iterable[Instance], out_dir: str | Path, set_n
     the class name from it). Matrices are densified, as qpbenchmark's Parquet layout is dense."""
     if not _SET_NAME_RE.match(set_name):
         raise InputError(f"test-set name {set_name!r} must be a lowercase identifier such as husky_mpc_qps")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_export_dir(out_dir)
     parquet_path = out / f"{set_name}.parquet"
     count = 0
 
@@ -238,12 +303,17 @@ def export_qpbenchmark(instances: Iterable[Instance], out_dir: str | Path, set_n
             if rows["name"] or count == 0:
                 writer.write_table(pa.table(rows, schema=_QPBENCHMARK_SCHEMA))
 
-    atomic_write(parquet_path, write, fsync=False)
     py_path = out / f"{set_name}.py"
-    text = _TEST_SET_TEMPLATE.format(
-        count=count, set_name=set_name, class_name=qpbenchmark_class_name(set_name),
-        description=description or f"{count} QP instances exported by qpbench-husky",
-        title=f"qpbench-husky {set_name}")
-    atomic_write_text(py_path, text, fsync=False)
+    try:
+        # An error raised by ``instances`` (an invalid instance refused) removes the temporary file:
+        # nothing is left, and the test-set module is written only after the data.
+        atomic_write(parquet_path, write, fsync=False)
+        text = _TEST_SET_TEMPLATE.format(
+            count=count, set_name=set_name, class_name=qpbenchmark_class_name(set_name),
+            description=description or f"{count} QP instances exported by qpbench-husky",
+            title=f"qpbench-husky {set_name}")
+        atomic_write_text(py_path, text, fsync=False)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write ({exc.strerror or exc})") from None
     return parquet_path, py_path, count
 

@@ -44,6 +44,13 @@ def pick_solver(rows: list[dict[str, Any]], profile: str = "default", mode: str 
     return min(ok, key=lambda r: (r["runtime_s"]["p99"], r["runtime_s"]["median"]))
 
 
+def _solved_phrase(row: dict[str, Any]) -> str:
+    """What the pick solved, counting solved cells only: invalid-input instances never reached it."""
+    solved, n_invalid = row["outcomes"]["solved"], row["outcomes"]["invalid-input"]
+    text = f"all {solved} valid instances solved"
+    return text + (f" ({n_invalid} invalid instances not sent to solvers)" if n_invalid else "")
+
+
 def _fmt_us(value: float | None) -> str:
     return "-" if value is None else f"{value * _US:,.0f}"
 
@@ -127,7 +134,7 @@ def replay_report(results_path: Path, figure_path: Path | None = None) -> tuple[
                     "median_s": best["runtime_s"]["median"]}
                 text = ("no solver solved every instance within the u_0 bound" if best is None else
                         f"**{best['solver']}** ({best['path']} path): p99 {_fmt_us(best['runtime_s']['p99'])} us, "
-                        f"median {_fmt_us(best['runtime_s']['median'])} us, all {best['n_cells']} instances solved")
+                        f"median {_fmt_us(best['runtime_s']['median'])} us, {_solved_phrase(best)}")
                 lines += [f"Pick ({mode}): {text}.", ""]
     if figure_path is not None and "default" in set(df["profile"]):
         _runtime_plot(df, "default", figure_path)
