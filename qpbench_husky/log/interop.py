@@ -157,15 +157,15 @@ def _check_archive_signature(path: Path) -> None:
     if head.startswith((b"PK\x03\x04", b"PK\x05\x06", b"\x93NUMPY")):
         return
     if not head:
-        raise DatasetError(f"{path}: empty file, not an .npz archive")
+        raise DatasetError(f"{path}: not a readable .npz file (the file is empty)")
     try:
         text = head.decode("utf-8")
     except UnicodeDecodeError:
-        raise DatasetError(f"{path}: not an .npz archive (no zip signature)") from None
+        raise DatasetError(f"{path}: not a readable .npz file (no zip signature)") from None
     if text.isprintable() or all(c.isprintable() or c.isspace() for c in text):
         first = text.strip().splitlines()[0][:30] if text.strip() else ""
-        raise DatasetError(f"{path}: a text file, not an .npz archive (it starts with {first!r})")
-    raise DatasetError(f"{path}: not an .npz archive (no zip signature)")
+        raise DatasetError(f"{path}: not a readable .npz file: it is a text file (starting {first!r})")
+    raise DatasetError(f"{path}: not a readable .npz file (no zip signature)")
 
 
 @dataclass
