@@ -18,6 +18,14 @@ Crash safety: chunks are written by the writer's ``InstanceLogger`` (temp file +
 simulating process dies, even by SIGKILL, the writer drains every record already published, writes
 them as a final chunk and exits without a manifest, so the dataset reads as incomplete with every
 instance that reached shared memory. If the writer dies, the producer raises at its next call.
+
+Leftovers: a SIGKILL of the whole process group (producer, writer and multiprocessing's resource
+tracker at once) leaves the ring file ``/dev/shm/qpbench-log-<pid>-*`` (32 MiB) and the two
+semaphores behind. The control block records both process ids and the semaphores' names, so the
+next logger to start reaps every ring whose processes are all gone, with its semaphores
+(:func:`~.shm_segments.reap_stale_segments`).
+
+Layer: log.
 """
 
 from __future__ import annotations
@@ -37,6 +45,9 @@ import numpy as np
 import scipy.sparse as spa
 
 from ..errors import DatasetError, InputError, QpbenchError
+from .shm_segments import (CONTROL_BYTES as _CONTROL_BYTES, NAMES_OFFSET as _NAMES_OFFSET, SEGMENT_PREFIX,
+                           SLOT_PRODUCER_PID as _SLOT_PRODUCER_PID, SLOT_WRITER_PID as _SLOT_WRITER_PID,
+                           reap_stale_segments)
 
 __all__ = ["SharedMemoryInstanceLogger", "RING_BYTES"]
 
@@ -44,7 +55,6 @@ _log = logging.getLogger(__name__)
 
 #: Ring size: ~2000 dense horizon-5 MPC steps, 20 s of sim time of slack for the writer.
 RING_BYTES = 32 * 1024 * 1024
-_CONTROL_BYTES = 4096   # int64 slots: 0 read position (consumer), 1 consumer state
 _STATE_RUNNING, _STATE_FAILED = 1, 2
 _ERRORS: dict[str, type[QpbenchError]] = {"InputError": InputError, "DatasetError": DatasetError}
 _POLL_S = 0.0005
@@ -142,6 +152,7 @@ def _writer_main(ring_path: str, ring_bytes: int, ready: Any, freed: Any, conn: 
         mm = mmap.mmap(f.fileno(), _CONTROL_BYTES + ring_bytes)
     control = np.ndarray((_CONTROL_BYTES // 8,), dtype=np.int64, buffer=mm)
     ring = np.ndarray((ring_bytes,), dtype=np.uint8, buffer=mm, offset=_CONTROL_BYTES)
+    control[_SLOT_WRITER_PID] = os.getpid()
     try:
         logger = InstanceLogger(out_dir, dataset_meta, **kwargs)
     except QpbenchError as exc:
@@ -230,7 +241,8 @@ class SharedMemoryInstanceLogger:
         prepare_log_directory(self.out_dir)
         self._ring_bytes = int(ring_bytes)
         shm_dir = "/dev/shm" if os.path.isdir("/dev/shm") else None
-        fd, self._ring_path = tempfile.mkstemp(prefix="qpbench-log-", dir=shm_dir)
+        reap_stale_segments(Path(shm_dir or tempfile.gettempdir()))
+        fd, self._ring_path = tempfile.mkstemp(prefix=f"{SEGMENT_PREFIX}{os.getpid()}-", dir=shm_dir)
         try:
             os.ftruncate(fd, _CONTROL_BYTES + self._ring_bytes)
             self._mm = mmap.mmap(fd, _CONTROL_BYTES + self._ring_bytes)
@@ -246,6 +258,10 @@ class SharedMemoryInstanceLogger:
         self._pos = 0
         ctx = multiprocessing.get_context("spawn")  # never fork a process that holds PyBullet
         self._ready, self._freed = ctx.Semaphore(0), ctx.Semaphore(0)
+        self._control[_SLOT_PRODUCER_PID] = os.getpid()
+        names = "\n".join(str(getattr(sem._semlock, "name", None) or "") for sem in (self._ready, self._freed))
+        raw = (names.encode() + b"\0")[:_CONTROL_BYTES - _NAMES_OFFSET]
+        self._mm[_NAMES_OFFSET:_NAMES_OFFSET + len(raw)] = raw
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_writer_main, name="instance-log-writer", args=(
             self._ring_path, self._ring_bytes, self._ready, self._freed, child, str(out_dir), dataset_meta,
