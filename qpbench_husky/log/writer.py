@@ -170,14 +170,12 @@ class InstanceLogger:
         start = time.perf_counter()
         try:
             atomic_write(self.out_dir / name, lambda tmp: self._write_parquet(table, tmp), fsync=self.fsync)
-            # From the file just written (still in the page cache): what a reader will verify.
-            checksum = chunk_checksum(self.out_dir / name)
         except OSError as exc:
             raise DatasetError(f"{self.out_dir / name}: cannot write chunk ({exc})") from exc
         steps = table.column("step_index").drop_null()
         self._chunks.append({"file": name, "n_instances": table.num_rows,
                              "first_step": steps[0].as_py() if len(steps) else None,
-                             "last_step": steps[-1].as_py() if len(steps) else None, CHECKSUM_KEY: checksum})
+                             "last_step": steps[-1].as_py() if len(steps) else None})
         self._n_written += table.num_rows
         if self._executor is not None:
             self._background_time_s += time.perf_counter() - start
@@ -208,6 +206,14 @@ class InstanceLogger:
         finally:
             if self._executor is not None:
                 self._executor.shutdown(wait=True)
+        # Checksums of the files as they are on disk, taken at close rather than per chunk: hashing
+        # costs ~10 % of the logging time, which the closed loop's budget has no room for, and a
+        # killed run has no manifest to hold them anyway.
+        for chunk in self._chunks:
+            try:
+                chunk[CHECKSUM_KEY] = chunk_checksum(self.out_dir / chunk["file"])
+            except OSError as exc:
+                raise DatasetError(f"{self.out_dir / chunk['file']}: cannot read back chunk ({exc})") from exc
         manifest = {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": True,
                     "n_instances": self._n_written, "chunks": self._chunks, "closed_unix_s": time.time(),
                     "ended_with_error": error, "write_time_s": self._write_time_s,
