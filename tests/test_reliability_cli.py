@@ -61,9 +61,9 @@ def test_replay_into_proc_or_sys_is_refused_up_front(dataset: Path, target: str)
 
 
 def test_export_and_report_into_unwritable_folders(dataset: Path, tmp_path: Path) -> None:
-    for target in ("/proc", "/proc/new-folder", "/sys/x"):
-        _one_error(run_cli("export", str(dataset), target), 2, target)
-        _one_error(run_cli("export", str(dataset), target, "--format", "qpbenchmark"), 2, target)
+    # an existing folder that refuses files, and one that cannot be created
+    _one_error(run_cli("export", str(dataset), "/proc"), 2, "export DIR /proc", "not writable")
+    _one_error(run_cli("export", str(dataset), "/sys/x", "--format", "qpbenchmark"), 2, "export DIR /sys/x")
     results = tmp_path / "r.parquet"
     assert run_cli("replay", str(dataset), "--solvers", "quadprog", "--out", str(results), "--no-reference",
                    *FAST).returncode == 0
