@@ -16,7 +16,8 @@ import pandas as pd
 from ..errors import InputError
 from . import figures as F
 from . import tables as T
-from .document import Document, Paragraph, Section, Table, render_html, render_markdown, write_atomic
+from ..atomic import atomic_write, atomic_write_text
+from .document import Document, Paragraph, Section, Table, render_html, render_markdown
 from .facts import facts_table
 from .inputs import ResultsSet, load_results
 from .pick import PickRules, pick_configurations, rules_dict
@@ -83,7 +84,9 @@ def _pick_sentence(best: dict[str, Any] | None, rules: PickRules) -> str:
     # Count only the instances actually solved (an answered but inaccurate one is not "solved").
     return (f"**Pick: {best['solver']}** ({best['path']} path, {best['profile']} profile, {best['formulation']} "
             f"formulation, {best['mode']}): p99 {_us(best['p99_s'])} us, max {_us(best['max_s'])} us per QP, "
-            f"{best['n_solved']} of {best['n_instances']} instances solved, max |du0| {T.sci(best['du0_max_n'])} N, "
+            f"{best['n_solved']} of {best['n_instances']} instances solved"
+            + (f" ({best['n_invalid']} invalid instances not sent to solvers)" if best["n_invalid"] else "")
+            + f", max |du0| {T.sci(best['du0_max_n'])} N, "
             f"{best['time_margin_s'] * 1e6:,.0f} us of margin in the {rules.budget_s * 1e3:g} ms budget.")
 
 
@@ -236,8 +239,8 @@ def write_report(paths: Sequence[str | Path], out_dir: str | Path, rules: PickRu
     except OSError as exc:
         raise InputError(f"--out {out_dir}: cannot create the directory ({exc.strerror or exc})") from None
     for fig in doc.figures():
-        write_atomic(fig_dir / f"{fig.name}.png", fig.png)
-    write_atomic(out_dir / "report.md", render_markdown(doc))
-    write_atomic(out_dir / "report.html", render_html(doc))
+        atomic_write(fig_dir / f"{fig.name}.png", lambda tmp, png=fig.png: tmp.write_bytes(png))
+    atomic_write_text(out_dir / "report.md", render_markdown(doc))
+    atomic_write_text(out_dir / "report.html", render_html(doc))
     summary.update({"report_md": str(out_dir / "report.md"), "report_html": str(out_dir / "report.html")})
     return summary

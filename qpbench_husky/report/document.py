@@ -13,7 +13,6 @@ import base64
 import html
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Union
 
 import pandas as pd
@@ -21,7 +20,7 @@ import pandas as pd
 from .figures import Figure
 
 __all__ = ["Paragraph", "Table", "Section", "Document", "render_markdown", "render_html",
-           "write_atomic", "heading_slug"]
+           "heading_slug"]
 
 
 @dataclass(frozen=True)
@@ -158,13 +157,3 @@ def render_html(doc: Document) -> str:
         parts.append("</section>")
     parts += ["</body>", "</html>"]
     return "\n".join(parts) + "\n"
-
-
-def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename: readers never see half a file."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    if isinstance(data, bytes):
-        tmp.write_bytes(data)
-    else:
-        tmp.write_text(data, encoding="utf-8")
-    tmp.replace(path)

@@ -164,7 +164,7 @@ def _judge(key: dict[str, Any], cells: pd.DataFrame, runs: pd.DataFrame, rules: 
     t = instance_times_s(answered, rules.codegen).dropna()
     n_valid, n_solved = int(len(valid)), int((valid["outcome"] == "solved").sum())
     entry: dict[str, Any] = dict(key)
-    entry.update({"n_instances": n_valid, "n_solved": n_solved})
+    entry.update({"n_instances": n_valid, "n_solved": n_solved, "n_invalid": int(len(cells) - n_valid)})
 
     if n_valid == 0:
         failed.append("no valid replayed instance")
