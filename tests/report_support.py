@@ -97,10 +97,11 @@ def closed_loop_row(scenario: str, solver: str, *, thrust: bool = True, duration
     return row
 
 
-def write_closed_loop(path: Path, rows: list[dict[str, Any]], kind: str = "closed-loop-results") -> Path:
+def write_closed_loop(path: Path, rows: list[dict[str, Any]], kind: str = "closed-loop-results",
+                      schema_version: int = 1) -> Path:
     """Write ``rows`` with the contract's metadata (atomically enough for a test: one write)."""
     table = pa.Table.from_pylist(rows)
-    meta = {b"qpbench_husky.kind": kind.encode(), b"qpbench_husky.schema_version": b"1",
+    meta = {b"qpbench_husky.kind": kind.encode(), b"qpbench_husky.schema_version": str(schema_version).encode(),
             b"qpbench_husky.sessions": json.dumps([{"session_id": "fixture", "options": {"fixture": True},
                                                    "environment": environment_metadata()}]).encode()}
     pq.write_table(table.replace_schema_metadata(meta), path)

@@ -134,6 +134,7 @@ def test_the_demo_campaign_file_is_the_built_in_one() -> None:
     ("not-ours", "not a qpbench-husky results file"),
     ("missing", "no such results file"),
     ("md-out", "give a directory"),
+    ("new-version", "results schema version 2 is not supported"),
 ])
 def test_report_bad_input_is_one_line_and_exit_2(built, tmp_path: Path, capsys: pytest.CaptureFixture,
                                                  case: str, message: str) -> None:
@@ -149,6 +150,9 @@ def test_report_bad_input_is_one_line_and_exit_2(built, tmp_path: Path, capsys: 
         argv = ["report", str(replay), str(tmp_path / "n.parquet"), "--out", str(out)]
     elif case == "missing":
         argv = ["report", str(tmp_path / "gone.parquet"), "--out", str(out)]
+    elif case == "new-version":
+        argv = ["report", str(write_closed_loop(tmp_path / "v.parquet", [{"a": 1}], schema_version=2)),
+                "--out", str(out)]
     else:
         argv = ["report", str(replay), "--out", str(tmp_path / "report.md")]
     with pytest.raises(SystemExit) as code:

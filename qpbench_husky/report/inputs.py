@@ -9,7 +9,6 @@ or no file at all is an :class:`~qpbench_husky.errors.InputError` naming the fil
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,8 +18,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..bench.results import META_KIND_KEY, META_SESSIONS_KEY, META_VERSION_KEY, read_results
-from ..errors import DatasetError, InputError, SchemaVersionError
+from ..bench.results import META_KIND_KEY, META_VERSION_KEY, _file_metadata, _sessions_of, read_results
+from ..errors import DatasetError, InputError
 
 __all__ = ["ResultsSet", "load_results", "results_kind", "REPLAY_KIND", "CLOSED_LOOP_KIND",
            "CLOSED_LOOP_SCHEMA_VERSION", "CLOSED_LOOP_KEY_COLUMNS"]
@@ -75,18 +74,9 @@ def results_kind(path: str | Path) -> str:
 
 def _read_closed_loop(path: Path) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
     """The contract's columns, read from the main file and any part files (later rows win)."""
-    kv = _metadata(path)
-    try:
-        version = int(kv[META_VERSION_KEY])
-    except ValueError:
-        raise SchemaVersionError(f"{path}: unreadable schema version {kv[META_VERSION_KEY]!r}") from None
-    if version != CLOSED_LOOP_SCHEMA_VERSION:
-        raise SchemaVersionError(f"{path}: closed-loop results schema version {version} is not supported "
-                                 f"(this code reads version {CLOSED_LOOP_SCHEMA_VERSION})")
-    try:
-        sessions = json.loads(kv.get(META_SESSIONS_KEY, b"[]"))
-    except json.JSONDecodeError:
-        sessions = []
+    # The results store's own checks of version and kind, so both kinds fail with the same words.
+    kv = _file_metadata(path, CLOSED_LOOP_KIND, CLOSED_LOOP_SCHEMA_VERSION)
+    sessions = _sessions_of(kv)
     tables = [path]
     # Rows written since the last compaction live beside the file, as for replay results.
     parts = path.with_name(path.name + ".parts")
@@ -102,7 +92,7 @@ def _read_closed_loop(path: Path) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
         raise DatasetError(f"{path}: closed-loop results file lacks column {missing[0]!r}")
     if len(frames) > 1:  # the later row of a run wins, as in the replay store
         df = df.drop_duplicates(subset=list(CLOSED_LOOP_KEY_COLUMNS), keep="last", ignore_index=True)
-    return df, sessions if isinstance(sessions, list) else []
+    return df, sessions
 
 
 def _closed_loop_reader() -> Callable[[Path], tuple[pd.DataFrame, list[dict[str, Any]]]]:
