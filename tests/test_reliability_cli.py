@@ -245,11 +245,12 @@ def test_pick_sentence_counts_only_solved_instances(tmp_path: Path) -> None:
     run = write_npz_run(tmp_path / "run", problems)
     out = tmp_path / "r.parquet"
     assert run_cli("replay", str(run), "--solvers", "quadprog", "--out", str(out), *FAST).returncode == 0
-    proc = run_cli("report", str(out), "--out", str(tmp_path / "report.md"))
+    proc = run_cli("report", str(out), "--out", str(tmp_path / "report"), "--json")
     assert proc.returncode == 0, proc.stderr
-    text = (tmp_path / "report.md").read_text()
-    assert "all 5 valid instances solved (1 invalid instances not sent to solvers)" in text
-    assert "all 6" not in text
+    (config,) = json.loads(proc.stdout)["configurations"]
+    assert (config["n_solved"], config["n_instances"], config["n_invalid"]) == (5, 5, 1)
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "| 5/5 " in text and "/6 " not in text
 
 
 # -- 7. raw npz folders -----------------------------------------------------------------------------

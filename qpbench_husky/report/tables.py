@@ -79,7 +79,9 @@ def runtimes(summary: pd.DataFrame) -> pd.DataFrame:
     best = df.groupby(["formulation", "profile", "mode"])["t_shifted_geometric_mean"].transform("min")
     out = pd.DataFrame({
         "formulation": df["formulation"], "profile": df["profile"], "mode": df["mode"], "solver": df["solver"],
-        "path": df["path"], "solved": [f"{o['solved']}/{n}" for o, n in zip(df["outcomes"], df["n_cells"])],
+        "path": df["path"],
+        # Out of the valid instances: invalid ones never reached a solver.
+        "solved": [f"{o['solved']}/{n - o['invalid-input']}" for o, n in zip(df["outcomes"], df["n_cells"])],
         "median us": df["t_median"].map(_us), "p99 us": df["t_p99"].map(_us), "max us": df["t_max"].map(_us),
         "sgm us": df["t_shifted_geometric_mean"].map(_us),
         "sgm / best": (df["t_shifted_geometric_mean"] / best).round(2)})
