@@ -1,0 +1,135 @@
+"""Messages between the replay and its worker child, and their framing (layer: bench).
+
+Length-prefixed pickles: an 8-byte little-endian size, then the pickled object. The parent sends
+:class:`SolveRequest` or :class:`ReferenceRequest` (``None`` asks the child to exit); the child sends
+``("ready", pid)`` once, ``("first-call-done", seconds)`` before a timing phase, then a
+:class:`SolveReply` (or, for a reference, the reference or a :class:`WorkerFailure`).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Any, BinaryIO
+
+__all__ = ["SolveRequest", "SolveReply", "WorkerFailure", "ReferenceRequest", "send_message",
+           "recv_blocking", "recv_deadline", "DeadlineExpired"]
+
+_HEADER = struct.Struct("<Q")
+
+
+@dataclass(frozen=True)
+class SolveRequest:
+    """One cell to run in the child.
+
+    ``path`` is "qpsolvers" (``solve_problem`` per call) or "native" (stateful native API, set up
+    once per ``chain`` and updated per instance). ``initvals`` (n,) is the warm start or None.
+    ``timing`` False means a single call (accuracy-only replay). ``kwargs`` are the profile's solver
+    settings for the qpsolvers path (the native path takes the ``profile`` name). ``policy`` is a :class:`~qpbench_husky.bench.timing.RepeatPolicy`.
+    """
+
+    solver: str
+    profile: str
+    path: str
+    problem: Any
+    initvals: Any
+    kwargs: dict[str, Any]
+    timing: bool
+    policy: Any
+    chain: str | None = None
+
+
+@dataclass(frozen=True)
+class ReferenceRequest:
+    """Compute ``bench.reference.reference_solution(problem)`` in the child."""
+
+    problem: Any
+
+
+@dataclass
+class SolveReply:
+    """What the child measured. Times in seconds; arrays are numpy or None.
+
+    ``first_call_s``: wall time of the evaluated call; ``times_s``: the timed repeats (empty when
+    timing is off); ``build_time_s``/``solve_time_s``: medians over repeats of qpsolvers' own split
+    (qpsolvers path; for the native path "build" is the per-step update plus our layout conversion,
+    "solve" the native solve call); ``setup_time_s``: native setup when this request performed one.
+    """
+
+    found: bool | None
+    x: Any = None
+    y: Any = None
+    z: Any = None
+    z_box: Any = None
+    status_text: str = ""
+    exception: str | None = None
+    first_call_s: float = float("nan")
+    times_s: tuple[float, ...] = ()
+    build_time_s: float | None = None
+    solve_time_s: float | None = None
+    setup_time_s: float | None = None
+    native_setup: bool = False
+    worker_pid: int = 0
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class WorkerFailure:
+    """The child died (``crashed``) or missed its deadline (``timeout``)."""
+
+    outcome: str
+    error: str
+    elapsed_s: float
+
+
+def send_message(stream: BinaryIO, obj: object) -> None:
+    """Write one framed message and flush."""
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(_HEADER.pack(len(data)) + data)
+    stream.flush()
+
+
+def recv_blocking(stream: BinaryIO) -> object:
+    """Read one framed message; EOFError when the pipe closes."""
+    header = stream.read(_HEADER.size)
+    if len(header) < _HEADER.size:
+        raise EOFError("parent closed the pipe")
+    (size,) = _HEADER.unpack(header)
+    data = stream.read(size)
+    if len(data) < size:
+        raise EOFError("truncated message")
+    return pickle.loads(data)
+
+
+class DeadlineExpired(Exception):
+    """No message before the deadline."""
+
+
+def _read_exact(fd: int, size: int, deadline: float) -> bytes:
+    chunks: list[bytes] = []
+    remaining = size
+    while remaining:
+        wait = deadline - time.monotonic()
+        if wait <= 0:
+            raise DeadlineExpired()
+        ready, _, _ = select.select([fd], [], [], wait)
+        if not ready:
+            raise DeadlineExpired()
+        chunk = os.read(fd, min(remaining, 1 << 20))
+        if not chunk:
+            raise EOFError("child closed its pipe")
+        chunks.append(chunk)
+        remaining -= len(chunk)
+    return b"".join(chunks)
+
+
+def recv_deadline(fd: int, deadline: float) -> object:
+    """Read one framed message from ``fd`` before ``deadline`` (``time.monotonic()`` seconds);
+    :class:`DeadlineExpired` when none arrives, EOFError when the child closes its pipe."""
+    (size,) = _HEADER.unpack(_read_exact(fd, _HEADER.size, deadline))
+    # Once the header is here the body follows at pipe speed; allow a little extra for big replies.
+    return pickle.loads(_read_exact(fd, size, max(deadline, time.monotonic() + 10.0)))

@@ -1,0 +1,220 @@
+"""The replay worker's child process: solver calls and the request loop (layer: bench).
+
+Started by :class:`~qpbench_husky.bench.worker.SolverWorker` as ``python -m
+qpbench_husky.bench.worker_child``. Solver names are ``qpsolvers`` names, or ``"module:function"``
+for a test solver: a function ``f(problem, initvals=None, **kwargs) -> qpsolvers.Solution``
+importable in the child.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import logging
+import os
+import signal
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+from .protocol import ReferenceRequest, SolveReply, SolveRequest, WorkerFailure, recv_blocking, send_message
+
+__all__ = ["resolve_solver", "child_main"]
+
+log = logging.getLogger(__name__)
+
+
+def resolve_solver(name: str) -> Callable[..., Any]:
+    """A callable ``f(problem, initvals=None, **kwargs) -> qpsolvers.Solution`` for a solver name:
+    ``qpsolvers.solve_problem`` bound to a qpsolvers name, or the function named by "module:function"."""
+    if ":" in name:
+        module_name, _, attr = name.partition(":")
+        return getattr(importlib.import_module(module_name), attr)
+    import qpsolvers
+
+    if name not in qpsolvers.available_solvers:
+        raise ValueError(f"solver {name!r} is not installed (available: {qpsolvers.available_solvers})")
+    # A partial adds no Python frame of its own: the timed call is solve_problem itself.
+    return functools.partial(qpsolvers.solve_problem, solver=name)
+
+
+def _status_text(extras: dict[str, Any]) -> str:
+    for key in ("status", "info"):
+        value = extras.get(key)
+        if value is None:
+            continue
+        status = getattr(value, "status", value)
+        return str(status)[:80]
+    return ""
+
+
+def _median_or_none(values: list[float | None]) -> float | None:
+    clean = [v for v in values if v is not None]
+    return statistics.median(clean) if clean else None
+
+
+def _qpsolvers_split(sol: Any) -> tuple[float | None, float | None]:
+    return getattr(sol, "build_time", None), getattr(sol, "solve_time", None)
+
+
+def _native_split(res: Any) -> tuple[float, float]:
+    return res.update_time_s + res.convert_time_s, res.solve_time_s
+
+
+def _solve_qpsolvers(req: SolveRequest, send: Callable[[object], None]) -> SolveReply:
+    from .timing import time_call
+
+    call = functools.partial(resolve_solver(req.solver), req.problem, initvals=req.initvals, **req.kwargs)
+    t0 = time.perf_counter()
+    try:
+        sol = call()
+    except Exception as exc:  # noqa: BLE001 - any solver error is an outcome to record, not a bug here
+        return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300],
+                          first_call_s=time.perf_counter() - t0)
+    first = time.perf_counter() - t0
+    if sol is None:
+        return SolveReply(found=False, exception="solver returned None", first_call_s=first)
+    times: tuple[float, ...] = ()
+    splits: tuple[Any, ...] = (_qpsolvers_split(sol),)
+    if req.timing:
+        send(("first-call-done", first))
+        timing = time_call(call, req.policy, record=_qpsolvers_split)
+        times, splits = timing.times_s, timing.records
+    builds = [b for b, _ in splits]
+    solves = [s for _, s in splits]
+    return SolveReply(found=bool(sol.found), x=sol.x, y=sol.y, z=sol.z, z_box=sol.z_box,
+                      status_text=_status_text(sol.extras or {}), first_call_s=first, times_s=times,
+                      build_time_s=_median_or_none(builds), solve_time_s=_median_or_none(solves))
+
+
+def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[object], None]) -> SolveReply:
+    """Stateful path: one backend object per ``req.chain`` (set up on the chain's first instance or
+    after a crash), then ``update(problem)`` + ``solve(initvals)`` per instance, the loop an embedded
+    controller runs."""
+    from .native import NATIVE_BACKENDS
+    from .timing import time_call
+
+    if req.solver not in NATIVE_BACKENDS:
+        return SolveReply(found=False, exception=f"no native backend for {req.solver!r}")
+    key = req.chain or req.solver
+    backend = chains.get(key)
+    t0 = time.perf_counter()
+    try:
+        if backend is None:
+            backend = NATIVE_BACKENDS[req.solver]()
+            backend.setup(req.problem, req.profile)
+            chains[key] = backend
+        else:
+            backend.update(req.problem)
+        res = backend.solve(req.initvals)
+    except Exception as exc:  # noqa: BLE001 - a native solver error is an outcome to record
+        chains.pop(key, None)
+        return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300],
+                          first_call_s=time.perf_counter() - t0)
+    first = time.perf_counter() - t0
+    times: tuple[float, ...] = ()
+    splits: tuple[Any, ...] = (_native_split(res),)
+    if req.timing:
+        send(("first-call-done", first))
+
+        def step() -> Any:
+            # What an embedded loop pays per step: push the new data, solve.
+            backend.update(req.problem)
+            return backend.solve(req.initvals)
+
+        timing = time_call(step, req.policy, record=_native_split)
+        times, splits = timing.times_s, timing.records
+    updates = [u for u, _ in splits]
+    solves = [s for _, s in splits]
+    return SolveReply(found=bool(res.found), x=res.x, y=res.y, z=res.z, z_box=res.z_box,
+                      status_text=str(res.status)[:80], first_call_s=first, times_s=times,
+                      build_time_s=_median_or_none(updates), solve_time_s=_median_or_none(solves),
+                      setup_time_s=res.setup_time_s if res.update_kind in ("setup", "resetup") else None,
+                      native_setup=res.update_kind in ("setup", "resetup"),
+                      extras={"update_kind": res.update_kind, "warm_started": res.warm_started,
+                              "iterations": res.iterations})
+
+
+def _die_with_parent() -> None:
+    """Linux: have the kernel SIGKILL this child when its parent dies (a replay killed while a solver
+    hangs would otherwise leave the hung child behind). Elsewhere the closed pipe ends the child at
+    its next request."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    except (OSError, AttributeError) as exc:
+        log.debug("prctl(PR_SET_PDEATHSIG) unavailable: %s", exc)
+    if os.getppid() == 1:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def child_main() -> None:
+    """Serve requests until the parent sends None or closes the pipe."""
+    _die_with_parent()
+    # Ctrl-C reaches the whole process group: let the parent decide, or an interrupted solve would
+    # be recorded as a crash.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    proto_in = os.fdopen(os.dup(0), "rb")
+    proto_out = os.fdopen(os.dup(1), "wb")
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    os.dup2(2, 1)  # C-level prints from solvers must not corrupt the protocol
+    sys.stdout = sys.stderr
+
+    import warnings
+
+    warnings.simplefilter("ignore")  # qpsolvers' per-call conversion warnings are noise here
+    from ..threads import limit_threads
+
+    _limits = limit_threads()  # noqa: F841 - keep the limit alive for the whole process
+    import gc
+
+    import qpsolvers  # noqa: F401 - import every solver now, not during the first timed call
+
+    # Move everything imported so far out of the collector's sight: later collections then only
+    # scan what the requests allocate.
+    gc.collect()
+    gc.freeze()
+
+    def send(obj: object) -> None:
+        send_message(proto_out, obj)
+
+    send(("ready", os.getpid()))
+    chains: dict[str, Any] = {}
+    while True:
+        try:
+            req = recv_blocking(proto_in)
+        except EOFError:
+            return
+        if req is None:
+            return
+        if isinstance(req, ReferenceRequest):
+            from .reference import reference_solution
+
+            try:
+                send(reference_solution(req.problem))
+            except Exception as exc:  # noqa: BLE001 - report, the parent records "no reference"
+                send(WorkerFailure(outcome="failed", error=f"{type(exc).__name__}: {exc}"[:300], elapsed_s=0.0))
+            continue
+        if req.path == "native":
+            reply = _solve_native(req, chains, send)
+        else:
+            reply = _solve_qpsolvers(req, send)
+        reply.worker_pid = os.getpid()
+        send(reply)
+
+
+if __name__ == "__main__":
+    from qpbench_husky.threads import pin_threads_env
+
+    pin_threads_env()  # before numpy is imported (the parent sets these too)
+    # Run the package's copy of this module, not __main__, so the replies' classes are the package's.
+    from qpbench_husky.bench import worker_child as _child
+
+    _child.child_main()
