@@ -22,11 +22,11 @@ from .controller.base import Controller
 from .errors import InputError
 from .sim.world import Push, WorldConfig
 from .solvers import check_solver
+from .vocabulary import FORMULATIONS
 
 __all__ = ["ScenarioSpec", "RunOptions", "SCENARIOS", "register_scenario", "check_options",
            "FORMULATIONS", "RECORD_SUFFIXES", "MAX_RECORD_FPS"]
 
-FORMULATIONS: tuple[str, ...] = ("dense", "sparse")
 RECORD_SUFFIXES: tuple[str, ...] = (".gif", ".mp4")
 #: Frames are grabbed on simulator steps; above this rate a video is just slow, not smoother.
 MAX_RECORD_FPS = 120

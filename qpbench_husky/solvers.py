@@ -1,4 +1,5 @@
-"""Registry of the QP solvers qpsolvers can call on this machine.
+"""Registry of the QP solvers qpsolvers can call on this machine, and the one solver-name check
+(layer: base).
 
 Each entry says which installed distribution provides the solver, its version, and whether the
 solver takes dense matrices, sparse (CSC) matrices, or both, as qpsolvers reports in
@@ -7,16 +8,20 @@ solver takes dense matrices, sparse (CSC) matrices, or both, as qpsolvers report
 
 from __future__ import annotations
 
+import importlib
 import importlib.metadata
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
+from typing import Any
 
 import qpsolvers
 import qpsolvers.solvers
 
 from .errors import InputError
 
-__all__ = ["SolverInfo", "available_solvers", "solver_info", "check_solver", "SOLVER_MODULES"]
+__all__ = ["SolverInfo", "available_solvers", "solver_info", "check_solver", "resolve_test_solver",
+           "SOLVER_MODULES"]
 
 #: qpsolvers solver name -> the top-level module its backend imports, where the two differ.
 #: (Every other solver imports a module of its own name.)
@@ -86,10 +91,63 @@ def available_solvers() -> tuple[SolverInfo, ...]:
     return tuple(out)
 
 
-def check_solver(name: str) -> str:
-    """Return ``name`` if qpsolvers can call it here, else raise :class:`InputError` naming it and
-    listing the solvers that are available."""
+def resolve_test_solver(name: str) -> Callable[..., Any]:
+    """The function named by a ``"module:function"`` solver name.
+
+    Parameters
+    ----------
+    name : str
+        ``"module:function"``: a function ``f(problem, initvals=None, **kwargs) -> qpsolvers.Solution``
+        (a test solver) importable from ``sys.path``.
+
+    Returns
+    -------
+    callable
+        The function.
+
+    Raises
+    ------
+    InputError
+        When the module does not import or has no such callable.
+    """
+    module_name, _, attr = name.partition(":")
+    if not module_name or not attr:
+        raise InputError(f"solver {name!r}: expected a qpsolvers name or 'module:function'")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise InputError(f"solver {name!r}: cannot import module {module_name!r} ({exc})") from None
+    func = getattr(module, attr, None)
+    if not callable(func):
+        raise InputError(f"solver {name!r}: module {module_name!r} has no function {attr!r}")
+    return func
+
+
+def check_solver(name: str, allow_test_solvers: bool = False) -> str:
+    """The one solver-name check, used by every command and by the replay worker.
+
+    Parameters
+    ----------
+    name : str
+        A solver name as qpsolvers spells it, or (with ``allow_test_solvers``) ``"module:function"``.
+    allow_test_solvers : bool
+        Accept ``"module:function"`` names of importable functions (the replay harness's test
+        solvers).
+
+    Returns
+    -------
+    str
+        ``name``, unchanged.
+
+    Raises
+    ------
+    InputError
+        Naming the solver and listing the solvers that are available here.
+    """
     if name in qpsolvers.available_solvers:
+        return name
+    if ":" in name and allow_test_solvers:
+        resolve_test_solver(name)
         return name
     known = ", ".join(sorted(qpsolvers.available_solvers))
     # qpsolvers knows more solvers than are installed; say which case this is.

@@ -45,7 +45,7 @@ import qpsolvers  # noqa: E402
 import scipy.sparse as spa  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from qpbench_husky.bench.classify import PROFILE_TOLERANCE  # noqa: E402
+from qpbench_husky.bench.profiles import PROFILES  # noqa: E402
 from qpbench_husky.bench.kkt import kkt_residuals  # noqa: E402
 from qpbench_husky.bench.native import NATIVE_BACKENDS, native_backend  # noqa: E402
 from qpbench_husky.bench.timing import gc_disabled  # noqa: E402
@@ -116,7 +116,7 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
     ok_qpsolvers = np.zeros(len(solvers), dtype=int)
     ok_native = np.zeros(len(solvers), dtype=int)
     resetups = np.zeros(len(solvers), dtype=int)
-    tol = PROFILE_TOLERANCE[profile]
+    tol = PROFILES[profile].tolerance
     total = (repeats + 1) * n
     bar = tqdm(total=total, desc="instances", disable=not progress, file=sys.stderr)
     warnings.simplefilter("ignore")  # qpsolvers' conversion warnings would be timed otherwise
@@ -202,7 +202,7 @@ def format_table(summary: dict[str, Any]) -> str:
               help="Folder of qpsolvers .npz problems used when no --dataset is given.")
 @click.option("--solvers", default="all", show_default=True,
               help="Comma-separated solvers with a native backend, or 'all' (installed ones).")
-@click.option("--settings", "profile", type=click.Choice(list(PROFILE_TOLERANCE)), default="default",
+@click.option("--settings", "profile", type=click.Choice(list(PROFILES)), default="default",
               show_default=True, help="Settings profile (qpbenchmark's meaning).")
 @click.option("--matrix-format", type=click.Choice(["as-is", "dense", "sparse"]), default="as-is",
               show_default=True, help="Convert matrices first (sparse exercises the CSC backends).")

@@ -9,7 +9,8 @@ import pytest
 import qpsolvers
 import scipy.sparse as spa
 
-from qpbench_husky.bench.classify import (PROFILE_TOLERANCE, Tolerance, UnknownProfileError, classify,
+from qpbench_husky.bench.profiles import PROFILES, UnknownProfileError
+from qpbench_husky.bench.classify import (Tolerance, classify,
                                           cost_error, detect_nonconvex, first_input_error_n)
 from qpbench_husky.bench.kkt import kkt_residuals
 from qpbench_husky.bench.reference import reference_solution
@@ -27,7 +28,7 @@ def box() -> tuple[qpsolvers.Problem, object]:
 def test_correct_answer_is_solved_at_every_profile(box) -> None:
     problem, ref = box
     kkt = kkt_residuals(problem, ref.x, ref.y, ref.z, ref.z_box)
-    for profile in PROFILE_TOLERANCE:
+    for profile in PROFILES:
         assert classify(True, ref.x, kkt, ref, profile) == "solved"
 
 
@@ -63,7 +64,7 @@ def test_nan_answer_is_never_solved(box, found: bool, expected: str) -> None:
     problem, ref = box
     x = np.array([0.5, np.nan, -1.0])
     kkt = kkt_residuals(problem, x, z_box=ref.z_box)
-    for profile in PROFILE_TOLERANCE:
+    for profile in PROFILES:
         assert classify(found, x, kkt, ref, profile) == expected
     assert classify(found, None, None, ref, "default") == expected
 

@@ -98,10 +98,10 @@ def test_stored_solution_matches_a_real_solve(tmp_path: Path) -> None:
 def test_failed_solve_is_logged_without_solution(tmp_path: Path) -> None:
     problem = mpc_shaped_problem(np.random.default_rng(4), "dense")
     with InstanceLogger(tmp_path / "ds", {}) as logger:
-        logger(problem, SolveOutcome(None, "exception", 0.01, True, error="ValueError: boom"),
+        logger(problem, SolveOutcome(None, "failed", 0.01, True, error="ValueError: boom"),
                mpc_step_meta(np.random.default_rng(5), 0))
     inst = next(iter(open_dataset(tmp_path / "ds")))
-    assert inst.solution is None and inst.meta["status"] == "exception"
+    assert inst.solution is None and inst.meta["status"] == "failed"
     assert inst.meta["error"] == "ValueError: boom" and inst.meta["used_fallback"] is True
 
 

@@ -159,8 +159,8 @@ def test_failed_solves_are_outcomes_not_crashes(setup):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         outcome = solve_checked(problem, "quadprog")
-    assert outcome.status in ("failed", "exception")
-    assert solve_checked(problem, "no_such_solver").status == "exception"
+    assert outcome.status == "failed"
+    assert solve_checked(problem, "no_such_solver").status == "failed"
 
 
 def test_shift_plan_moves_inputs_one_step():

@@ -194,7 +194,9 @@ def test_resume_after_sigkill_of_the_replay_process(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--solvers", "nosuch"], "'nosuch' is not installed"),
+    (["--solvers", "nosuch"], "unknown solver 'nosuch'"),
+    (["--solvers", "no_such_module:solve"], "cannot import module 'no_such_module'"),
+    (["--solvers", "replay_fake_solvers:no_such_function"], "has no function 'no_such_function'"),
     (["--settings", "fast"], "unknown profile 'fast'"),
     (["--modes", "lukewarm"], "unknown mode 'lukewarm'"),
     (["--paths", "cuda"], "unknown path 'cuda'"),

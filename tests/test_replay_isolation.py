@@ -90,3 +90,31 @@ def test_qpsolvers_build_solve_split_is_reported() -> None:
     assert isinstance(reply, SolveReply)
     assert reply.build_time_s is not None and reply.solve_time_s is not None
     assert 0 < reply.build_time_s + reply.solve_time_s <= np.median(reply.times_s) * 1.5
+
+
+@pytest.mark.parametrize(("solver", "message"), [
+    ("no_such_module:solve", "cannot import module 'no_such_module'"),
+    (fake("no_such_function"), "has no function 'no_such_function'"),
+    ("nosuch", "unknown solver 'nosuch'"),
+])
+def test_bad_solver_name_is_refused_without_killing_the_worker(solver: str, message: str) -> None:
+    with SolverWorker(timeout_s=2.0) as worker:
+        first = worker.solve(_request("quadprog"))
+        bad = worker.solve(_request(solver))
+        assert isinstance(bad, SolveReply) and bad.found is False and message in (bad.exception or "")
+        again = worker.solve(_request("quadprog"))
+        assert isinstance(again, SolveReply) and again.worker_pid == first.worker_pid and worker.restarts == 0
+
+
+def test_replay_refuses_a_bad_test_solver_before_any_cell(tmp_path) -> None:
+    from replay_support import write_npz_run
+
+    from qpbench_husky.bench.campaign import CampaignConfig
+    from qpbench_husky.bench.replay import replay
+    from qpbench_husky.errors import InputError
+
+    run = write_npz_run(tmp_path / "box", [box_qp(np.array([0.5, 2.0, -1.0]))[0]])
+    with pytest.raises(InputError, match="cannot import module 'no_such_module'"):
+        replay([run], CampaignConfig(solvers=("quadprog", "no_such_module:solve"), timing=False),
+               tmp_path / "r.parquet")
+    assert not (tmp_path / "r.parquet").exists()

@@ -27,20 +27,19 @@ import numpy as np
 
 from .profiles import PROFILES, solver_kwargs
 from .sources import ReplayInstance
+from ..outcomes import ANSWERED_OUTCOMES
 from .timing import RepeatPolicy
 from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
 
-__all__ = ["MODES", "PATHS", "CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
+__all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
            "run_chunk", "cell_order", "reported_infeasible"]
 
 log = logging.getLogger(__name__)
 
-MODES: tuple[str, ...] = ("cold", "warm")
-PATHS: tuple[str, ...] = ("qpsolvers", "native")
 #: Outcomes after which the solver's x is carried to the next step as a warm start (a controller
 #: would use any answer its solver returned).
-_WARM_SOURCE_OUTCOMES = frozenset({"solved", "inaccurate"})
+_WARM_SOURCE_OUTCOMES = ANSWERED_OUTCOMES
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ Outcome taxonomy (the harness adds the last three; this module decides the first
 * ``crashed``, ``timeout``, ``invalid-input``: decided by the harness (worker died, ran past its time
   limit, instance rejected by the validator before any solver saw it).
 
-Validation tolerances per settings profile are qpbenchmark's: default 1, low_accuracy 1e-3,
-mid_accuracy 1e-6, high_accuracy 1e-9 (the same number for primal, dual and gap).
+Validation tolerances per settings profile come from :data:`~qpbench_husky.bench.profiles.PROFILES`
+(qpbenchmark's: the same number for primal, dual and gap).
 """
 
 from __future__ import annotations
@@ -28,29 +28,18 @@ import qpsolvers
 import scipy.sparse as spa
 import scipy.sparse.linalg as spla
 
-from ..errors import DatasetError, InputError
+from ..errors import DatasetError
 from .kkt import KKTReport
+from .profiles import get_profile
 
 if TYPE_CHECKING:  # reference.py imports detect_nonconvex from here
     from .reference import ReferenceSolution
 
-__all__ = ["OUTCOMES", "PROFILE_TOLERANCE", "Tolerance", "UnknownProfileError", "classify", "cost_error",
+__all__ = ["Tolerance", "classify", "cost_error",
            "first_input_error_n", "detect_nonconvex"]
-
-#: Every outcome a replay cell can have.
-OUTCOMES: tuple[str, ...] = ("solved", "inaccurate", "infeasible-reported", "failed", "crashed", "timeout",
-                             "invalid-input")
-
-#: Settings profile -> validation tolerance on primal residual, dual residual and duality gap.
-PROFILE_TOLERANCE: dict[str, float] = {
-    "default": 1.0, "low_accuracy": 1e-3, "mid_accuracy": 1e-6, "high_accuracy": 1e-9}
 
 #: Reference statuses meaning the problem has no optimal solution to find.
 _NO_OPTIMUM = ("infeasible", "unbounded", "nonconvex")
-
-
-class UnknownProfileError(InputError):
-    """A settings profile name that is not one of :data:`PROFILE_TOLERANCE`."""
 
 
 @dataclass(frozen=True)
@@ -71,11 +60,7 @@ class Tolerance:
     @classmethod
     def for_profile(cls, profile: str) -> Tolerance:
         """Tolerance of a settings profile; raises UnknownProfileError naming the known ones."""
-        try:
-            return cls.uniform(PROFILE_TOLERANCE[profile])
-        except KeyError:
-            raise UnknownProfileError(f"unknown settings profile {profile!r}; expected one of "
-                                      f"{', '.join(PROFILE_TOLERANCE)}") from None
+        return cls.uniform(get_profile(profile).tolerance)
 
 
 def _as_tolerance(tolerance: Tolerance | float | str) -> Tolerance:

@@ -1,4 +1,5 @@
-"""The four settings profiles of the replay harness, with qpbenchmark's meaning.
+"""The settings profiles, the one table used by the replay, the classifier, the native backends and
+the closed loop (layer: bench; ``closedloop`` may import it).
 
 A profile is two things: solver keyword arguments (absolute tolerance ``eps_abs`` translated into each
 solver's own parameter names, relative tolerance 0) and the validation tolerance our KKT check applies
@@ -15,7 +16,8 @@ from typing import Any
 
 from ..errors import InputError
 
-__all__ = ["Profile", "PROFILES", "PROFILE_NAMES", "solver_kwargs", "parse_profiles"]
+__all__ = ["Profile", "PROFILES", "PROFILE_NAMES", "UnknownProfileError", "get_profile", "solver_kwargs",
+           "parse_profiles"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,37 @@ PROFILES: dict[str, Profile] = {
     "high_accuracy": Profile("high_accuracy", 1e-9, 0.0, 1e-9, True),
 }
 PROFILE_NAMES: tuple[str, ...] = tuple(PROFILES)
+
+
+class UnknownProfileError(InputError):
+    """A settings profile name that is not a key of :data:`PROFILES`."""
+
+
+def get_profile(profile: str | Profile) -> Profile:
+    """The :class:`Profile` named ``profile`` (a Profile is returned as it is).
+
+    Parameters
+    ----------
+    profile : str or Profile
+        A key of :data:`PROFILES`, or a profile.
+
+    Returns
+    -------
+    Profile
+        The profile.
+
+    Raises
+    ------
+    UnknownProfileError
+        When the name is not a key of :data:`PROFILES`; the message lists the known ones.
+    """
+    if isinstance(profile, Profile):
+        return profile
+    try:
+        return PROFILES[profile]
+    except KeyError:
+        raise UnknownProfileError(f"unknown settings profile {profile!r}; expected one of "
+                                  f"{', '.join(PROFILE_NAMES)}") from None
 
 # Solver parameter names that carry an absolute / relative tolerance. Each solver defines its stopping
 # criterion differently; these are the parameters closest to "primal residual, dual residual and
@@ -77,9 +110,27 @@ def solver_kwargs(solver: str, profile: str | Profile) -> dict[str, Any]:
 
     Solvers without a known tolerance parameter (quadprog: exact active set; ``module:function``
     test solvers) get no tolerance keywords; their answer is still validated at the profile's
-    tolerance.
+    tolerance. The same names are the native APIs' option names, so the native backends take their
+    settings from here too.
+
+    Parameters
+    ----------
+    solver : str
+        Solver name as qpsolvers spells it.
+    profile : str or Profile
+        Settings profile (a key of :data:`PROFILES`).
+
+    Returns
+    -------
+    dict
+        Keyword arguments, empty for the solver defaults.
+
+    Raises
+    ------
+    UnknownProfileError
+        When ``profile`` is not a known profile name.
     """
-    prof = PROFILES[profile] if isinstance(profile, str) else profile
+    prof = get_profile(profile)
     kwargs: dict[str, Any] = {}
     if prof.eps_abs is not None:
         kwargs.update({name: prof.eps_abs for name in _ABS_PARAMS.get(solver, ())})
@@ -97,5 +148,6 @@ def parse_profiles(text: str) -> list[str]:
         raise InputError("--settings: no profile given (choose from " + ", ".join(PROFILE_NAMES) + ")")
     unknown = [n for n in names if n not in PROFILES]
     if unknown:
-        raise InputError(f"--settings: unknown profile {unknown[0]!r} (choose from {', '.join(PROFILE_NAMES)})")
+        raise UnknownProfileError(f"--settings: unknown profile {unknown[0]!r} (choose from "
+                                  f"{', '.join(PROFILE_NAMES)})")
     return list(dict.fromkeys(names))

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError
+from ..outcomes import ANSWERED_OUTCOMES
 from ..threads import THREAD_ENV_VARS
 from .campaign import CampaignConfig, Chunk, all_cells, plan_chunks
 from .execute import run_local
@@ -82,14 +83,15 @@ class _Writer:
 
 
 def _check_solvers(solvers: Sequence[str], paths: Sequence[str]) -> None:
-    import qpsolvers
+    from ..solvers import check_solver
+    from ..vocabulary import PATHS, check_choice
+    from .worker_child import SOLVE_PATHS
 
     for name in solvers:
-        if ":" in name:
-            continue  # "module:function" test solvers are resolved in the worker
-        if name not in qpsolvers.available_solvers:
-            raise InputError(f"--solvers: {name!r} is not installed "
-                             f"(installed: {', '.join(qpsolvers.available_solvers)})")
+        check_solver(name, allow_test_solvers=True)
+    for path in check_choice("paths", "path", paths, PATHS):
+        if path not in SOLVE_PATHS:
+            raise InputError(f"--paths: path {path!r} is not available here (available: {', '.join(SOLVE_PATHS)})")
 
 
 def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
@@ -99,7 +101,7 @@ def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
         return out
     keys = zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))
     for key, outcome, x in zip(keys, table.column("outcome").to_pylist(), table.column("x").to_pylist()):
-        if key[4] == "warm" and x is not None and outcome in ("solved", "inaccurate"):
+        if key[4] == "warm" and x is not None and outcome in ANSWERED_OUTCOMES:
             out[key] = np.asarray(x, dtype=float)
     return out
 

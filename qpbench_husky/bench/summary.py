@@ -19,15 +19,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..outcomes import OUTCOMES
 from .split import split_meaning
 
-__all__ = ["SGM_SHIFT_S", "shifted_geometric_mean", "summarize", "GROUP_COLUMNS", "OUTCOMES"]
+__all__ = ["SGM_SHIFT_S", "shifted_geometric_mean", "summarize", "GROUP_COLUMNS"]
 
 #: Shift of the shifted geometric mean of runtimes, seconds.
 SGM_SHIFT_S = 10e-6
-#: Outcome taxonomy, in report order.
-OUTCOMES: tuple[str, ...] = ("solved", "inaccurate", "infeasible-reported", "failed", "crashed", "timeout",
-                             "invalid-input")
 GROUP_COLUMNS: tuple[str, ...] = ("solver", "profile", "mode", "path")
 
 

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.mpc_qp import FORMULATIONS, DecisionLayout, MPCConfig, decision_layout
+from ..controller.mpc_qp import DecisionLayout, MPCConfig, decision_layout
+from ..vocabulary import FORMULATIONS
 from ..controller.solve import shift_plan
 from ..controller.types import N_INPUT
 

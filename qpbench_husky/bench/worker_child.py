@@ -9,7 +9,6 @@ importable in the child.
 from __future__ import annotations
 
 import functools
-import importlib
 import logging
 import os
 import signal
@@ -21,21 +20,23 @@ from typing import Any
 
 from .protocol import ReferenceRequest, SolveReply, SolveRequest, WorkerFailure, recv_blocking, send_message
 
-__all__ = ["resolve_solver", "child_main"]
+__all__ = ["resolve_solver", "child_main", "SOLVE_PATHS"]
 
 log = logging.getLogger(__name__)
 
 
 def resolve_solver(name: str) -> Callable[..., Any]:
     """A callable ``f(problem, initvals=None, **kwargs) -> qpsolvers.Solution`` for a solver name:
-    ``qpsolvers.solve_problem`` bound to a qpsolvers name, or the function named by "module:function"."""
+    ``qpsolvers.solve_problem`` bound to a qpsolvers name, or the function named by "module:function".
+    Raises :class:`~qpbench_husky.errors.InputError` (:func:`~qpbench_husky.solvers.check_solver`)
+    for a name that is neither."""
+    from ..solvers import check_solver, resolve_test_solver
+
+    check_solver(name, allow_test_solvers=True)
     if ":" in name:
-        module_name, _, attr = name.partition(":")
-        return getattr(importlib.import_module(module_name), attr)
+        return resolve_test_solver(name)
     import qpsolvers
 
-    if name not in qpsolvers.available_solvers:
-        raise ValueError(f"solver {name!r} is not installed (available: {qpsolvers.available_solvers})")
     # A partial adds no Python frame of its own: the timed call is solve_problem itself.
     return functools.partial(qpsolvers.solve_problem, solver=name)
 
@@ -63,10 +64,16 @@ def _native_split(res: Any) -> tuple[float, float]:
     return res.update_time_s + res.convert_time_s, res.solve_time_s
 
 
-def _solve_qpsolvers(req: SolveRequest, send: Callable[[object], None]) -> SolveReply:
+def _solve_qpsolvers(req: SolveRequest, chains: dict[str, Any], send: Callable[[object], None]) -> SolveReply:
+    """One ``qpsolvers.solve_problem`` call per instance (``chains`` unused: no state)."""
+    from ..errors import InputError
     from .timing import time_call
 
-    call = functools.partial(resolve_solver(req.solver), req.problem, initvals=req.initvals, **req.kwargs)
+    try:
+        solve = resolve_solver(req.solver)
+    except InputError as exc:  # the parent checks names first; a child with another sys.path may not see it
+        return SolveReply(found=False, exception=str(exc)[:300])
+    call = functools.partial(solve, req.problem, initvals=req.initvals, **req.kwargs)
     t0 = time.perf_counter()
     try:
         sol = call()
@@ -137,6 +144,11 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
                               "iterations": res.iterations})
 
 
+#: Solve path (a name of :data:`qpbench_husky.vocabulary.PATHS`) -> the child's function for it.
+SOLVE_PATHS: dict[str, Callable[[SolveRequest, dict[str, Any], Callable[[object], None]], SolveReply]] = {
+    "qpsolvers": _solve_qpsolvers, "native": _solve_native}
+
+
 def _die_with_parent() -> None:
     """Linux: have the kernel SIGKILL this child when its parent dies (a replay killed while a solver
     hangs would otherwise leave the hung child behind). Elsewhere the closed pipe ends the child at
@@ -202,10 +214,11 @@ def child_main() -> None:
             except Exception as exc:  # noqa: BLE001 - report, the parent records "no reference"
                 send(WorkerFailure(outcome="failed", error=f"{type(exc).__name__}: {exc}"[:300], elapsed_s=0.0))
             continue
-        if req.path == "native":
-            reply = _solve_native(req, chains, send)
+        solve_path = SOLVE_PATHS.get(req.path)
+        if solve_path is None:
+            reply = SolveReply(found=False, exception=f"path {req.path!r} is not available here")
         else:
-            reply = _solve_qpsolvers(req, send)
+            reply = solve_path(req, chains, send)
         reply.worker_pid = os.getpid()
         send(reply)
 

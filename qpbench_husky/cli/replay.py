@@ -10,11 +10,11 @@ from typing import Any
 import click
 
 from ..errors import InputError
+from ..vocabulary import MODES
 
 __all__ = ["command"]
 
-_MODE_ALIASES = {"cold": "cold", "warm": "warm", "sequence": "warm"}
-_PATHS = ("qpsolvers", "native")
+_MODE_ALIASES = {**{mode: mode for mode in MODES}, "sequence": "warm"}
 
 
 def _split(text: str) -> list[str]:
@@ -24,17 +24,19 @@ def _split(text: str) -> list[str]:
 def _parse_solvers(text: str) -> tuple[str, ...]:
     import qpsolvers
 
+    from ..solvers import check_solver
+
     names = list(qpsolvers.available_solvers) if text.strip() == "all" else _split(text)
     if not names:
         raise InputError("--solvers: no solver given")
-    return tuple(dict.fromkeys(names))
+    return tuple(check_solver(n, allow_test_solvers=True) for n in dict.fromkeys(names))
 
 
 def _parse_modes(text: str) -> tuple[str, ...]:
     out = []
     for name in _split(text):
         if name not in _MODE_ALIASES:
-            raise InputError(f"--modes: unknown mode {name!r} (choose from cold, warm; 'sequence' = warm)")
+            raise InputError(f"--modes: unknown mode {name!r} (choose from {', '.join(MODES)}; 'sequence' = warm)")
         out.append(_MODE_ALIASES[name])
     if not out:
         raise InputError("--modes: no mode given")
@@ -42,11 +44,13 @@ def _parse_modes(text: str) -> tuple[str, ...]:
 
 
 def _parse_paths(text: str) -> tuple[str, ...]:
-    names = list(_PATHS) if text.strip() == "all" else _split(text)
-    bad = [n for n in names if n not in _PATHS]
-    if bad or not names:
-        raise InputError(f"--paths: unknown path {bad[0] if bad else text!r} (choose from {', '.join(_PATHS)})")
-    return tuple(dict.fromkeys(names))
+    from ..bench.worker_child import SOLVE_PATHS
+    from ..vocabulary import check_choice
+
+    names = list(SOLVE_PATHS) if text.strip() == "all" else _split(text)
+    if not names:
+        raise InputError("--paths: no path given")
+    return check_choice("--paths", "path", names, tuple(SOLVE_PATHS))
 
 
 def _us(value: float | None) -> str:

@@ -34,12 +34,12 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
+from ..vocabulary import FORMULATIONS
 from .centroidal import GRAVITY_M_S2, DiscreteDynamics
 
 __all__ = ["MPCConfig", "DecisionLayout", "decision_layout", "build_mpc_problem", "nominal_inputs",
            "friction_pyramid_rows", "pyramid_friction_ratio", "FORMULATIONS", "DEFAULT_STATE_WEIGHTS"]
 
-FORMULATIONS = ("dense", "sparse")
 _EYE12 = np.eye(12)
 
 #: Q diagonal (roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz); the prototype's weights that walked.

@@ -1,4 +1,5 @@
-"""Solving one MPC QP in the loop: any qpsolvers solver by name, checked, never crashing the sim."""
+"""Solving one MPC QP in the loop: any qpsolvers solver by name, checked, never crashing the sim
+(layer: controller)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
+from ..outcomes import FAILED, INACCURATE, SOLVED
 from .mpc_qp import DecisionLayout
 from .types import SolveOutcome
 
@@ -55,9 +57,11 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
     The problem is first put in a matrix type the solver accepts (:func:`as_solver_input`); that
     conversion is not part of ``solve_time_s``.
 
-    Returns an outcome whose status is "solved" only if the solver returned a finite x that
-    satisfies the constraints within :data:`MAX_PRIMAL_VIOLATION`. ``used_fallback`` is left False:
-    the caller decides what to apply when the status is not "solved".
+    Returns an outcome (:mod:`qpbench_husky.outcomes`) whose status is "solved" only if the solver
+    returned a finite x that satisfies the constraints within :data:`MAX_PRIMAL_VIOLATION`;
+    "inaccurate" when it claimed a solution that is not finite or violates them, "failed" when it
+    raised or claimed none (``error`` says which). ``used_fallback`` is left False: the caller
+    decides what to apply when the status is not "solved".
     """
     problem_in = as_solver_input(problem, solver)
     t0 = time.perf_counter()
@@ -69,16 +73,16 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
     except Exception as exc:  # noqa: BLE001 - any solver error is an outcome, recorded with its text
         elapsed = time.perf_counter() - t0
         log.debug("solver %s raised %s", solver, exc)
-        return SolveOutcome(None, "exception", elapsed, False, f"{type(exc).__name__}: {exc}")
+        return SolveOutcome(None, FAILED, elapsed, False, f"{type(exc).__name__}: {exc}")
     elapsed = time.perf_counter() - t0
     if sol is None or sol.x is None or not sol.found:
-        return SolveOutcome(sol, "failed", elapsed, False, "solver returned no solution")
+        return SolveOutcome(sol, FAILED, elapsed, False, "solver returned no solution")
     if not np.all(np.isfinite(sol.x)):
-        return SolveOutcome(sol, "nonfinite", elapsed, False, "solution has NaN or inf")
+        return SolveOutcome(sol, INACCURATE, elapsed, False, "solution has NaN or inf")
     viol = primal_violation(problem, sol.x)
     if viol > MAX_PRIMAL_VIOLATION:
-        return SolveOutcome(sol, "rejected", elapsed, False, f"constraint violation {viol:.2e}")
-    return SolveOutcome(sol, "solved", elapsed, False, None)
+        return SolveOutcome(sol, INACCURATE, elapsed, False, f"constraint violation {viol:.2e}")
+    return SolveOutcome(sol, SOLVED, elapsed, False, None)
 
 
 def shift_plan(inputs_prev: np.ndarray, states_prev: np.ndarray | None, layout: DecisionLayout) -> np.ndarray:

@@ -55,8 +55,9 @@ class StepMeta:
 class SolveOutcome:
     """Result of one in-loop solve.
 
-    ``status`` is one of "solved", "failed" (solver returned no solution), "exception",
-    "nonfinite" (solution had NaN/inf) or "rejected" (our own residual check failed).
+    ``status`` is one of :data:`qpbench_husky.outcomes.SOLVER_OUTCOMES`: "solved", "inaccurate"
+    (the solver claimed a solution with NaN/inf or that fails our constraint check) or "failed" (the
+    solver raised or claimed no solution); ``error`` says why when it is not "solved".
     ``solve_time_s`` is the wall time of the ``qpsolvers.solve_problem`` call.
     ``used_fallback`` is True when the applied input came from the previous plan.
     """

@@ -16,10 +16,10 @@ from __future__ import annotations
 import importlib
 import logging
 
-from .base import (PROFILE_EPS_ABS, NativeBackend, NativeResult, UnknownNativeBackendError,
-                   UnknownProfileError)
+from ..profiles import UnknownProfileError
+from .base import NativeBackend, NativeResult, UnknownNativeBackendError
 
-__all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "NativeBackend", "NativeResult", "PROFILE_EPS_ABS",
+__all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "NativeBackend", "NativeResult",
            "UnknownProfileError", "UnknownNativeBackendError", "native_backend", "SequenceStep",
            "ShiftFunction", "replay_sequence", "shift_by_one_stage", "shift_from_metas"]
 

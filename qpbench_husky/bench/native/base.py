@@ -33,28 +33,20 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as spa
 
-from ...errors import InputError
+from ...errors import InputError, QpbenchError
+from ..profiles import solver_kwargs
 
-__all__ = ["NativeResult", "NativeBackend", "QPData", "RawResult", "PROFILE_EPS_ABS", "UnknownProfileError",
-           "UnknownNativeBackendError", "NeedsResetup", "MatrixChanges", "unpack_qp", "csc_value_updates"]
+__all__ = ["NativeResult", "NativeBackend", "QPData", "RawResult", "UnknownNativeBackendError", "NeedsResetup", "MatrixChanges", "unpack_qp", "csc_value_updates"]
 
 _LOG = logging.getLogger(__name__)
-
-#: Settings profile -> absolute tolerance (eps_rel = 0), qpbenchmark's meaning; "default" = solver defaults.
-PROFILE_EPS_ABS: dict[str, float | None] = {
-    "default": None, "low_accuracy": 1e-3, "mid_accuracy": 1e-6, "high_accuracy": 1e-9}
-
-
-class UnknownProfileError(InputError):
-    """A settings profile name that is not one of :data:`PROFILE_EPS_ABS`."""
-
 
 class UnknownNativeBackendError(InputError):
     """A solver name without a native backend."""
 
 
-class NeedsResetup(Exception):
-    """Raised by a backend's ``_update`` when the new instance does not fit the current setup."""
+class NeedsResetup(QpbenchError):
+    """Raised by a backend's ``_update`` when the new instance does not fit the current setup (caught
+    by :meth:`NativeBackend.update`, which sets the solver up again)."""
 
 
 class MatrixChanges(NamedTuple):
@@ -241,7 +233,9 @@ class NativeBackend(abc.ABC):
     Subclasses implement ``_setup(data) -> float`` (seconds spent in the solver's own setup calls),
     ``_update(data, changes: MatrixChanges) -> tuple[str, float]`` ("vectors" or "matrices", seconds
     in the solver's update calls; raise :class:`NeedsResetup` when the instance does not fit),
-    ``_solve(x0, y0, z0, z_box0) -> RawResult`` and the classmethod ``tolerance_options(eps_abs)``.
+    ``_solve(x0, y0, z0, z_box0) -> RawResult``. Tolerance options come from the settings profile
+    (:func:`~qpbench_husky.bench.profiles.solver_kwargs`: qpsolvers forwards the same names to the
+    native APIs).
     """
 
     #: Name as qpsolvers spells it.
@@ -266,12 +260,8 @@ class NativeBackend(abc.ABC):
               options: Mapping[str, Any] | None = None) -> float:
         """Build the solver object for ``problem`` with the settings profile ``settings`` (plus native
         ``options`` overriding it); returns the setup wall time in seconds."""
-        if settings not in PROFILE_EPS_ABS:
-            raise UnknownProfileError(
-                f"unknown settings profile {settings!r}; expected one of {', '.join(PROFILE_EPS_ABS)}")
+        self.options = {**solver_kwargs(self.name, settings), **(options or {})}
         self.profile = settings
-        eps_abs = PROFILE_EPS_ABS[settings]
-        self.options = {**(self.tolerance_options(eps_abs) if eps_abs is not None else {}), **(options or {})}
         start = time.perf_counter()
         data = unpack_qp(problem)
         convert = time.perf_counter() - start
@@ -348,12 +338,6 @@ class NativeBackend(abc.ABC):
         return setup_s
 
     # -- to implement ---------------------------------------------------------------------------
-    @classmethod
-    @abc.abstractmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        """Native options meaning "absolute tolerance eps_abs, relative 0" (qpbenchmark's profiles);
-        the names are also the keyword arguments qpsolvers forwards to the solver."""
-
     @abc.abstractmethod
     def _setup(self, data: QPData) -> float:
         """Create the solver object; return seconds spent in the solver's setup calls."""

@@ -31,10 +31,6 @@ class ClarabelBackend(NativeBackend):
     supports_warm_start = False
     warm_start_note = "none: interior-point method, no initial-guess API (initvals ignored)"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"tol_feas": eps_abs, "tol_gap_abs": eps_abs, "tol_gap_rel": 0.0}
-
     def _finite_bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
         return data.finite_bound_indices
 

@@ -41,10 +41,6 @@ class DAQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "working set: constraints active at the guess start in the working set (sense flags)"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"primal_tol": eps_abs, "dual_tol": eps_abs}
-
     def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
         """(bupper, blower): simple bounds first, then G rows, then A rows (equalities)."""
         ms = data.n if data.has_box else 0

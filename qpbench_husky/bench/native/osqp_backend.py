@@ -32,10 +32,6 @@ class OSQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "warm_start(x, y): ADMM restarts from the given primal and dual iterates"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0}
-
     def _layout_vectors(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
         lower = [np.full(data.m_in, -np.inf)] if data.m_in else []
         upper = [data.h] if data.m_in else []

@@ -29,11 +29,6 @@ class PIQPBackend(NativeBackend):
     supports_warm_start = False
     warm_start_note = "none: interior-point method, the API takes no initial guess (initvals ignored)"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0, "eps_duality_gap_abs": eps_abs,
-                "eps_duality_gap_rel": 0.0, "check_duality_gap": True}
-
     def _matrix(self, which: str, data: QPData) -> Any:
         """P, A or G in PIQP's format: Fortran-ordered dense, or CSC with the setup's pattern."""
         source, rows = {"P": (data.P, data.n), "A": (data.A, data.m_eq), "G": (data.G, data.m_in)}[which]

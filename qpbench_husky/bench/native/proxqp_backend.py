@@ -31,11 +31,6 @@ class ProxQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "initial_guess=WARM_START with solve(x, y, z): iterates start from the guess"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0, "eps_duality_gap_abs": eps_abs,
-                "eps_duality_gap_rel": 0.0, "check_duality_gap": True}
-
     def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
         lower = [np.full(data.m_in, -np.inf)] if data.m_in else []
         upper = [data.h] if data.m_in else []

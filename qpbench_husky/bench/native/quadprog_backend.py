@@ -31,10 +31,6 @@ class QuadprogBackend(NativeBackend):
     supports_warm_start = False
     warm_start_note = "none: quadprog takes no initial guess (initvals ignored)"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {}  # exact active-set method: no tolerance options
-
     def _factorise(self, P_sym: np.ndarray) -> float:
         start = time.perf_counter()
         try:

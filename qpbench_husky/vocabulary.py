@@ -1,0 +1,52 @@
+"""Names of the benchmark's axes: formulations, modes, solve paths (layer: base).
+
+Every command, results file and campaign spells them this way; check user input with
+:func:`check_choice`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from .errors import InputError
+
+__all__ = ["FORMULATIONS", "MODES", "PATHS", "check_choice"]
+
+#: How the MPC is written as a QP: states eliminated (``dense``) or kept as variables (``sparse``).
+FORMULATIONS: tuple[str, ...] = ("dense", "sparse")
+#: ``cold``: each QP solved from scratch; ``warm``: started from the previous step's answer.
+MODES: tuple[str, ...] = ("cold", "warm")
+#: How a solver is called: through ``qpsolvers.solve_problem``, through its own stateful API
+#: (``native``), through CVXPY, or as generated C code (float64 / float32).
+PATHS: tuple[str, ...] = ("qpsolvers", "native", "cvxpy", "codegen", "codegen-float32")
+
+
+def check_choice(option: str, what: str, values: Iterable[str], known: tuple[str, ...]) -> tuple[str, ...]:
+    """``values`` as a tuple without duplicates, each one of ``known``.
+
+    Parameters
+    ----------
+    option : str
+        Where the values come from, for the message (e.g. ``"--paths"``).
+    what : str
+        What one value is, for the message (e.g. ``"path"``).
+    values : iterable of str
+        The values to check.
+    known : tuple of str
+        The accepted values, e.g. :data:`PATHS`.
+
+    Returns
+    -------
+    tuple of str
+        The values, in order, duplicates removed.
+
+    Raises
+    ------
+    InputError
+        Naming the first unknown value and the accepted ones.
+    """
+    out = tuple(dict.fromkeys(values))
+    for value in out:
+        if value not in known:
+            raise InputError(f"{option}: unknown {what} {value!r} (choose from {', '.join(known)})")
+    return out
