@@ -33,7 +33,7 @@ def test_segfault_becomes_crashed_and_the_worker_restarts() -> None:
         after = worker.solve(_request("quadprog", timing=True))
         assert isinstance(after, SolveReply) and after.found
         assert after.worker_pid != before.worker_pid  # a fresh child
-        np.testing.assert_allclose(after.x, [0.5, 1.0, -1.0], atol=1e-12)
+        np.testing.assert_allclose(after.answer.x, [0.5, 1.0, -1.0], atol=1e-12)
         assert len(after.times_s) == 5
 
 
@@ -64,7 +64,7 @@ def test_solver_printing_to_stdout_does_not_corrupt_the_protocol() -> None:
     with SolverWorker(timeout_s=5.0) as worker:
         reply = worker.solve(_request("highs", timing=True))
         assert isinstance(reply, SolveReply) and reply.found
-        np.testing.assert_allclose(reply.x, [0.5, 1.0, -1.0], atol=1e-6)
+        np.testing.assert_allclose(reply.answer.x, [0.5, 1.0, -1.0], atol=1e-6)
 
 
 def test_worker_threads_are_pinned_to_one(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -72,16 +72,16 @@ def test_worker_threads_are_pinned_to_one(monkeypatch: pytest.MonkeyPatch) -> No
     with SolverWorker(timeout_s=5.0) as worker:
         reply = worker.solve(_request(fake("thread_probe")))
     assert isinstance(reply, SolveReply)
-    assert reply.status_text == "1,1"
+    assert reply.answer.status == "1,1"
 
 
 def test_warm_start_reaches_the_solver_only_when_given() -> None:
     with SolverWorker(timeout_s=2.0) as worker:
         cold = worker.solve(_request(fake("echo_initvals")))
         warm = worker.solve(_request(fake("echo_initvals"), initvals=np.array([0.25, 0.5, 0.75])))
-    assert cold.status_text == "none"
-    assert warm.status_text == "0.25,0.5,0.75"
-    np.testing.assert_array_equal(cold.x, warm.x)
+    assert cold.answer.status == "none"
+    assert warm.answer.status == "0.25,0.5,0.75"
+    np.testing.assert_array_equal(cold.answer.x, warm.answer.x)
 
 
 def test_qpsolvers_build_solve_split_is_reported() -> None:

@@ -213,10 +213,13 @@ def _evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply, reference: 
 
     problem = task.instance.problem
     tolerance = PROFILES[cell.profile].tolerance  # classify() applies the same value by profile name
-    x = None if reply.x is None else np.asarray(reply.x, dtype=float)
-    kkt = kkt_residuals(problem, x, reply.y, reply.z, reply.z_box) if x is not None else None
-    infeasible = reported_infeasible(reply.status_text, reply.exception)
-    outcome = classify(bool(reply.found), x, kkt, reference, cell.profile, reply.exception, infeasible)
+    answer = reply.answer
+    x = None if answer is None or answer.x is None else np.asarray(answer.x, dtype=float)
+    kkt = None
+    if answer is not None and x is not None:
+        kkt = kkt_residuals(problem, x, answer.y, answer.z, answer.z_box)
+    infeasible = reported_infeasible(answer.status if answer is not None else "", reply.exception)
+    outcome = classify(reply.found, x, kkt, reference, cell.profile, reply.exception, infeasible)
     row: dict[str, Any] = {"outcome": outcome, "found": reply.found, "reported_infeasible": infeasible,
                            "tolerance": tolerance}
     if kkt is not None:
@@ -249,7 +252,8 @@ def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
         "first_call_s": _finite_or_none(reply.first_call_s),
         "build_time_s": reply.build_time_s, "solve_time_s": reply.solve_time_s,
         "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
-        "native_update_kind": reply.extras.get("update_kind"), "worker_pid": reply.worker_pid,
+        "native_update_kind": (reply.answer.update_kind or None) if reply.answer is not None else None,
+        "worker_pid": reply.worker_pid,
     }
 
 
@@ -289,8 +293,9 @@ def _result_columns(task: InstanceTask, cell: CellSpec, reply: SolveReply | Work
         return {"outcome": reply.outcome, "error": reply.error, "found": None, "first_call_s": reply.elapsed_s,
                 "timed": False, "repeats": 0}, None
     columns = {**_timing_columns(reply, timing), **_evaluate(task, cell, reply, reference),
-               "status_text": reply.status_text or None, "error": reply.exception}
-    x = None if reply.x is None else np.asarray(reply.x, dtype=float)
+               "status_text": (reply.answer.status or None) if reply.answer is not None else None,
+               "error": reply.exception}
+    x = None if reply.answer is None or reply.answer.x is None else np.asarray(reply.answer.x, dtype=float)
     columns["x"] = None if x is None else x.tolist()
     return columns, (x if columns["outcome"] in _WARM_SOURCE_OUTCOMES else None)
 

@@ -13,8 +13,10 @@ import pickle
 import select
 import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, BinaryIO
+
+from ..answer import Answer
 
 __all__ = ["SolveRequest", "SolveReply", "WorkerFailure", "ReferenceRequest", "send_message",
            "recv_blocking", "recv_deadline", "DeadlineExpired"]
@@ -52,20 +54,19 @@ class ReferenceRequest:
 
 @dataclass
 class SolveReply:
-    """What the child measured. Times in seconds; arrays are numpy or None.
+    """What the child measured. Times in seconds.
 
-    ``first_call_s``: wall time of the evaluated call; ``times_s``: the timed repeats (empty when
-    timing is off); ``build_time_s``/``solve_time_s``: medians over repeats of qpsolvers' own split
-    (qpsolvers path; for the native path "build" is the per-step update plus our layout conversion,
-    "solve" the native solve call); ``setup_time_s``: native setup when this request performed one.
+    ``answer``: the solver's :class:`~qpbench_husky.answer.Answer` to the evaluated call (None when
+    it raised or returned nothing; ``exception`` then says why). The child sends it detached (no
+    problem, no raw extras) and :meth:`SolverWorker.solve <qpbench_husky.bench.worker.SolverWorker.solve>` re-attaches
+    the request's. ``first_call_s``: wall time of the evaluated call; ``times_s``: the timed repeats
+    (empty when timing is off); ``build_time_s``/``solve_time_s``: medians over repeats of qpsolvers'
+    own split (qpsolvers path; for the native path "build" is the per-step update plus our layout
+    conversion, "solve" the native solve call); ``setup_time_s``: native setup when this request
+    performed one.
     """
 
-    found: bool | None
-    x: Any = None
-    y: Any = None
-    z: Any = None
-    z_box: Any = None
-    status_text: str = ""
+    answer: Answer | None = None
     exception: str | None = None
     first_call_s: float = float("nan")
     times_s: tuple[float, ...] = ()
@@ -74,7 +75,11 @@ class SolveReply:
     setup_time_s: float | None = None
     native_setup: bool = False
     worker_pid: int = 0
-    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def found(self) -> bool:
+        """The solver's claim (False without an answer)."""
+        return self.answer is not None and bool(self.answer.found)
 
 
 @dataclass(frozen=True)

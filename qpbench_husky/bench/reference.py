@@ -32,6 +32,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as spa
 
+from ..answer import Answer
 from .classify import detect_nonconvex
 from .kkt import KKTReport, kkt_residuals
 
@@ -66,17 +67,16 @@ _DENSE_ONLY = ("quadprog", "daqp")
 
 @dataclass(frozen=True)
 class ReferenceSolution:
-    """Reference answer of one QP: ``x`` (n,), multipliers ``y`` (m_eq,), ``z`` (m_in,), ``z_box`` (n,)
-    in qpsolvers' convention, ``cost = 0.5 x'Px + q'x``; None fields when there is no solution.
+    """Reference answer of one QP: ``answer`` the chosen candidate's
+    :class:`~qpbench_husky.answer.Answer` (None when there is no solution), read through ``x`` (n,),
+    multipliers ``y`` (m_eq,), ``z`` (m_in,), ``z_box`` (n,) in qpsolvers' convention;
+    ``cost = 0.5 x'Px + q'x``.
     ``status`` is "agreed", "disagreement", "nonconvex", "infeasible", "unbounded" or "no-solution".
     ``same_cost_other_x`` lists candidates at the reference's cost (within 1e-7) with a different x:
     the minimiser is then likely not unique (singular P), and x-based errors such as |delta u_0|
     measure a choice among optimal solutions."""
 
-    x: np.ndarray | None
-    y: np.ndarray | None
-    z: np.ndarray | None
-    z_box: np.ndarray | None
+    answer: Answer | None
     cost: float | None
     solvers_agreeing: list[str]
     disagreement: bool
@@ -86,6 +86,26 @@ class ReferenceSolution:
     candidate_costs: dict[str, float] = field(default_factory=dict)
     kkt: KKTReport | None = None
     same_cost_other_x: list[str] = field(default_factory=list)
+
+    @property
+    def x(self) -> np.ndarray | None:
+        """Primal reference, (n,), or None."""
+        return None if self.answer is None else self.answer.x
+
+    @property
+    def y(self) -> np.ndarray | None:
+        """Equality multipliers, (m_eq,), or None."""
+        return None if self.answer is None else self.answer.y
+
+    @property
+    def z(self) -> np.ndarray | None:
+        """Inequality multipliers, (m_in,), or None."""
+        return None if self.answer is None else self.answer.z
+
+    @property
+    def z_box(self) -> np.ndarray | None:
+        """Box multipliers, (n,), or None."""
+        return None if self.answer is None else self.answer.z_box
 
     @property
     def reliable(self) -> bool:
@@ -157,7 +177,7 @@ def _infeasibility_verdict(solution: qpsolvers.Solution) -> str | None:
 def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
     """Reference solution of ``problem`` (see the module docstring for the rule)."""
     if detect_nonconvex(problem):
-        return ReferenceSolution(None, None, None, None, None, [], False,
+        return ReferenceSolution(None, None, [], False,
                                  "P has a negative eigenvalue: non-convex, no reference", status="nonconvex")
     candidates: list[_Candidate] = []
     verdicts: dict[str, str] = {}
@@ -200,7 +220,7 @@ def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
                 status = verdict
         by = ", ".join(s for s, v in verdicts.items() if v == status)
         note = f"{status} (certified by {by})" if by else "no candidate solved: " + "; ".join(failures)
-        return ReferenceSolution(None, None, None, None, None, [], status == "no-solution", note, status=status)
+        return ReferenceSolution(None, None, [], status == "no-solution", note, status=status)
 
     groups = []
     for anchor in candidates:
@@ -226,10 +246,17 @@ def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
     if failures:
         note += "; " + "; ".join(failures)
     sol = chosen.solution
+
+    def array(v: Any) -> np.ndarray | None:
+        return None if v is None else np.array(v, dtype=float)
+
+    # The chosen answer without the solver's raw extras (solver objects that need not pickle), to
+    # the original problem (dense-only candidates solved a dense copy).
+    answer = Answer(problem=problem, found=sol.found, obj=chosen.kkt.cost, x=array(sol.x), y=array(sol.y),
+                    z=array(sol.z), z_box=array(sol.z_box), build_time=sol.build_time,
+                    solve_time=sol.solve_time, status=f"reference: {chosen.solver}")
     return ReferenceSolution(
-        x=np.array(sol.x, dtype=float), y=None if sol.y is None else np.array(sol.y, dtype=float),
-        z=None if sol.z is None else np.array(sol.z, dtype=float),
-        z_box=None if sol.z_box is None else np.array(sol.z_box, dtype=float), cost=chosen.kkt.cost,
+        answer=answer, cost=chosen.kkt.cost,
         solvers_agreeing=[c.solver for c in members] if status == "agreed" else [],
         disagreement=status != "agreed", note=note, status=status,
         dissenting=others if status == "agreed" else [c.solver for c in candidates],

@@ -200,6 +200,8 @@ class SolverWorker:
                     deadline = time.monotonic() + n_calls * self.timeout_s + request.policy.min_total_s
                     continue
                 assert isinstance(msg, SolveReply), f"unexpected message {type(msg).__name__}"
+                if msg.answer is not None:
+                    msg.answer.problem = request.problem  # sent without it (see SolveReply)
                 return msg
         except DeadlineExpired:
             return self._failure(started, timed_out=True)

@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from ..answer import Answer
 from .protocol import ReferenceRequest, SolveReply, SolveRequest, WorkerFailure, recv_blocking, send_message
 
 __all__ = ["resolve_solver", "child_main", "SOLVE_PATHS"]
@@ -41,16 +42,6 @@ def resolve_solver(name: str) -> Callable[..., Any]:
     return functools.partial(qpsolvers.solve_problem, solver=name)
 
 
-def _status_text(extras: dict[str, Any]) -> str:
-    for key in ("status", "info"):
-        value = extras.get(key)
-        if value is None:
-            continue
-        status = getattr(value, "status", value)
-        return str(status)[:80]
-    return ""
-
-
 def _median_or_none(values: list[float | None]) -> float | None:
     clean = [v for v in values if v is not None]
     return statistics.median(clean) if clean else None
@@ -60,7 +51,7 @@ def _qpsolvers_split(sol: Any) -> tuple[float | None, float | None]:
     return getattr(sol, "build_time", None), getattr(sol, "solve_time", None)
 
 
-def _native_split(res: Any) -> tuple[float, float]:
+def _native_split(res: Answer) -> tuple[float, float]:
     return res.update_time_s + res.convert_time_s, res.solve_time_s
 
 
@@ -72,17 +63,16 @@ def _solve_qpsolvers(req: SolveRequest, chains: dict[str, Any], send: Callable[[
     try:
         solve = resolve_solver(req.solver)
     except InputError as exc:  # the parent checks names first; a child with another sys.path may not see it
-        return SolveReply(found=False, exception=str(exc)[:300])
+        return SolveReply(exception=str(exc)[:300])
     call = functools.partial(solve, req.problem, initvals=req.initvals, **req.kwargs)
     t0 = time.perf_counter()
     try:
         sol = call()
     except Exception as exc:  # noqa: BLE001 - any solver error is an outcome to record, not a bug here
-        return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300],
-                          first_call_s=time.perf_counter() - t0)
+        return SolveReply(exception=f"{type(exc).__name__}: {exc}"[:300], first_call_s=time.perf_counter() - t0)
     first = time.perf_counter() - t0
     if sol is None:
-        return SolveReply(found=False, exception="solver returned None", first_call_s=first)
+        return SolveReply(exception="solver returned None", first_call_s=first)
     times: tuple[float, ...] = ()
     splits: tuple[Any, ...] = (_qpsolvers_split(sol),)
     if req.timing:
@@ -91,8 +81,7 @@ def _solve_qpsolvers(req: SolveRequest, chains: dict[str, Any], send: Callable[[
         times, splits = timing.times_s, timing.records
     builds = [b for b, _ in splits]
     solves = [s for _, s in splits]
-    return SolveReply(found=bool(sol.found), x=sol.x, y=sol.y, z=sol.z, z_box=sol.z_box,
-                      status_text=_status_text(sol.extras or {}), first_call_s=first, times_s=times,
+    return SolveReply(answer=Answer.from_solution(sol).detached(), first_call_s=first, times_s=times,
                       build_time_s=_median_or_none(builds), solve_time_s=_median_or_none(solves))
 
 
@@ -104,7 +93,7 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
     from .timing import time_call
 
     if req.solver not in NATIVE_BACKENDS:
-        return SolveReply(found=False, exception=f"no native backend for {req.solver!r}")
+        return SolveReply(exception=f"no native backend for {req.solver!r}")
     key = req.chain or req.solver
     backend = chains.get(key)
     t0 = time.perf_counter()
@@ -118,8 +107,7 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
         res = backend.solve(req.initvals)
     except Exception as exc:  # noqa: BLE001 - a native solver error is an outcome to record
         chains.pop(key, None)
-        return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300],
-                          first_call_s=time.perf_counter() - t0)
+        return SolveReply(exception=f"{type(exc).__name__}: {exc}"[:300], first_call_s=time.perf_counter() - t0)
     first = time.perf_counter() - t0
     times: tuple[float, ...] = ()
     splits: tuple[Any, ...] = (_native_split(res),)
@@ -135,13 +123,10 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
         times, splits = timing.times_s, timing.records
     updates = [u for u, _ in splits]
     solves = [s for _, s in splits]
-    return SolveReply(found=bool(res.found), x=res.x, y=res.y, z=res.z, z_box=res.z_box,
-                      status_text=str(res.status)[:80], first_call_s=first, times_s=times,
+    setup = res.update_kind in ("setup", "resetup")
+    return SolveReply(answer=res.detached(), first_call_s=first, times_s=times,
                       build_time_s=_median_or_none(updates), solve_time_s=_median_or_none(solves),
-                      setup_time_s=res.setup_time_s if res.update_kind in ("setup", "resetup") else None,
-                      native_setup=res.update_kind in ("setup", "resetup"),
-                      extras={"update_kind": res.update_kind, "warm_started": res.warm_started,
-                              "iterations": res.iterations})
+                      setup_time_s=res.setup_time_s if setup else None, native_setup=setup)
 
 
 #: Solve path (a name of :data:`qpbench_husky.vocabulary.PATHS`) -> the child's function for it.
@@ -216,7 +201,7 @@ def child_main() -> None:
             continue
         solve_path = SOLVE_PATHS.get(req.path)
         if solve_path is None:
-            reply = SolveReply(found=False, exception=f"path {req.path!r} is not available here")
+            reply = SolveReply(exception=f"path {req.path!r} is not available here")
         else:
             reply = solve_path(req, chains, send)
         reply.worker_pid = os.getpid()

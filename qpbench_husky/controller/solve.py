@@ -12,6 +12,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
+from ..answer import Answer
 from ..outcomes import FAILED, INACCURATE, SOLVED
 from .mpc_qp import DecisionLayout
 from .types import SolveOutcome
@@ -75,6 +76,8 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
         log.debug("solver %s raised %s", solver, exc)
         return SolveOutcome(None, FAILED, elapsed, False, f"{type(exc).__name__}: {exc}")
     elapsed = time.perf_counter() - t0
+    if sol is not None:
+        sol = Answer.from_solution(sol)
     if sol is None or sol.x is None or not sol.found:
         return SolveOutcome(sol, FAILED, elapsed, False, "solver returned no solution")
     if not np.all(np.isfinite(sol.x)):

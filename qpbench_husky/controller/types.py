@@ -1,4 +1,5 @@
-"""Types shared by the controller and whatever attaches to its per-step hook (logging, benchmarks).
+"""Types shared by the controller and whatever attaches to its per-step hook (logging, benchmarks)
+(layer: controller).
 
 The controller builds a ``qpsolvers.Problem`` each MPC step, solves it, and then calls every hook
 with ``(problem, outcome, meta)``. Hooks must not modify the problem.
@@ -58,7 +59,10 @@ class SolveOutcome:
     ``status`` is one of :data:`qpbench_husky.outcomes.SOLVER_OUTCOMES`: "solved", "inaccurate"
     (the solver claimed a solution with NaN/inf or that fails our constraint check) or "failed" (the
     solver raised or claimed no solution); ``error`` says why when it is not "solved".
-    ``solve_time_s`` is the wall time of the ``qpsolvers.solve_problem`` call.
+    ``solution`` is the solver's answer (an :class:`~qpbench_husky.answer.Answer` from
+    :func:`~qpbench_husky.controller.solve.solve_checked`; any ``qpsolvers.Solution`` when read back
+    from a log), None when the solver raised. ``solve_time_s`` is the wall time of the
+    ``qpsolvers.solve_problem`` call.
     ``used_fallback`` is True when the applied input came from the previous plan.
     """
 

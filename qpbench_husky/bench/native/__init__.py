@@ -3,7 +3,7 @@
 ``NATIVE_BACKENDS`` maps a solver name (as qpsolvers spells it) to its backend class, for the solvers
 whose Python package imports here; every backend has ``setup(problem, settings="default",
 options=None)``, ``update(problem) -> "vectors" | "matrices" | "resetup" | "rejected"`` and
-``solve(initvals=None, *, y=None, z=None, z_box=None) -> NativeResult``. See
+``solve(initvals=None, *, y=None, z=None, z_box=None) -> Answer``. See
 :mod:`qpbench_husky.bench.native.base` for the meaning of the timing fields. Results are claims:
 check them with :func:`qpbench_husky.bench.kkt.kkt_residuals`.
 
@@ -17,9 +17,10 @@ import importlib
 import logging
 
 from ..profiles import UnknownProfileError
-from .base import NativeBackend, NativeResult, UnknownNativeBackendError
+from ...answer import Answer
+from .base import NativeBackend, UnknownNativeBackendError
 
-__all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "NativeBackend", "NativeResult",
+__all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "NativeBackend", "Answer",
            "UnknownProfileError", "UnknownNativeBackendError", "native_backend", "SequenceStep",
            "ShiftFunction", "replay_sequence", "shift_by_one_stage", "shift_from_metas"]
 

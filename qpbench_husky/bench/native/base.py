@@ -5,14 +5,15 @@ then each control step writes the new vectors (and matrix values, if the sparsit
 into it and solves. Dimensions or a sparsity pattern that change force a new setup, and the backend
 says so.
 
-Timing fields of :class:`NativeResult` (seconds, ``time.perf_counter`` wall time):
+A solve returns an :class:`~qpbench_husky.answer.Answer`, whose timing fields mean (seconds,
+``time.perf_counter`` wall time):
 
 * ``setup_time_s``: the setup (first, or a re-setup triggered by :meth:`NativeBackend.update`) that
   preceded this solve; 0.0 when the solve follows a plain update;
 * ``update_time_s``: the solver's own update calls of the last :meth:`NativeBackend.update`;
 * ``convert_time_s``: our Python work turning a ``qpsolvers.Problem`` into the solver's layout (an
   embedded deployment would write that layout directly, so it is kept apart);
-* ``solve_time_s``: the solve call (including the warm-start call when there is one).
+* ``solve_time`` (``solve_time_s``): the solve call (including the warm-start call when there is one).
 
 Multipliers are returned in qpsolvers' sign convention (see :mod:`qpbench_husky.bench.kkt`), so that
 every native answer can be checked by :func:`~qpbench_husky.bench.kkt.kkt_residuals`; this module never
@@ -33,10 +34,11 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as spa
 
+from ...answer import Answer
 from ...errors import InputError, QpbenchError
 from ..profiles import solver_kwargs
 
-__all__ = ["NativeResult", "NativeBackend", "QPData", "RawResult", "UnknownNativeBackendError", "NeedsResetup", "MatrixChanges", "unpack_qp", "csc_value_updates"]
+__all__ = ["NativeBackend", "QPData", "UnknownNativeBackendError", "NeedsResetup", "MatrixChanges", "unpack_qp", "csc_value_updates"]
 
 _LOG = logging.getLogger(__name__)
 
@@ -187,53 +189,13 @@ def _rejection(data: QPData) -> str | None:
     return None
 
 
-@dataclass(frozen=True)
-class NativeResult:
-    """One native solve. ``x`` (n,), ``y`` (m_eq,), ``z`` (m_in,), ``z_box`` (n,) or None, in qpsolvers'
-    sign convention; ``found`` is the solver's own claim (check it with kkt_residuals); ``status`` the
-    solver's status text; times in seconds (see the module docstring); ``iterations`` as the solver
-    counts them (None if it does not say); ``update_kind`` what preceded the solve: "setup", "vectors",
-    "matrices", "resetup", "rejected" or "none" (solved again without an update); ``warm_started``
-    whether an initial guess was passed to the solver."""
-
-    x: np.ndarray | None
-    y: np.ndarray | None
-    z: np.ndarray | None
-    z_box: np.ndarray | None
-    found: bool
-    status: str
-    setup_time_s: float
-    update_time_s: float
-    solve_time_s: float
-    convert_time_s: float = 0.0
-    iterations: int | None = None
-    update_kind: str = "setup"
-    warm_started: bool = False
-
-
-@dataclass
-class RawResult:
-    """What a backend's ``_solve`` hands back: the solver's answer (qpsolvers' sign convention) and
-    the wall time of the solve call, before the base class adds the setup/update bookkeeping."""
-
-    x: np.ndarray | None
-    y: np.ndarray | None
-    z: np.ndarray | None
-    z_box: np.ndarray | None
-    found: bool
-    status: str
-    iterations: int | None
-    solve_time_s: float
-    warm_started: bool
-
-
 class NativeBackend(abc.ABC):
     """A solver object set up once and updated per instance.
 
     Subclasses implement ``_setup(data) -> float`` (seconds spent in the solver's own setup calls),
     ``_update(data, changes: MatrixChanges) -> tuple[str, float]`` ("vectors" or "matrices", seconds
     in the solver's update calls; raise :class:`NeedsResetup` when the instance does not fit),
-    ``_solve(x0, y0, z0, z_box0) -> RawResult``. Tolerance options come from the settings profile
+    ``_solve(x0, y0, z0, z_box0) -> Answer`` (built with :meth:`_answer`). Tolerance options come from the settings profile
     (:func:`~qpbench_husky.bench.profiles.solver_kwargs`: qpsolvers forwards the same names to the
     native APIs).
     """
@@ -247,6 +209,7 @@ class NativeBackend(abc.ABC):
 
     def __init__(self) -> None:
         self.data: QPData | None = None
+        self.problem: qpsolvers.Problem | None = None  # the loaded instance, attached to answers
         self.profile = "default"
         self.options: dict[str, Any] = {}
         self._rejected: str | None = None
@@ -265,6 +228,7 @@ class NativeBackend(abc.ABC):
         start = time.perf_counter()
         data = unpack_qp(problem)
         convert = time.perf_counter() - start
+        self.problem = problem
         self._rejected = _rejection(data)
         if self._rejected is not None:
             self.data = None
@@ -280,6 +244,7 @@ class NativeBackend(abc.ABC):
         start = time.perf_counter()
         data = unpack_qp(problem)
         convert = time.perf_counter() - start
+        self.problem = problem
         # Solvers reject some data in update() without raising (OSQP prints and keeps the old
         # vectors): solving then would answer the previous instance. Refuse such data ourselves.
         self._rejected = _rejection(data)
@@ -306,26 +271,36 @@ class NativeBackend(abc.ABC):
         return "resetup"
 
     def solve(self, initvals: np.ndarray | None = None, *, y: np.ndarray | None = None,
-              z: np.ndarray | None = None, z_box: np.ndarray | None = None) -> NativeResult:
+              z: np.ndarray | None = None, z_box: np.ndarray | None = None) -> Answer:
         """Solve the loaded instance; ``initvals`` (n,) is a primal guess and ``y``, ``z``, ``z_box``
         optional dual guesses (qpsolvers' convention). Without them the solve is cold: iterates are
         reset, never silently carried over from the previous instance."""
         if self._rejected is not None:
-            return NativeResult(None, None, None, None, False, f"rejected: {self._rejected}", 0.0, 0.0, 0.0,
-                                update_kind="rejected", warm_started=False)
+            return self._answer(None, None, None, None, False, f"rejected: {self._rejected}", None, 0.0, False,
+                                update_kind="rejected")
         if self.data is None:
             raise RuntimeError(f"{self.name}: solve() before setup()")
-        raw = self._solve(initvals, y, z, z_box)
-        result = NativeResult(
-            x=raw.x, y=raw.y, z=raw.z, z_box=raw.z_box, found=raw.found, status=raw.status,
-            setup_time_s=self._pending_setup_s, update_time_s=self._pending_update_s,
-            solve_time_s=raw.solve_time_s, convert_time_s=self._pending_convert_s,
-            iterations=raw.iterations, update_kind=self._pending_kind, warm_started=raw.warm_started)
+        result = self._solve(initvals, y, z, z_box)
+        result.setup_time_s = self._pending_setup_s
+        result.update_time_s = self._pending_update_s
+        result.convert_time_s = self._pending_convert_s
+        result.update_kind = self._pending_kind
         self._pending_setup_s = self._pending_update_s = self._pending_convert_s = 0.0
         self._pending_kind = "none"  # a second solve without update() re-solves the same data
         return result
 
     # -- helpers --------------------------------------------------------------------------------
+    def _answer(self, x: np.ndarray | None, y: np.ndarray | None, z: np.ndarray | None,
+                z_box: np.ndarray | None, found: bool, status: str, iterations: int | None,
+                solve_time_s: float, warm_started: bool, update_kind: str = "") -> Answer:
+        """The :class:`~qpbench_husky.answer.Answer` to the loaded instance (multipliers in qpsolvers'
+        convention); :meth:`solve` fills in the setup/update bookkeeping. ``obj`` is left None: it
+        would add a product with P to every timed step."""
+        assert self.problem is not None
+        return Answer(problem=self.problem, found=found, x=x, y=y, z=z, z_box=z_box,
+                      solve_time=solve_time_s, status=status, iterations=iterations,
+                      update_kind=update_kind, warm_started=warm_started)
+
     def _do_setup(self, data: QPData, convert_s: float) -> float:
         start = time.perf_counter()
         setup_s = self._setup(data)
@@ -349,5 +324,5 @@ class NativeBackend(abc.ABC):
 
     @abc.abstractmethod
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         """Solve (warm when a guess is given); multipliers in qpsolvers' convention."""

@@ -18,7 +18,8 @@ from typing import Any
 import clarabel
 import numpy as np
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult, csc_value_updates
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, csc_value_updates
 from .layout import StackedCSC
 
 __all__ = ["ClarabelBackend"]
@@ -79,7 +80,7 @@ class ClarabelBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         start = time.perf_counter()
@@ -92,7 +93,7 @@ class ClarabelBackend(NativeBackend):
             z_box = np.zeros(data.n)
             z_box[self._lower_idx] -= duals[m_eq + m_in:m_eq + m_in + n_lower]
             z_box[self._upper_idx] += duals[m_eq + m_in + n_lower:]
-        return RawResult(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(),
+        return self._answer(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(),
                          z=duals[m_eq:m_eq + m_in].copy(), z_box=z_box,
                          found=res.status == clarabel.SolverStatus.Solved, status=str(res.status),
                          iterations=int(res.iterations), solve_time_s=solve_s, warm_started=False)

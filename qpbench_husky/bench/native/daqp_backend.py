@@ -22,7 +22,8 @@ from typing import Any
 import daqp
 import numpy as np
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
 
 __all__ = ["DAQPBackend"]
 
@@ -109,12 +110,12 @@ class DAQPBackend(NativeBackend):
         return sense
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         warm = x0 is not None
         if self._data_error is not None:
-            return RawResult(None, None, None, None, False, self._data_error, None, 0.0, warm)
+            return self._answer(None, None, None, None, False, self._data_error, None, 0.0, warm)
         sense = self._warm_sense(np.asarray(x0, dtype=float), z0, z_box0) if warm else self._base_sense.copy()
         start = time.perf_counter()
         # Setting the working set is part of solving: without it DAQP reuses the previous one.
@@ -124,7 +125,7 @@ class DAQPBackend(NativeBackend):
         found = exitflag > 0
         ms = data.n if data.has_box else 0
         lam = np.asarray(info["lam"], dtype=float)
-        return RawResult(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(),
+        return self._answer(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(),
                          z=lam[ms:ms + data.m_in].copy(), z_box=lam[:ms].copy() if data.has_box else None,
                          found=bool(found), status=f"exitflag {exitflag}", iterations=int(info["iterations"]),
                          solve_time_s=solve_s, warm_started=warm)

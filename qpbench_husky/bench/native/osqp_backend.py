@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 import osqp
 
-from .base import MatrixChanges, NativeBackend, QPData, RawResult, csc_value_updates
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, QPData, csc_value_updates
 from .layout import StackedCSC
 
 __all__ = ["OSQPBackend"]
@@ -79,7 +80,7 @@ class OSQPBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         m = data.m_in + data.m_eq + (data.n if data.has_box else 0)
@@ -105,5 +106,5 @@ class OSQPBackend(NativeBackend):
             y = y_all[data.m_in:data.m_in + data.m_eq].copy()
             z_box = y_all[data.m_in + data.m_eq:].copy() if data.has_box else None
         x = None if res.x is None else np.asarray(res.x, dtype=float).copy()
-        return RawResult(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
+        return self._answer(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
                          iterations=int(res.info.iter), solve_time_s=solve_s, warm_started=warm)

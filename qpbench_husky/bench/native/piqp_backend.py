@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 import piqp
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
 from .layout import StackedCSC
 
 __all__ = ["PIQPBackend"]
@@ -73,7 +74,7 @@ class PIQPBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         start = time.perf_counter()
@@ -81,7 +82,7 @@ class PIQPBackend(NativeBackend):
         solve_s = time.perf_counter() - start
         res = self._solver.result
         z_box = np.array(res.z_bu, dtype=float) - np.array(res.z_bl, dtype=float) if data.has_box else None
-        return RawResult(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+        return self._answer(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
                          z=np.array(res.z_u, dtype=float), z_box=z_box, found=status == piqp.PIQP_SOLVED,
                          status=str(status).rsplit(".", 1)[-1], iterations=int(res.info.iter),
                          solve_time_s=solve_s, warm_started=False)

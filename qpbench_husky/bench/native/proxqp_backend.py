@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 from proxsuite import proxqp
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
 from .layout import StackedCSC
 
 __all__ = ["ProxQPBackend"]
@@ -104,7 +105,7 @@ class ProxQPBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         warm = x0 is not None
@@ -123,7 +124,7 @@ class ProxQPBackend(NativeBackend):
         solve_s = time.perf_counter() - start
         res = self._qp.results
         z_all = np.array(res.z, dtype=float)
-        return RawResult(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+        return self._answer(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
                          z=z_all[:data.m_in], z_box=z_all[data.m_in:] if data.has_box else None,
                          found=res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED,
                          status=str(res.info.status).rsplit(".", 1)[-1], iterations=int(res.info.iter),

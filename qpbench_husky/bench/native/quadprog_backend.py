@@ -19,7 +19,8 @@ import quadprog
 import scipy.linalg
 import scipy.linalg.lapack
 
-from .base import MatrixChanges, NativeBackend, QPData, RawResult
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, QPData
 
 __all__ = ["QuadprogBackend"]
 
@@ -78,17 +79,17 @@ class QuadprogBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), factor_s
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         if self._R_inv is None:
-            return RawResult(None, None, None, None, False, str(self._factor_error), None, 0.0, False)
+            return self._answer(None, None, None, None, False, str(self._factor_error), None, 0.0, False)
         start = time.perf_counter()
         try:
             x, _f, _xu, iterations, lagrangian, _iact = quadprog.solve_qp(
                 self._R_inv, -data.q, self._C, self._b, data.m_eq, factorized=True)
         except ValueError as exc:  # "constraints are inconsistent, no solution"
-            return RawResult(None, None, None, None, False, str(exc), None, time.perf_counter() - start, False)
+            return self._answer(None, None, None, None, False, str(exc), None, time.perf_counter() - start, False)
         solve_s = time.perf_counter() - start
         m_eq, m_in, n_lower = data.m_eq, data.m_in, self._lower_idx.shape[0]
         z_box = None
@@ -96,6 +97,6 @@ class QuadprogBackend(NativeBackend):
             z_box = np.zeros(data.n)
             z_box[self._lower_idx] -= lagrangian[m_eq + m_in:m_eq + m_in + n_lower]
             z_box[self._upper_idx] += lagrangian[m_eq + m_in + n_lower:]
-        return RawResult(x=np.asarray(x, dtype=float), y=lagrangian[:m_eq].copy(),
+        return self._answer(x=np.asarray(x, dtype=float), y=lagrangian[:m_eq].copy(),
                          z=lagrangian[m_eq:m_eq + m_in].copy(), z_box=z_box, found=True, status="solved",
                          iterations=int(iterations[0]), solve_time_s=solve_s, warm_started=False)

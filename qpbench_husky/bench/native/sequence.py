@@ -20,7 +20,7 @@ import numpy as np
 import qpsolvers
 
 from . import native_backend
-from .base import NativeResult
+from ...answer import Answer
 
 __all__ = ["SequenceStep", "ShiftFunction", "replay_sequence", "shift_by_one_stage", "shift_from_metas"]
 
@@ -36,7 +36,7 @@ class SequenceStep:
     index: int
     update_kind: str
     warm: bool
-    result: NativeResult
+    result: Answer
 
 
 def shift_by_one_stage(v: np.ndarray, horizon: int) -> np.ndarray:
@@ -66,7 +66,7 @@ def replay_sequence(solver: str, problems: Iterable[qpsolvers.Problem], settings
     """Set up ``solver``'s native backend on the first problem, then update and solve each problem in
     order; when ``warm``, pass the previous answer (through ``shift`` if given) as the guess."""
     backend = native_backend(solver)
-    previous: NativeResult | None = None
+    previous: Answer | None = None
     for index, problem in enumerate(problems):
         if index == 0:
             backend.setup(problem, settings, options)
@@ -87,7 +87,7 @@ def replay_sequence(solver: str, problems: Iterable[qpsolvers.Problem], settings
         previous = result
 
 
-def _guess(index: int, previous: NativeResult, data: Any, shift: ShiftFunction | None
+def _guess(index: int, previous: Answer, data: Any, shift: ShiftFunction | None
            ) -> dict[str, np.ndarray | None] | None:
     """The warm-start guess for step ``index``: shifted primal only (multiplier layouts are not
     known), or the previous primal and multipliers unchanged when no shift is given and sizes match."""
