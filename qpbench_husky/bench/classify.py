@@ -32,11 +32,11 @@ from ..errors import DatasetError
 from .kkt import KKTReport
 from .profiles import get_profile
 
-if TYPE_CHECKING:  # reference.py imports detect_nonconvex from here
+if TYPE_CHECKING:
     from .reference import ReferenceSolution
 
 __all__ = ["Tolerance", "classify", "cost_error",
-           "first_input_error_n", "detect_nonconvex"]
+           "first_input_error_n"]
 
 #: Reference statuses meaning the problem has no optimal solution to find.
 _NO_OPTIMUM = ("infeasible", "unbounded", "nonconvex")
@@ -134,19 +134,3 @@ def first_input_error_n(x: Any, x_ref: Any, first_input_index: Any) -> float:
     u = np.where(kept, x[np.where(kept, index, 0)], 0.0)
     u_ref = np.where(kept, x_ref[np.where(kept, index, 0)], 0.0)
     return float(np.max(np.abs(u - u_ref))) if u.size else 0.0
-
-
-def detect_nonconvex(problem: qpsolvers.Problem, tol: float = 1e-9) -> bool:
-    """True when the symmetrised P has an eigenvalue below ``-tol * max(1, |largest eigenvalue|)``.
-    Dense eigen-decomposition up to 2000 variables, Lanczos (scipy eigsh) beyond."""
-    P = problem.P
-    n = P.shape[0]
-    if spa.issparse(P) and n > 2000:
-        P_sym = ((P + P.T) * 0.5).tocsc()
-        smallest = float(spla.eigsh(P_sym, k=1, which="SA", return_eigenvectors=False)[0])
-        largest = float(spla.eigsh(P_sym, k=1, which="LM", return_eigenvectors=False)[0])
-    else:
-        dense = P.toarray() if spa.issparse(P) else np.asarray(P, dtype=float)
-        eig = np.linalg.eigvalsh(0.5 * (dense + dense.T)) if n else np.zeros(1)
-        smallest, largest = float(eig[0]), float(np.max(np.abs(eig)))
-    return smallest < -tol * max(1.0, abs(largest))

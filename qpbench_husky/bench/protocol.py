@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 from ..answer import Answer
+from ..errors import QpbenchError
 
 __all__ = ["SolveRequest", "SolveReply", "WorkerFailure", "ReferenceRequest", "send_message",
            "recv_blocking", "recv_deadline", "DeadlineExpired"]
@@ -110,7 +111,7 @@ def recv_blocking(stream: BinaryIO) -> object:
     return pickle.loads(data)
 
 
-class DeadlineExpired(Exception):
+class DeadlineExpired(QpbenchError):
     """No message before the deadline."""
 
 

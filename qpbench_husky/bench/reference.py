@@ -33,7 +33,7 @@ import qpsolvers
 import scipy.sparse as spa
 
 from ..answer import Answer
-from .classify import detect_nonconvex
+from .convexity import detect_nonconvex
 from .kkt import KKTReport, kkt_residuals
 
 __all__ = ["ReferenceSolution", "reference_solution", "problem_digest", "REFERENCE_SOLVERS",

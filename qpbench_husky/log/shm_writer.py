@@ -177,7 +177,7 @@ def _writer_main(ring_path: str, ring_bytes: int, ready: Any, freed: Any, conn: 
             return
 
 
-class _Close(Exception):
+class _Close(QpbenchError):
     def __init__(self, error: str | None) -> None:
         super().__init__(error)
         self.error = error

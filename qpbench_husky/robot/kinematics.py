@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ..errors import QpbenchError
 from .params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from .urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
 
@@ -22,7 +23,7 @@ __all__ = ["Kinematics", "IKError"]
 _EYE3 = np.eye(3)
 
 
-class IKError(RuntimeError):
+class IKError(QpbenchError):
     """Raised when leg inverse kinematics does not converge to the requested tolerance."""
 
 

@@ -1,8 +1,8 @@
-"""Native (stateful) solver APIs: set up once, update per instance, solve; the embedded-deployment path.
+"""Native (stateful) solver APIs: set up once, update per instance, solve; the embedded-deployment
+path (layer: bench).
 
-``NATIVE_BACKENDS`` maps a solver name (as qpsolvers spells it) to its backend class, for the solvers
-whose Python package imports here; every backend has ``setup(problem, settings="default",
-options=None)``, ``update(problem) -> "vectors" | "matrices" | "resetup" | "rejected"`` and
+``NATIVE_BACKENDS`` (:mod:`.registry`) maps a solver name (as qpsolvers spells it) to its backend
+class; every backend has ``setup(problem, settings="default", options=None)``, ``update(problem) -> "vectors" | "matrices" | "resetup" | "rejected"`` and
 ``solve(initvals=None, *, y=None, z=None, z_box=None) -> Answer``. See
 :mod:`qpbench_husky.bench.native.base` for the meaning of the timing fields. Results are claims:
 check them with :func:`qpbench_husky.bench.kkt.kkt_residuals`.
@@ -13,53 +13,12 @@ DAQP (working set) take a guess; PIQP and Clarabel (interior point) and quadprog
 
 from __future__ import annotations
 
-import importlib
-import logging
-
-from ..profiles import UnknownProfileError
 from ...answer import Answer
+from ..profiles import UnknownProfileError
 from .base import NativeBackend, UnknownNativeBackendError
+from .registry import NATIVE_BACKENDS, WARM_START_NOTES, native_backend
+from .sequence import SequenceStep, ShiftFunction, replay_sequence, shift_by_one_stage, shift_from_metas
 
-__all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "NativeBackend", "Answer",
-           "UnknownProfileError", "UnknownNativeBackendError", "native_backend", "SequenceStep",
-           "ShiftFunction", "replay_sequence", "shift_by_one_stage", "shift_from_metas"]
-
-_LOG = logging.getLogger(__name__)
-
-#: module -> backend class name, one per solver.
-_MODULES: dict[str, str] = {
-    "clarabel_backend": "ClarabelBackend", "daqp_backend": "DAQPBackend", "osqp_backend": "OSQPBackend",
-    "piqp_backend": "PIQPBackend", "proxqp_backend": "ProxQPBackend", "quadprog_backend": "QuadprogBackend"}
-
-
-def _load_backends() -> dict[str, type[NativeBackend]]:
-    backends: dict[str, type[NativeBackend]] = {}
-    for module_name, class_name in _MODULES.items():
-        try:
-            module = importlib.import_module(f"{__name__}.{module_name}")
-        except ImportError as exc:  # solver package not installed: no native backend for it
-            _LOG.debug("native backend %s unavailable: %s", module_name, exc)
-            continue
-        cls = getattr(module, class_name)
-        backends[cls.name] = cls
-    return backends
-
-
-#: solver name -> backend class (installed solvers only).
-NATIVE_BACKENDS: dict[str, type[NativeBackend]] = _load_backends()
-
-#: solver name -> what warm start means through its native API.
-WARM_START_NOTES: dict[str, str] = {name: cls.warm_start_note for name, cls in NATIVE_BACKENDS.items()}
-
-
-def native_backend(name: str) -> NativeBackend:
-    """A fresh backend object for solver ``name``; raises an InputError naming the known ones."""
-    try:
-        return NATIVE_BACKENDS[name]()
-    except KeyError:
-        raise UnknownNativeBackendError(
-            f"no native backend for solver {name!r}; known: {', '.join(sorted(NATIVE_BACKENDS))}") from None
-
-
-from .sequence import (SequenceStep, ShiftFunction, replay_sequence, shift_by_one_stage,  # noqa: E402
-                       shift_from_metas)  # (sequence uses native_backend, defined above)
+__all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "NativeBackend", "Answer", "UnknownProfileError",
+           "UnknownNativeBackendError", "native_backend", "SequenceStep", "ShiftFunction", "replay_sequence",
+           "shift_by_one_stage", "shift_from_metas"]

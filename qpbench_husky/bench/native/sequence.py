@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from . import native_backend
+from .registry import native_backend
 from ...answer import Answer
 
 __all__ = ["SequenceStep", "ShiftFunction", "replay_sequence", "shift_by_one_stage", "shift_from_metas"]
