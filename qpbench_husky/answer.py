@@ -99,7 +99,7 @@ class Answer(qpsolvers.Solution):
         solver objects that do not pickle; :attr:`status` keeps their status text)."""
         copy = Answer.__new__(Answer)
         copy.__dict__.update(self.__dict__)
-        copy.problem = None  # type: ignore[assignment]  # the receiver re-attaches its own copy
+        copy.problem = None  # the receiver re-attaches its own copy (qpsolvers is read untyped)
         copy.extras = {}
         return copy
 

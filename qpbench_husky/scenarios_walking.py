@@ -36,7 +36,7 @@ PUSH_START_S = 1.0
 PUSH_DURATION_S = 0.5
 
 
-def walking_config(options: RunOptions, world_config: WorldConfig, narrow: bool) -> "WalkingConfig":
+def walking_config(options: RunOptions, world_config: WorldConfig, narrow: bool) -> WalkingConfig:
     """The controller settings of a walking scenario for one run's options."""
     # Imported here so that listing scenarios does not load Pinocchio and the solvers.
     from .controller.mpc_qp import MPCConfig

@@ -45,9 +45,9 @@ import qpsolvers  # noqa: E402
 import scipy.sparse as spa  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from qpbench_husky.bench.profiles import PROFILES  # noqa: E402
 from qpbench_husky.bench.kkt import kkt_residuals  # noqa: E402
 from qpbench_husky.bench.native import NATIVE_BACKENDS, native_backend  # noqa: E402
+from qpbench_husky.bench.profiles import PROFILES  # noqa: E402
 from qpbench_husky.bench.timing import gc_disabled  # noqa: E402
 from qpbench_husky.envinfo import environment_metadata  # noqa: E402
 from qpbench_husky.errors import InputError  # noqa: E402
@@ -159,7 +159,7 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
         bar.close()
     summary: dict[str, Any] = {}
     for s, name in enumerate(solvers):
-        def med(a: np.ndarray) -> float:
+        def med(a: np.ndarray, s: int = s) -> float:
             return float(np.median(np.median(a[s], axis=0)))  # median over instances of per-instance medians
 
         qp_us, native_us = med(t_qpsolvers), med(t_native)

@@ -6,12 +6,12 @@ import pickle
 
 import numpy as np
 import qpsolvers
-from replay_support import box_qp
 
 from qpbench_husky.answer import Answer
 from qpbench_husky.bench.native import native_backend
 from qpbench_husky.bench.reference import reference_solution
 from qpbench_husky.controller.solve import solve_checked
+from replay_support import box_qp
 
 
 def test_every_producer_returns_an_answer_with_its_own_residuals() -> None:

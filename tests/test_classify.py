@@ -9,11 +9,10 @@ import pytest
 import qpsolvers
 import scipy.sparse as spa
 
-from qpbench_husky.bench.profiles import PROFILES, UnknownProfileError
-from qpbench_husky.bench.classify import (Tolerance, classify,
-                                          cost_error, first_input_error_n)
+from qpbench_husky.bench.classify import Tolerance, classify, cost_error, first_input_error_n
 from qpbench_husky.bench.convexity import detect_nonconvex
 from qpbench_husky.bench.kkt import kkt_residuals
+from qpbench_husky.bench.profiles import PROFILES, UnknownProfileError
 from qpbench_husky.bench.reference import reference_solution
 from qpbench_husky.errors import DatasetError, InputError
 

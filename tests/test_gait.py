@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpbench_husky.controller.gait import (TrotGait, bezier_control_points, bezier_swing_point,
-                                           raibert_foot_target)
+from qpbench_husky.controller.gait import TrotGait, bezier_control_points, bezier_swing_point, raibert_foot_target
 
 
 def test_trot_pairs_are_diagonal_and_in_anti_phase():

@@ -11,8 +11,7 @@ import scipy.sparse as sp
 
 from qpbench_husky.controller.centroidal import CentroidalModel, skew
 from qpbench_husky.controller.gait import TrotGait
-from qpbench_husky.controller.mpc_qp import (MPCConfig, build_mpc_problem, decision_layout,
-                                             friction_pyramid_rows)
+from qpbench_husky.controller.mpc_qp import MPCConfig, build_mpc_problem, decision_layout, friction_pyramid_rows
 from qpbench_husky.controller.solve import primal_violation, shift_plan, solve_checked
 from qpbench_husky.robot import DEFAULT_PARAMS, Kinematics
 

@@ -12,11 +12,16 @@ import scipy.sparse as spa
 
 from qpbench_husky.bench.classify import first_input_error_n
 from qpbench_husky.bench.kkt import kkt_residuals
-from qpbench_husky.bench.profiles import UnknownProfileError
-from qpbench_husky.bench.native import (NATIVE_BACKENDS, UnknownNativeBackendError,
-                                        native_backend, replay_sequence, shift_by_one_stage,
-                                        shift_from_metas)
+from qpbench_husky.bench.native import (
+    NATIVE_BACKENDS,
+    UnknownNativeBackendError,
+    native_backend,
+    replay_sequence,
+    shift_by_one_stage,
+    shift_from_metas,
+)
 from qpbench_husky.bench.native.layout import StackedCSC
+from qpbench_husky.bench.profiles import UnknownProfileError
 from qpbench_husky.bench.reference import reference_solution
 
 FOREIGN_DIR = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"

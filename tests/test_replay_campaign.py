@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import qpsolvers
-from replay_support import FOREIGN_DIR, box_qp, env_with_fakes, fake, run_cli, write_npz_run
 
 from qpbench_husky.bench.campaign import CampaignConfig
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.results import KEY_COLUMNS, read_results
 from qpbench_husky.bench.timing import RepeatPolicy
+from replay_support import FOREIGN_DIR, box_qp, env_with_fakes, fake, run_cli, write_npz_run
 
 FAST = RepeatPolicy(min_repeats=3, min_total_s=0.0, max_repeats=3)
 C_VECTORS = [np.array([0.5, 2.0, -1.0]), np.array([3.0, 0.2, 0.9]), np.array([-0.4, 1.5, 1.5])]

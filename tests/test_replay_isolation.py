@@ -6,10 +6,10 @@ import time
 
 import numpy as np
 import pytest
-from replay_support import box_qp, env_with_fakes, fake
 
 from qpbench_husky.bench.timing import RepeatPolicy
 from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
+from replay_support import box_qp, env_with_fakes, fake
 
 
 @pytest.fixture(autouse=True)
@@ -107,11 +107,10 @@ def test_bad_solver_name_is_refused_without_killing_the_worker(solver: str, mess
 
 
 def test_replay_refuses_a_bad_test_solver_before_any_cell(tmp_path) -> None:
-    from replay_support import write_npz_run
-
     from qpbench_husky.bench.campaign import CampaignConfig
     from qpbench_husky.bench.replay import replay
     from qpbench_husky.errors import InputError
+    from replay_support import write_npz_run
 
     run = write_npz_run(tmp_path / "box", [box_qp(np.array([0.5, 2.0, -1.0]))[0]])
     with pytest.raises(InputError, match="cannot import module 'no_such_module'"):

@@ -9,8 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from qpbench_husky.bench.results import (META_SESSIONS_KEY, META_VERSION_KEY, RESULTS_SCHEMA, ResultsStore,
-                                         read_results)
+from qpbench_husky.bench.results import META_SESSIONS_KEY, META_VERSION_KEY, RESULTS_SCHEMA, ResultsStore, read_results
 from qpbench_husky.errors import DatasetError, InputError, SchemaVersionError
 
 

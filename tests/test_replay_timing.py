@@ -14,8 +14,7 @@ import qpsolvers
 from qpbench_husky.bench.kkt import kkt_residuals
 from qpbench_husky.bench.profiles import PROFILES, parse_profiles, solver_kwargs
 from qpbench_husky.bench.summary import SGM_SHIFT_S, shifted_geometric_mean, summarize
-from qpbench_husky.bench.timing import (RepeatPolicy, gc_disabled, harness_overhead_s, time_call,
-                                        timer_resolution_s)
+from qpbench_husky.bench.timing import RepeatPolicy, gc_disabled, harness_overhead_s, time_call, timer_resolution_s
 from qpbench_husky.errors import InputError
 
 

@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpbench_husky.bench.warmstart import (WARM_COLD_NO_PREVIOUS, WARM_COLD_SIZE, WARM_SHIFTED,
-                                           WARM_UNSHIFTED_LAYOUT, layout_from_meta, shift_solution)
+from qpbench_husky.bench.warmstart import (
+    WARM_COLD_NO_PREVIOUS,
+    WARM_COLD_SIZE,
+    WARM_SHIFTED,
+    WARM_UNSHIFTED_LAYOUT,
+    layout_from_meta,
+    shift_solution,
+)
 from qpbench_husky.controller.mpc_qp import MPCConfig, decision_layout
 
 TROT_A = np.array([True, False, False, True])

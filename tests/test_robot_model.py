@@ -8,8 +8,16 @@ import pinocchio as pin
 import pybullet
 import pytest
 
-from qpbench_husky.robot import (DEFAULT_PARAMS, FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, IKError,
-                                 Kinematics, default_urdf_path, urdf_text)
+from qpbench_husky.robot import (
+    DEFAULT_PARAMS,
+    FOOT_FRAMES,
+    JOINT_NAMES,
+    THRUSTER_FRAMES,
+    IKError,
+    Kinematics,
+    default_urdf_path,
+    urdf_text,
+)
 from qpbench_husky.robot.params import LEG_SIGN_Y
 from qpbench_husky.sim.world import World, WorldConfig
 

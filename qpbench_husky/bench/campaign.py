@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from ..outcomes import ANSWERED_OUTCOMES
 from .profiles import PROFILES, solver_kwargs
 from .sources import ReplayInstance
-from ..outcomes import ANSWERED_OUTCOMES
 from .timing import RepeatPolicy
 from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure

@@ -24,9 +24,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import qpsolvers
-import scipy.sparse as spa
-import scipy.sparse.linalg as spla
 
 from ..errors import DatasetError
 from .kkt import KKTReport

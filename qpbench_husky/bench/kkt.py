@@ -230,7 +230,7 @@ def _report(data: ProblemData, x: np.ndarray, y: np.ndarray, z: np.ndarray, z_bo
         duals_estimated=estimated, x_finite=True)
 
 
-def _dense(M: np.ndarray | spa.spmatrix) -> np.ndarray:
+def _dense(M: Any) -> np.ndarray:
     return M.toarray() if spa.issparse(M) else np.asarray(M, dtype=float)
 
 

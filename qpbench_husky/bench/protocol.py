@@ -14,7 +14,7 @@ import select
 import struct
 import time
 from dataclasses import dataclass
-from typing import Any, BinaryIO
+from typing import IO, Any
 
 from ..answer import Answer
 from ..errors import QpbenchError
@@ -92,14 +92,14 @@ class WorkerFailure:
     elapsed_s: float
 
 
-def send_message(stream: BinaryIO, obj: object) -> None:
+def send_message(stream: IO[bytes], obj: object) -> None:
     """Write one framed message and flush."""
     data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
     stream.write(_HEADER.pack(len(data)) + data)
     stream.flush()
 
 
-def recv_blocking(stream: BinaryIO) -> object:
+def recv_blocking(stream: IO[bytes]) -> object:
     """Read one framed message; EOFError when the pipe closes."""
     header = stream.read(_HEADER.size)
     if len(header) < _HEADER.size:

@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from ..controller.mpc_qp import DecisionLayout, MPCConfig, decision_layout
-from ..vocabulary import FORMULATIONS
 from ..controller.solve import shift_plan
 from ..controller.types import N_INPUT
+from ..vocabulary import FORMULATIONS
 
 __all__ = ["shift_solution", "layout_from_meta", "WARM_SHIFTED", "WARM_UNSHIFTED_LAYOUT",
            "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE"]

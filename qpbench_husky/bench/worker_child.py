@@ -199,6 +199,7 @@ def child_main() -> None:
             except Exception as exc:  # noqa: BLE001 - report, the parent records "no reference"
                 send(WorkerFailure(outcome="failed", error=f"{type(exc).__name__}: {exc}"[:300], elapsed_s=0.0))
             continue
+        assert isinstance(req, SolveRequest), f"unexpected request {type(req).__name__}"
         solve_path = SOLVE_PATHS.get(req.path)
         if solve_path is None:
             reply = SolveReply(exception=f"path {req.path!r} is not available here")

@@ -20,9 +20,20 @@ import pyarrow.parquet as pq
 import qpsolvers
 
 from ..errors import DatasetError, InputError, SchemaVersionError
-from .format import (CHUNK_PREFIX, DATASET_META_FILE, FILTER_COLUMNS, FORMAT_NAME, INSTANCE_SCHEMA,
-                     MANIFEST_FILE, PARQUET_METADATA_KEY, SCHEMA_VERSION, batch_columns, decode_meta,
-                     decode_problem, read_json_file)
+from .format import (
+    CHUNK_PREFIX,
+    DATASET_META_FILE,
+    FILTER_COLUMNS,
+    FORMAT_NAME,
+    INSTANCE_SCHEMA,
+    MANIFEST_FILE,
+    PARQUET_METADATA_KEY,
+    SCHEMA_VERSION,
+    batch_columns,
+    decode_meta,
+    decode_problem,
+    read_json_file,
+)
 
 __all__ = ["Instance", "Dataset", "open_dataset", "parse_contact_mask", "ContactMaskLike", "RowDecodeError"]
 

@@ -249,6 +249,6 @@ def validate_dataset(path: str | Path, **tolerances: float) -> DatasetReport:
     """Validate every instance of one dataset; never raises for an unreadable file (see
     ``DatasetReport.error``)."""
     report = DatasetReport(Path(path))
-    for report, _ in iter_validation(path, **tolerances):
+    for report, _ in iter_validation(path, **tolerances):  # noqa: B007 - the last report is the total
         pass
     return report

@@ -31,8 +31,16 @@ from ..controller.types import SolveOutcome, StepMeta
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError, QpbenchError
 from .atomic import atomic_write, atomic_write_text
-from .format import (DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
-                     SCHEMA_VERSION, RowBuffer, chunk_file_name, to_jsonable)
+from .format import (
+    DATASET_META_FILE,
+    FORMAT_NAME,
+    MANIFEST_FILE,
+    PARQUET_METADATA_KEY,
+    SCHEMA_VERSION,
+    RowBuffer,
+    chunk_file_name,
+    to_jsonable,
+)
 
 __all__ = ["InstanceLogger", "logger_for_run", "DEFAULT_CHUNK_INSTANCES"]
 

@@ -38,7 +38,7 @@ def _title(summary: dict) -> str:
     return f"{summary['scenario']} ({thrust}, {summary['solver']}, {summary['formulation']}): {end}"
 
 
-def plot_run(result: "RunResult", plot_dir: Path, mu: float = 0.6) -> list[Path]:
+def plot_run(result: RunResult, plot_dir: Path, mu: float = 0.6) -> list[Path]:
     """Write com_position.png, attitude_thrust.png and friction_ratio.png to ``plot_dir``."""
     plot_dir = Path(plot_dir)
     plot_dir.mkdir(parents=True, exist_ok=True)
@@ -87,7 +87,7 @@ def plot_run(result: "RunResult", plot_dir: Path, mu: float = 0.6) -> list[Path]
     return out
 
 
-def plot_push_comparison(with_thrust: "RunResult", without_thrust: "RunResult", plot_dir: Path) -> Path:
+def plot_push_comparison(with_thrust: RunResult, without_thrust: RunResult, plot_dir: Path) -> Path:
     """push_comparison.png: lateral CoM position, roll and thrusts with and without thrust."""
     plot_dir = Path(plot_dir)
     plot_dir.mkdir(parents=True, exist_ok=True)

@@ -345,7 +345,7 @@ class World:
             except pybullet.error:
                 pass  # already disconnected
 
-    def __enter__(self) -> "World":
+    def __enter__(self) -> World:
         return self
 
     def __exit__(self, *exc: object) -> None:

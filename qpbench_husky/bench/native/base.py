@@ -172,8 +172,8 @@ def unpack_qp(problem: qpsolvers.Problem) -> QPData:
     def vec(v: Any) -> np.ndarray | None:
         return None if v is None else np.asarray(v, dtype=float).reshape(-1)
 
-    q = vec(q)
-    return QPData(P=P, q=q, G=G, h=vec(h), A=A, b=vec(b), lb=vec(lb), ub=vec(ub), n=int(q.shape[0]),
+    q_vec = np.asarray(q, dtype=float).reshape(-1)
+    return QPData(P=P, q=q_vec, G=G, h=vec(h), A=A, b=vec(b), lb=vec(lb), ub=vec(ub), n=int(q_vec.shape[0]),
                   m_in=0 if G is None else int(G.shape[0]), m_eq=0 if A is None else int(A.shape[0]),
                   has_box=lb is not None or ub is not None,
                   is_sparse=spa.issparse(P) or spa.issparse(G) or spa.issparse(A))

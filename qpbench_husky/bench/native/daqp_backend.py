@@ -50,7 +50,7 @@ class DAQPBackend(NativeBackend):
         return np.minimum(upper, DAQP_INF), np.maximum(lower, -DAQP_INF)
 
     def _constraint_matrix(self, data: QPData) -> np.ndarray:
-        rows = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
+        rows: list[Any] = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
         return np.vstack(rows) if rows else np.zeros((0, data.n))
 
     def _setup(self, data: QPData) -> float:

@@ -11,14 +11,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 import scipy.sparse as spa
 
 __all__ = ["BlockPattern", "StackedCSC", "Matrix"]
 
-Matrix = np.ndarray | spa.spmatrix | spa.sparray
+#: A dense ``np.ndarray`` or a scipy sparse matrix (scipy has no type stubs, and a union with
+#: ndarray could not be narrowed by ``spa.issparse``).
+Matrix: TypeAlias = Any
 
 
 class BlockPattern:
@@ -134,7 +136,7 @@ class StackedCSC:
     def data(self, sources: Sequence[Matrix | None]) -> np.ndarray | None:
         """CSC data vector for new source matrices (one per non-constant block, in order; entries for
         constant blocks are ignored and may be None), or None if one does not fit its pattern."""
-        parts = []
+        parts: list[Any] = []
         for block, source in zip(self._blocks, sources, strict=True):
             if block.pattern is None:
                 parts.append(block.const_values)

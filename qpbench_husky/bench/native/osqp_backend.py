@@ -34,8 +34,8 @@ class OSQPBackend(NativeBackend):
     warm_start_note = "warm_start(x, y): ADMM restarts from the given primal and dual iterates"
 
     def _layout_vectors(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
-        lower = [np.full(data.m_in, -np.inf)] if data.m_in else []
-        upper = [data.h] if data.m_in else []
+        lower: list[Any] = [np.full(data.m_in, -np.inf)] if data.m_in else []
+        upper: list[Any] = [data.h] if data.m_in else []
         if data.m_eq:
             lower.append(data.b)
             upper.append(data.b)

@@ -33,8 +33,8 @@ class ProxQPBackend(NativeBackend):
     warm_start_note = "initial_guess=WARM_START with solve(x, y, z): iterates start from the guess"
 
     def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
-        lower = [np.full(data.m_in, -np.inf)] if data.m_in else []
-        upper = [data.h] if data.m_in else []
+        lower: list[Any] = [np.full(data.m_in, -np.inf)] if data.m_in else []
+        upper: list[Any] = [data.h] if data.m_in else []
         if data.has_box:
             lower.append(data.lb_or_inf())
             upper.append(data.ub_or_inf())
@@ -68,7 +68,7 @@ class ProxQPBackend(NativeBackend):
 
     def _C(self, data: QPData) -> Any:
         if not self._sparse:
-            parts = ([data.dense(data.G)] if data.m_in else []) + ([np.eye(data.n)] if data.has_box else [])
+            parts: list[Any] = ([data.dense(data.G)] if data.m_in else []) + ([np.eye(data.n)] if data.has_box else [])
             return np.vstack(parts) if parts else np.zeros((0, data.n))
         values = self._C_layout.data(self._C_blocks(data))
         if values is None:

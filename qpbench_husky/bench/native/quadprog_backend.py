@@ -12,7 +12,6 @@ positive definite; otherwise the Cholesky factorisation fails and the solve repo
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 import quadprog
@@ -31,6 +30,8 @@ class QuadprogBackend(NativeBackend):
     name = "quadprog"
     supports_warm_start = False
     warm_start_note = "none: quadprog takes no initial guess (initvals ignored)"
+    _R_inv: np.ndarray | None = None
+    _factor_error: str | None = None
 
     def _factorise(self, P_sym: np.ndarray) -> float:
         start = time.perf_counter()

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from .registry import native_backend
 from ...answer import Answer
+from .registry import native_backend
 
 __all__ = ["SequenceStep", "ShiftFunction", "replay_sequence", "shift_by_one_stage", "shift_from_metas"]
 
