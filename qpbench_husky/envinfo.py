@@ -1,4 +1,5 @@
-"""Environment metadata stored with every dataset and results file (CPU, versions, commit)."""
+"""Environment metadata stored with every dataset and results file: CPU, versions, thread settings,
+commit (layer: base)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-__all__ = ["environment_metadata", "git_commit", "package_versions", "TRACKED_PACKAGES"]
+__all__ = ["environment_metadata", "git_commit", "package_versions", "thread_settings", "TRACKED_PACKAGES"]
 
 #: Distributions whose versions matter to a result.
 TRACKED_PACKAGES: tuple[str, ...] = (
@@ -59,9 +60,38 @@ def _read_first_line(path: str) -> str | None:
         return None
 
 
+def thread_settings() -> dict[str, Any]:
+    """Every thread variable and the thread pools actually loaded.
+
+    Returns
+    -------
+    dict
+        ``env``: each of :data:`qpbench_husky.threads.THREAD_ENV_VARS` -> its value (None when
+        unset); ``pools``: ``threadpoolctl.threadpool_info()`` (one dict per loaded BLAS/OpenMP
+        library: ``internal_api``, ``num_threads``, ``version``, ``filepath``...), the threads a
+        timing really ran with.
+    """
+    from threadpoolctl import threadpool_info
+
+    from .threads import THREAD_ENV_VARS
+
+    pools = [{k: v for k, v in pool.items() if isinstance(v, (str, int, float, bool)) or v is None}
+             for pool in threadpool_info()]
+    return {"env": {var: os.environ.get(var) for var in THREAD_ENV_VARS}, "pools": pools}
+
+
 def environment_metadata() -> dict[str, Any]:
-    """CPU model, cores, frequency governor (where readable), OS, Python, package versions,
-    thread settings and git commit, as a JSON-serialisable dict."""
+    """The environment a result was produced in.
+
+    Returns
+    -------
+    dict
+        JSON-serialisable: CPU model, cores, frequency governor and maximum frequency (where
+        readable), OS, Python, package versions (:data:`TRACKED_PACKAGES`), thread settings
+        (:func:`thread_settings`: ``threads`` every thread variable, ``threadpools`` the loaded
+        pools) and git commit.
+    """
+    threads = thread_settings()
     return {
         "cpu_model": _cpu_model(),
         "cpu_count": os.cpu_count(),
@@ -70,7 +100,7 @@ def environment_metadata() -> dict[str, Any]:
         "os": platform.platform(),
         "python": platform.python_version(),
         "packages": package_versions(),
-        "threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                                                    "MKL_NUM_THREADS")},
+        "threads": threads["env"],
+        "threadpools": threads["pools"],
         "git_commit": git_commit(),
     }

@@ -30,6 +30,7 @@ from tqdm import tqdm
 from .controller.base import Controller
 from .controller.types import StepHook
 from .scenarios import RunOptions, ScenarioSpec, check_options
+from .sim.attitude import roll_pitch_yaw_rad
 from .sim.world import BEAM_HEIGHT_M, RobotState, World, WorldConfig
 from .threads import limit_threads
 
@@ -48,17 +49,6 @@ FOOT_DROP_M = 0.02
 TRACE_PERIOD_S = 0.01
 #: A foot counts as in stance for the friction ratio when its normal force exceeds this (N).
 STANCE_MIN_NORMAL_N = 5.0
-
-
-def roll_pitch_yaw_rad(quat_xyzw: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad) of a unit quaternion (x, y, z, w), the same convention as
-    ``pybullet.getEulerFromQuaternion`` (R = Rz(yaw) Ry(pitch) Rx(roll)); scalar math, since the
-    run loop calls it every step."""
-    x, y, z, w = (float(v) for v in quat_xyzw)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 @dataclass(frozen=True)

@@ -58,16 +58,17 @@ def _us(value: float | None) -> str:
 
 
 def _table(summary: list[dict[str, Any]]) -> str:
-    head = (f"{'solver':<22} {'profile':<13} {'mode':<4} {'path':<9} {'solved':>9} "
-            f"{'median us':>10} {'p90':>9} {'p99':>9} {'max':>9} {'sgm':>9}")
-    lines = [head, "-" * len(head)]
+    from ..tables import text_table
+
+    rows = []
     for s in summary:
         n_valid = s["n_cells"] - s["outcomes"]["invalid-input"]
         rt = s["runtime_s"]
-        lines.append(f"{s['solver']:<22} {s['profile']:<13} {s['mode']:<4} {s['path']:<9} "
-                     f"{s['outcomes']['solved']:>4}/{n_valid:<4} {_us(rt['median']):>10} {_us(rt['p90']):>9} "
-                     f"{_us(rt['p99']):>9} {_us(rt['max']):>9} {_us(rt['shifted_geometric_mean']):>9}")
-    return "\n".join(lines)
+        rows.append({"solver": s["solver"], "profile": s["profile"], "mode": s["mode"], "path": s["path"],
+                     "solved": f"{s['outcomes']['solved']}/{n_valid}", "median us": _us(rt["median"]),
+                     "p90": _us(rt["p90"]), "p99": _us(rt["p99"]), "max": _us(rt["max"]),
+                     "sgm": _us(rt["shifted_geometric_mean"])})
+    return text_table(rows, align_right=("solved", "median us", "p90", "p99", "max", "sgm"))
 
 
 @click.command(name="replay", context_settings={"show_default": True})

@@ -7,6 +7,7 @@ import json
 import click
 
 from ..solvers import available_solvers
+from ..tables import text_table
 
 __all__ = ["command"]
 
@@ -20,8 +21,5 @@ def command(as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps([info.as_dict() for info in infos]))
         return
-    rows = [("solver", "package", "version", "matrices")]
-    rows += [(i.name, i.distribution or "?", i.version or "?", i.matrix_format) for i in infos]
-    widths = [max(len(row[c]) for row in rows) for c in range(4)]
-    for row in rows:
-        click.echo("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+    click.echo(text_table([{"solver": i.name, "package": i.distribution or "?", "version": i.version or "?",
+                            "matrices": i.matrix_format} for i in infos]))

@@ -53,18 +53,19 @@ def _fmt_e(value: float | None) -> str:
 
 
 def _table(rows: list[dict[str, Any]]) -> list[str]:
-    lines = ["| solver | path | mode | solved | inaccurate | failed/other | median us | p90 us | p99 us | max us "
-             "| sgm us | max primal res | max gap | max abs du0 N |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    from ..tables import text_table
+
+    cells = []
     for r in sorted(rows, key=lambda r: (r["mode"], r["runtime_s"]["shifted_geometric_mean"] or 1e9)):
         o, t = r["outcomes"], r["runtime_s"]
         other = sum(v for k, v in o.items() if k not in ("solved", "inaccurate"))
-        lines.append(f"| {r['solver']} | {r['path']} | {r['mode']} | {o['solved']}/{r['n_cells']} | {o['inaccurate']} "
-                     f"| {other} | {_fmt_us(t['median'])} | {_fmt_us(t['p90'])} | {_fmt_us(t['p99'])} "
-                     f"| {_fmt_us(t['max'])} | {_fmt_us(t['shifted_geometric_mean'])} "
-                     f"| {_fmt_e(r['primal_residual_max'])} | {_fmt_e(r['duality_gap_max'])} "
-                     f"| {_fmt_e(r['first_input_error_n_max'])} |")
-    return lines
+        cells.append({"solver": r["solver"], "path": r["path"], "mode": r["mode"],
+                      "solved": f"{o['solved']}/{r['n_cells']}", "inaccurate": o["inaccurate"], "failed/other": other,
+                      "median us": _fmt_us(t["median"]), "p90 us": _fmt_us(t["p90"]), "p99 us": _fmt_us(t["p99"]),
+                      "max us": _fmt_us(t["max"]), "sgm us": _fmt_us(t["shifted_geometric_mean"]),
+                      "max primal res": _fmt_e(r["primal_residual_max"]), "max gap": _fmt_e(r["duality_gap_max"]),
+                      "max abs du0 N": _fmt_e(r["first_input_error_n_max"])})
+    return text_table(cells, style="markdown").splitlines()
 
 
 def _runtime_plot(df: pd.DataFrame, profile: str, path: Path) -> None:
@@ -76,8 +77,8 @@ def _runtime_plot(df: pd.DataFrame, profile: str, path: Path) -> None:
     if not groups:
         return
     fig, ax = plt.subplots(figsize=(9, 0.35 * len(groups) + 1.5))
-    ax.boxplot([g["runtime_median_s"].to_numpy() * _US for _, g in groups], vert=False, whis=(1, 99),
-               showfliers=False)
+    ax.boxplot([g["runtime_median_s"].to_numpy() * _US for _, g in groups], orientation="horizontal",
+               whis=(1, 99), showfliers=False)
     ax.set_yticks(range(1, len(groups) + 1), [" / ".join(k) for k, _ in groups], fontsize=8)
     ax.set_xscale("log")
     ax.set_xlabel("per-instance median runtime [us] (box: quartiles, whiskers: p1-p99)")

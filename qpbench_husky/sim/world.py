@@ -41,6 +41,7 @@ from pybullet_utils import bullet_client  # noqa: E402
 
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..robot.urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
+from .attitude import roll_pitch_yaw_rad
 
 __all__ = ["Push", "WorldConfig", "RobotState", "World", "BEAM_WIDTH_M", "BEAM_HEIGHT_M"]
 
@@ -115,7 +116,7 @@ class RobotState:
     @property
     def rpy_rad(self) -> np.ndarray:
         """Roll, pitch, yaw (rad), shape (3,)."""
-        return np.array(pybullet.getEulerFromQuaternion(self.base_quat_xyzw))
+        return np.array(roll_pitch_yaw_rad(self.base_quat_xyzw))
 
 
 class _DirectClient(bullet_client.BulletClient):
