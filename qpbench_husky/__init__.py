@@ -2,6 +2,8 @@
 
 Data flows one way: robot model -> simulation -> controller (builds a ``qpsolvers.Problem``) -> solve
 -> instance log (``problems/``) -> replay / closed-loop benchmarks -> results (Parquet) -> reports.
+
+Layer: package.
 """
 
 __version__ = "0.1.0"

@@ -21,6 +21,8 @@ Format (paths relative to the directory the command runs in)::
     out = "out/beam-replay.parquet"          # required
     [report]
     out = "out/beam-replay.md"               # optional (default: the results path with .md)
+
+Layer: campaign.
 """
 
 from __future__ import annotations

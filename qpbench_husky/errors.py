@@ -3,6 +3,8 @@
 The CLI turns :class:`InputError` (and its subclasses) into a one-line message and exit status 2;
 any other :class:`QpbenchError` is a bug or an environment problem and is reported the same way
 with exit status 1.
+
+Layer: base.
 """
 
 from __future__ import annotations

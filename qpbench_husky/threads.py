@@ -1,4 +1,4 @@
-"""Pin BLAS/OpenMP to one thread: threaded BLAS on 16x16 matrices is ~100x slower on this machine."""
+"""Pin BLAS/OpenMP to one thread: threaded BLAS on 16x16 matrices is ~100x slower on this machine (layer: base)."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 Layers, lowest first (``docs/CONTRACTS.md``): robot -> sim -> controller -> log -> bench ->
 closedloop -> report -> campaign -> cli. A module may import its own layer and the layers below it,
 plus the base modules (``errors``, ``threads``, ``envinfo``, ``solvers``, ``outcomes``,
-``vocabulary``, ``answer``), which import no layer at all. The controller never imports PyBullet.
+``vocabulary``, ``answer``, ``tables``), which import no layer at all. The controller never imports PyBullet.
 Every import counts, also those inside functions and under ``TYPE_CHECKING``: a lazy import hides a
 dependency from the interpreter, not from the reader.
 """
@@ -23,7 +23,7 @@ PACKAGE = "qpbench_husky"
 ROOT = Path(qpbench_husky.__file__).resolve().parent
 LAYERS: tuple[str, ...] = ("base", "robot", "sim", "controller", "log", "bench", "closedloop", "report",
                            "campaign", "cli")
-BASE_MODULES = frozenset({"errors", "threads", "envinfo", "solvers", "outcomes", "vocabulary", "answer"})
+BASE_MODULES = frozenset({"errors", "threads", "envinfo", "solvers", "outcomes", "vocabulary", "answer", "tables"})
 #: Top-level modules of the run loop, layer closedloop (they move into closedloop/).
 CLOSEDLOOP_MODULES = frozenset({"runner", "scenarios", "scenarios_walking"})
 
@@ -218,3 +218,35 @@ def test_a_native_backend_that_does_not_import_is_an_error(monkeypatch: pytest.M
     monkeypatch.setitem(registry._MODULES, "no_such_backend", "NoSuchBackend")
     with pytest.raises(SolverError, match="native backend no_such_backend does not import"):
         registry._load_backends()
+
+
+#: Modules being moved into closedloop/ by parallel work; their docstrings get the layer there.
+MOVING_MODULES = frozenset({"qpbench_husky.runner", "qpbench_husky.scenarios", "qpbench_husky.scenarios_walking"})
+
+
+def test_every_module_docstring_names_its_layer() -> None:
+    import re
+
+    wrong = []
+    for name in GRAPH:
+        if name in MOVING_MODULES:
+            continue
+        doc = ast.get_docstring(ast.parse(module_path(name).read_text())) or ""
+        match = re.search(r"\blayer:\s*([a-z]+)", doc, re.IGNORECASE)
+        expected = "package" if name == PACKAGE else layer_of(name)
+        if match is None or match.group(1).lower() != expected:
+            wrong.append(f"{name} (expected 'layer: {expected}', found {match.group(0) if match else 'none'!r})")
+    assert not wrong, "; ".join(wrong)
+
+
+def test_both_controllers_implement_the_whole_protocol() -> None:
+    from qpbench_husky.controller.base import Controller
+    from qpbench_husky.controller.stand import StandController
+    from qpbench_husky.controller.walking import WalkingController
+
+    stand = StandController()
+    assert isinstance(stand, Controller) and not stand.solves_qp and stand.trace == {}
+    assert WalkingController.solves_qp and isinstance(WalkingController.trace, property)
+    for cls in (StandController, WalkingController):
+        members = {"reset", "compute", "add_hook", "stats", "trace", "solves_qp"}
+        assert members <= set(dir(cls)), cls

@@ -13,4 +13,6 @@ Modules (imported lazily; this package imports nothing so worker processes start
 - ``split``: what qpsolvers' build/solve split means per solver;
 - ``replay``: one campaign end to end (the library behind ``qpbench-husky replay``);
 - ``kkt``, ``reference``, ``classify``, ``native``: accuracy checks and native solver APIs.
+
+Layer: bench.
 """

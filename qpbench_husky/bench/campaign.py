@@ -12,6 +12,8 @@ Per instance: validate first (:func:`qpbench_husky.log.validate.validate_problem
 gives ``invalid-input`` rows and is never sent to a solver), compute the reference solution in the
 worker process (its solvers may crash too), then run each cell in the worker and classify the answer
 by our own KKT check (:mod:`~qpbench_husky.bench.kkt`, :mod:`~qpbench_husky.bench.classify`).
+
+Layer: bench.
 """
 
 from __future__ import annotations

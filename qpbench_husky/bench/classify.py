@@ -16,6 +16,8 @@ Outcome taxonomy (the harness adds the last three; this module decides the first
 
 Validation tolerances per settings profile come from :data:`~qpbench_husky.bench.profiles.PROFILES`
 (qpbenchmark's: the same number for primal, dual and gap).
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -5,6 +5,8 @@ Each chunk becomes one Dask task. On the Dask worker the task starts its own
 contained exactly as in a local run and never takes the Dask worker down. Rows come back as the
 task's result and are written by the submitting process, which keeps the results file single-writer.
 The cluster's workers need this package and the solvers installed.
+
+Layer: bench.
 """
 
 from __future__ import annotations

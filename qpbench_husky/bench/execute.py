@@ -4,6 +4,8 @@ With ``n_workers == 1`` (the default, and the right choice for timing) one threa
 process. With more, each thread drives its own worker process; the threads only wait on pipes, so
 the GIL is not the bottleneck, but the solver processes compete for cores and caches: use it for
 accuracy-only replays (``timing=False``); results record how they were run either way.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -30,6 +30,8 @@ squares on stationarity over the active set) and the report says ``duals_estimat
 
 A NaN or infinity anywhere in ``x`` (or a wrong shape) gives infinite residuals and ``x_finite=False``;
 a NaN residual (e.g. a NaN row in the problem data) is reported as infinity: never as small.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -18,6 +18,8 @@ eigenvalue), ``"infeasible"`` / ``"unbounded"`` (Clarabel or ProxQP certify it),
 
 :func:`reference_solution` is a pure function of the problem data; :func:`problem_digest` gives a
 key for caching it.
+
+Layer: bench.
 """
 
 from __future__ import annotations

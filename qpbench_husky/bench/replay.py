@@ -2,6 +2,8 @@
 
 This is the library behind ``qpbench-husky replay``; it logs, never prints (progress goes to a tqdm
 bar on stderr when asked).
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -16,6 +16,8 @@ Each file's Parquet key-value metadata holds ``qpbench_husky.schema_version`` (f
 version are refused), ``qpbench_husky.kind`` and ``qpbench_husky.sessions``: a JSON list, one entry
 per run of the command (options, environment metadata, timer resolution, harness overhead, how it was
 executed).
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -5,6 +5,8 @@ A DATASET argument is either a dataset directory or chunk file (read with
 (each a ``qpsolvers.Problem.save`` archive, e.g. the foreign mpc_qpbenchmark set). Foreign files
 become one run named after their directory, stepped in the order of the number in their file name
 (``LIPMWALK12.npz`` is step 12), with no input layout (so no |delta u_0| and no shifted warm start).
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -11,6 +11,8 @@ native path, for that.
 On the ``native`` path the results' ``build_time_s`` is the per-step update (new vectors or matrix
 values pushed into the solver object, plus our layout conversion) and ``solve_time_s`` the native
 solve call; the one-off setup is ``setup_time_s``.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -10,6 +10,8 @@ with shift ``s`` = :data:`SGM_SHIFT_S` = 10 us. The shift must be of the order o
 that matter: with qpbenchmark's shift of 10 (it works in seconds on large problems) every solver here
 would come out at ~0; with no shift a 2 us solve next to a 20 us one would dominate the mean. 10 us is
 about the fastest a solver call through qpsolvers runs on these 16-100-variable QPs.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@ until both ``min_repeats`` calls were made and their total reaches ``min_total_s
 ``max_repeats``). The garbage collector is off during the timed calls so that a collection triggered
 by someone else's allocations is not charged to the solver. We keep the minimum (best case, the
 solver's own cost) and the median (typical cost) of the repeats.
+
+Layer: bench.
 """
 
 from __future__ import annotations

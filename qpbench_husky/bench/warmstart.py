@@ -11,6 +11,8 @@ whether thrusts are variables) and trusted only if it reproduces the logged ``fi
 shift itself is the controller's :func:`~qpbench_husky.controller.solve.shift_plan`, so replay and
 closed loop warm-start the same way. Without that meta (e.g. imported foreign problems) the layout is
 unknown.
+
+Layer: bench.
 """
 
 from __future__ import annotations

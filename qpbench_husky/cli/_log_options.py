@@ -1,4 +1,4 @@
-"""Option parsing shared by the instance-log commands (export, validate, import)."""
+"""Option parsing shared by the instance-log commands (export, validate, import) (layer: cli)."""
 
 from __future__ import annotations
 

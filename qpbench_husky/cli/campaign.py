@@ -1,4 +1,4 @@
-"""``qpbench-husky campaign FILE.toml``: run a campaign definition (see ``runners/``)."""
+"""``qpbench-husky campaign FILE.toml``: run a campaign definition (see ``runners/``) (layer: cli)."""
 
 from __future__ import annotations
 

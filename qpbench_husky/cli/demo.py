@@ -9,6 +9,8 @@ It runs the :data:`~qpbench_husky.campaign.DEMO` campaign (the same as ``runners
 
 Everything goes to ``--out`` (default ``out/demo``). Rerunning reuses a complete log and resumes the
 replay, so an interrupted demo costs only what was not done.
+
+Layer: cli.
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-"""``qpbench-husky export``: write a dataset's instances as qpsolvers .npz files or a qpbenchmark test set."""
+"""``qpbench-husky export``: write a dataset's instances as qpsolvers .npz files or a qpbenchmark test set.
+
+Layer: cli.
+"""
 
 from __future__ import annotations
 

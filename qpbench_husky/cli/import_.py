@@ -1,4 +1,4 @@
-"""``qpbench-husky import``: turn a folder of qpsolvers .npz problems into an instance dataset."""
+"""``qpbench-husky import``: turn a folder of qpsolvers .npz problems into an instance dataset (layer: cli)."""
 
 from __future__ import annotations
 

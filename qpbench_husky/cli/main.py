@@ -3,6 +3,8 @@
 Errors a user can fix (:class:`~qpbench_husky.errors.InputError`) print one line and exit 2;
 other deliberate errors (:class:`~qpbench_husky.errors.QpbenchError`) exit 1; never a traceback for
 either. Unexpected exceptions still show their traceback: those are bugs to report.
+
+Layer: cli.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``qpbench-husky replay``: every solver through qpsolvers (and native APIs) on logged instances."""
+"""``qpbench-husky replay``: every solver through qpsolvers (and native APIs) on logged instances (layer: cli)."""
 
 from __future__ import annotations
 

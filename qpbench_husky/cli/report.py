@@ -1,4 +1,4 @@
-"""``qpbench-husky report RESULTS``: a Markdown comparison report and a solver pick from a replay."""
+"""``qpbench-husky report RESULTS``: a Markdown comparison report and a solver pick from a replay (layer: cli)."""
 
 from __future__ import annotations
 

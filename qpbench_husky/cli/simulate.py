@@ -1,4 +1,4 @@
-"""``qpbench-husky simulate NAME``: run one closed-loop scenario and print its summary."""
+"""``qpbench-husky simulate NAME``: run one closed-loop scenario and print its summary (layer: cli)."""
 
 from __future__ import annotations
 

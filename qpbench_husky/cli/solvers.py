@@ -1,4 +1,4 @@
-"""``qpbench-husky solvers``: the QP solvers qpsolvers finds here, with versions and matrix formats."""
+"""``qpbench-husky solvers``: the QP solvers qpsolvers finds here, with versions and matrix formats (layer: cli)."""
 
 from __future__ import annotations
 

@@ -3,6 +3,8 @@
 Exit status: 0 if every instance of every dataset is valid, 1 if some are invalid, 2 if some
 file could not be read at all (each such file gets one line naming it; the others are still
 checked).
+
+Layer: cli.
 """
 
 from __future__ import annotations

@@ -13,6 +13,8 @@ Continuous dynamics, linearised as in the paper (small roll and pitch, yaw-only 
 with d_i the lever arm from the model's CoM to foot i, r_i that to thruster i and e_i the thrust
 direction, all in the world frame. Discretised by forward Euler, x_{k+1} = x_k + (A_c x_k + B_c u_k +
 h_g) dt, as in the paper.
+
+Layer: controller.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Trot scheduling, Raibert foot placement and Bezier swing trajectories (paper, section IV)."""
+"""Trot scheduling, Raibert foot placement and Bezier swing trajectories (paper, section IV) (layer: controller)."""
 
 from __future__ import annotations
 

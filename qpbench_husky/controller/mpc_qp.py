@@ -23,6 +23,8 @@ Two formulations, chosen by name:
   ``scipy.sparse.csc_matrix``. Same optimum as ``dense``.
 
 In qpsolvers' form: minimise 1/2 z'Pz + q'z s.t. Gz <= h, Az = b, lb <= z <= ub.
+
+Layer: controller.
 """
 
 from __future__ import annotations

@@ -12,11 +12,14 @@ the ground with ``F = -f_i`` (downward) for the ground to push back with ``f_i``
 The PD part removes what the feed-forward leaves (the legs' own weight, model error).
 
 No thrust is used: standing needs none.
+
+Layer: controller.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -24,6 +27,7 @@ import numpy as np
 from ..robot.kinematics import Kinematics
 from ..robot.params import DEFAULT_PARAMS, RobotParams
 from ..sim.world import RobotState
+from .types import StepHook
 
 __all__ = ["StandController", "GRAVITY_M_S2"]
 
@@ -38,6 +42,9 @@ class StandController:
     checks that it removes at least three quarters of the sag of PD alone at the same gains).
     ``feedforward`` can be switched off to compare against PD alone.
     """
+
+    #: No QP: hooks given to :meth:`add_hook` are never called.
+    solves_qp = False
 
     def __init__(self, params: RobotParams = DEFAULT_PARAMS, kinematics: Kinematics | None = None,
                  kp_nm_rad: float = 40.0, kd_nm_s_rad: float = 1.0, feedforward: bool = True) -> None:
@@ -74,6 +81,14 @@ class StandController:
             self._kinematics_s += time.perf_counter() - t0
         self._steps += 1
         return tau, np.zeros(4)
+
+    def add_hook(self, hook: StepHook) -> None:
+        """Accepted for the protocol and never called: this controller solves no QP."""
+
+    @property
+    def trace(self) -> Mapping[str, Sequence[Any]]:
+        """Empty: no MPC steps."""
+        return {}
 
     @property
     def stats(self) -> dict[str, Any]:

@@ -10,12 +10,15 @@ and holds u_0 until the next re-plan. Every simulator step it turns the held for
 - swing legs: joint PD (K_p, K_d) to the IK solution of a Bezier swing towards a Raibert target.
 
 The MPC's thrusts drive the simulator's thrusters.
+
+Layer: controller.
 """
 
 from __future__ import annotations
 
 import time
 import uuid
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -127,8 +130,17 @@ class WalkingController:
         return self.kin.trunk_inertia(np.array([0.0, 0.0, params.stand_height_m]))
 
     # -- Controller protocol -------------------------------------------------------------------
+    #: Solves the centroidal MPC's QP every MPC step.
+    solves_qp = True
+
     def add_hook(self, hook: StepHook) -> None:
+        """Call ``hook(problem, outcome, meta)`` after every MPC solve."""
         self._hooks.append(hook)
+
+    @property
+    def trace(self) -> Mapping[str, Sequence[Any]]:
+        """Per MPC step: ``t_s``, ``u0`` (16,) applied first inputs in N, ``contact`` (4,), ``status``."""
+        return self.mpc_trace
 
     @property
     def stats(self) -> dict[str, Any]:

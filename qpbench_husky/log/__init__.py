@@ -10,6 +10,8 @@
 - :mod:`.synthetic`: random QPs of the MPC's shapes, for tests and timing.
 
 Submodules are imported on demand, so that importing the package does not load pyarrow.
+
+Layer: log.
 """
 
 __all__: list[str] = []

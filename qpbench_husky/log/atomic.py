@@ -1,4 +1,4 @@
-"""Atomic file replacement: a reader sees the old file or the whole new one, never a part."""
+"""Atomic file replacement: a reader sees the old file or the whole new one, never a part (layer: log)."""
 
 from __future__ import annotations
 

@@ -3,6 +3,8 @@
 Rows are copied at the Arrow level (no decoding into problems and back), so every kept instance
 is bit-identical to the original. Used to turn full closed-loop logs into the small canonical
 datasets shipped in ``problems/`` (``scripts/make_problems.py``).
+
+Layer: log.
 """
 
 from __future__ import annotations

@@ -5,6 +5,8 @@ matrix is stored row-major as ``<M>_data`` with its shape; a ``scipy.sparse.csc_
 ``data``/``indices``/``indptr`` arrays unchanged, so a round trip is bit-exact in values *and*
 structure. Vectors are ``list<float64>``; an absent matrix or vector is null. The human-readable
 description of every column is ``problems/FORMAT.md``; this module is its executable form.
+
+Layer: log.
 """
 
 from __future__ import annotations

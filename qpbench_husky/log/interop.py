@@ -6,6 +6,8 @@
 - qpbenchmark: a Parquet file in qpbenchmark's ``ProblemList`` layout (row-major flattened
   dense P, G, A; vectors; ``name``) plus a small test-set module next to it, so that
   ``qpbenchmark DIR/<set_name>.py run`` benchmarks the instances.
+
+Layer: log.
 """
 
 from __future__ import annotations

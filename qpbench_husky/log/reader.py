@@ -3,6 +3,8 @@
 ``open_dataset(path)`` reads only metadata (``_dataset.json``, the manifest and every chunk's
 Parquet footer, which also detects truncated chunks). ``Dataset.iter_instances`` then loads, per
 row group, the few filter columns first and the matrices only of the rows that pass.
+
+Layer: log.
 """
 
 from __future__ import annotations

@@ -18,6 +18,8 @@ Crash safety: chunks are written by the writer's ``InstanceLogger`` (temp file +
 simulating process dies, even by SIGKILL, the writer drains every record already published, writes
 them as a final chunk and exits without a manifest, so the dataset reads as incomplete with every
 instance that reached shared memory. If the writer dies, the producer raises at its next call.
+
+Layer: log.
 """
 
 from __future__ import annotations

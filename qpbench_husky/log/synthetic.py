@@ -10,6 +10,8 @@ Not a model of the robot: the values are random, only the structure is the MPC's
   equalities, G the friction rows (on inputs only); all three ``scipy.sparse.csc_matrix``.
 
 Every problem is feasible (zero inputs satisfy all inequalities) and strictly convex.
+
+Layer: log.
 """
 
 from __future__ import annotations

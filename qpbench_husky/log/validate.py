@@ -1,6 +1,8 @@
 """Checks that a QP is well formed, and that a dataset's instances are.
 
 :func:`validate_problem` is also what the replay harness calls before benchmarking an instance.
+
+Layer: log.
 """
 
 from __future__ import annotations

@@ -7,6 +7,8 @@ SIGKILL at any moment leaves every earlier chunk intact and loses at most the ch
 (fewer than ``chunk_instances`` instances, < 1 s of sim time by default).
 The dataset-level metadata is written (atomically) when the logger opens; ``close()`` adds a
 manifest, whose absence tells a reader the run did not end cleanly.
+
+Layer: log.
 """
 
 from __future__ import annotations

@@ -1,1 +1,1 @@
-"""report"""
+"""Reports: Markdown and HTML summaries and plots of results (layer: report)."""

@@ -2,6 +2,8 @@
 friction ratio per leg against the mu limit, and the with/without-thrust push comparison).
 
 All functions write PNG files and return their paths; matplotlib runs on the Agg backend.
+
+Layer: report.
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@ and mode (our own KKT check) and whose first MPC input is never more than :data:
 reference solution's, the one with the lowest p99 per-instance runtime: an MPC at 100 Hz is bounded by
 its slow solves, not its median. Ties go to the lower median. The u_0 bound matters at the loose
 ``default`` profile (tolerance 1), where answers 40 N off can still count as solved.
+
+Layer: report.
 """
 
 from __future__ import annotations

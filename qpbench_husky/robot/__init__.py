@@ -1,4 +1,4 @@
-"""Robot model: parameters, URDF and Pinocchio kinematics."""
+"""Robot model: parameters, URDF and Pinocchio kinematics (layer: robot)."""
 
 from .kinematics import IKError, Kinematics
 from .params import DEFAULT_PARAMS, LEG_NAMES, RobotParams

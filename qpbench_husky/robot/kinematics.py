@@ -4,6 +4,8 @@ All positions are in metres in the world frame unless a name says ``_base``; Jac
 leg (foot position with respect to that leg's abad, pitch and knee angles, world-aligned axes), since
 the base-velocity columns are not needed by the controller. Joint vectors use the package order
 :data:`~qpbench_husky.robot.urdf.JOINT_NAMES`; Pinocchio's own order is mapped by joint name.
+
+Layer: robot.
 """
 
 from __future__ import annotations

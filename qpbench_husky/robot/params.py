@@ -7,6 +7,8 @@ Everything else below is our choice, made to be plausible for a robot of that cl
 to the settings a throw-away prototype showed to walk (``shared/notes/prototype-findings.md``).
 
 Frames: x forward, y left, z up. Legs are indexed 0..3 = FL, FR, RL, RR. Left legs have y > 0.
+
+Layer: robot.
 """
 
 from __future__ import annotations

@@ -9,6 +9,8 @@ Per leg ``L`` in FL, FR, RL, RR: links ``L_hip`` (abduction servo), ``L_thigh``,
 joints ``L_hip_abad`` (about x), ``L_hip_pitch`` (about y), ``L_knee`` (about y). Collision shapes
 exist for the body and the feet only: legs crossing the beam's edge must not snag on it, and the
 prototype showed that this is enough for walking.
+
+Layer: robot.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""PyBullet simulation of the robot."""
+"""PyBullet simulation of the robot (layer: sim)."""
 
 from .world import BEAM_HEIGHT_M, BEAM_WIDTH_M, Push, RobotState, World, WorldConfig
 

@@ -8,6 +8,8 @@ crash never leaves half a video.
 
 The world has no visual ground (only a collision plane), so the recorder adds a visual-only
 checkered floor; it has no collision shape and so does not change the physics.
+
+Layer: sim.
 """
 
 from __future__ import annotations

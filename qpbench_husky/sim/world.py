@@ -7,6 +7,8 @@ so several can live in one process. PyBullet clears external forces after every 
 Two PyBullet conventions are corrected here so that callers see the URDF's conventions:
 the base pose PyBullet reports is that of the base's *inertial* frame (not the URDF root), and its
 joint indices differ from our joint order (mapped by name).
+
+Layer: sim.
 """
 
 from __future__ import annotations

@@ -18,6 +18,8 @@ A solve returns an :class:`~qpbench_husky.answer.Answer`, whose timing fields me
 Multipliers are returned in qpsolvers' sign convention (see :mod:`qpbench_husky.bench.kkt`), so that
 every native answer can be checked by :func:`~qpbench_husky.bench.kkt.kkt_residuals`; this module never
 trusts a solver's status.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@ triangle. Data updates (``q``, ``b`` and the values of ``P`` and ``A``, same pat
 this Clarabel version when ``is_data_update_allowed()`` (no presolve reduction, no chordal
 decomposition); otherwise, or when the pattern or the set of finite bounds changes, the solver is
 rebuilt. No warm start: Clarabel is an interior-point method without an initial-guess API.
+
+Layer: bench.
 """
 
 from __future__ import annotations

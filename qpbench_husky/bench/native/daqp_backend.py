@@ -12,6 +12,8 @@ the right sign when given, else constraints with slack <= 1e-9 * max(1, |bound|)
 Layout, as qpsolvers builds it: simple bounds first (``blower``/``bupper`` entries not backed by rows
 of ``A``), then rows ``[G; A]`` with ``sense = 5`` (equality) on the ``A`` rows; ``lam`` splits into
 ``z_box``, ``z``, ``y``. Infinite bounds are passed as +-1e30, DAQP's "no bound".
+
+Layer: bench.
 """
 
 from __future__ import annotations

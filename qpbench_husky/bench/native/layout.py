@@ -5,6 +5,8 @@ matrices (vstack, triu, tocsc) per instance would cost more than some of the sol
 :class:`StackedCSC` fixes the sparsity pattern at construction and afterwards turns the blocks of a new
 instance into the solver's CSC ``data`` vector with one ``np.bincount``, or says the pattern changed
 (then the caller re-runs the solver's setup).
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -9,6 +9,8 @@ because OSQP would otherwise start from the previous instance's solution. The st
 OSQP adapted during earlier solves (and the factorisation that goes with it) is kept, as in an
 embedded loop, so a cold solve after an update can take a different number of iterations than a
 solve on a freshly set-up solver.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@ dense solver, scipy-sparse ones the sparse solver (matrices refreshed in place w
 unchanged), as qpsolvers chooses; only the matrices that changed are passed to ``update``. No warm
 start: PIQP is an interior-point method and its API takes no initial guess, so a "warm" solve is the
 same call as a cold one.
+
+Layer: bench.
 """
 
 from __future__ import annotations

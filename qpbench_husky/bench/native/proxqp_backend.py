@@ -8,6 +8,8 @@ matrices that changed are passed to ``update``. Updates keep the preconditioner 
 (``update_preconditioner=False``, the embedded choice). Warm start: ``initial_guess=WARM_START`` and
 ``solve(x, y, z)``; a cold solve uses ProxQP's default guess (equality-constrained initial guess), as
 ``qpsolvers`` does.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -7,6 +7,8 @@ recomputed only when P's values change ("matrices"). Layout: ``C' x >= b`` with
 ``C = -[A; G; -I_L; I_U]'`` and ``b = -[b; h; -lb_L; ub_U]`` (first ``m_eq`` rows equalities), finite
 bounds only. quadprog has no warm start: ``initvals`` are ignored and warm == cold. P must be
 positive definite; otherwise the Cholesky factorisation fails and the solve reports it (not found).
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@ stage-major vector of equal stages (:func:`shift_by_one_stage`) and for logged i
 describes the controller's layout (:func:`shift_from_metas`, the harness's
 :func:`qpbench_husky.bench.warmstart.shift_solution`). Only a found, finite previous answer is used;
 a step without a guess starts cold. Cold replays pass no guess at all.
+
+Layer: bench.
 """
 
 from __future__ import annotations
