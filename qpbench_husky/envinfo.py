@@ -81,7 +81,7 @@ def thread_settings() -> dict[str, Any]:
 
 
 def environment_metadata() -> dict[str, Any]:
-    """The environment a result was produced in.
+    """The environment a result was produced in (no parameters).
 
     Returns
     -------

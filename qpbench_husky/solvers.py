@@ -81,7 +81,14 @@ def _supported_by_qpsolvers(name: str) -> bool:
 
 @cache
 def available_solvers() -> tuple[SolverInfo, ...]:
-    """Every solver in ``qpsolvers.available_solvers``, sorted by name."""
+    """The solvers qpsolvers can call here.
+
+    Returns
+    -------
+    tuple of SolverInfo
+        Every solver in ``qpsolvers.available_solvers``, sorted by name, with the distribution that
+        provides it, its version and the matrix formats it takes.
+    """
     out = []
     for name in sorted(qpsolvers.available_solvers):
         dist, version = _distribution_of(SOLVER_MODULES.get(name, name))

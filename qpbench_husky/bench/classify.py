@@ -73,10 +73,35 @@ def _as_tolerance(tolerance: Tolerance | float | str) -> Tolerance:
 def classify(found: bool | None, x: Any, kkt: KKTReport | None, reference: ReferenceSolution | None,
              tolerance: Tolerance | float | str, exception: BaseException | str | None = None,
              reported_infeasible: bool = False) -> str:
-    """Outcome of one solve (see the module docstring): "solved", "inaccurate", "infeasible-reported"
-    or "failed". ``kkt`` is :func:`~qpbench_husky.bench.kkt.kkt_residuals` of the answer (None when
-    there is no x); ``reference`` may be None (no cost check); ``tolerance`` a :class:`Tolerance`, a
-    number, or a profile name."""
+    """Outcome of one solve, by the rule of the module docstring.
+
+    Parameters
+    ----------
+    found : bool or None
+        The solver's claim.
+    x : array_like or None
+        Primal answer, (n,).
+    kkt : KKTReport or None
+        :func:`~qpbench_husky.bench.kkt.kkt_residuals` of the answer (None when there is no x).
+    reference : ReferenceSolution or None
+        The problem's reference; None skips the cost check.
+    tolerance : Tolerance, float or str
+        Validation tolerances, one number for all, or a settings profile name.
+    exception : BaseException, str or None
+        What the solver raised, if it did.
+    reported_infeasible : bool
+        The solver reported (primal or dual) infeasibility.
+
+    Returns
+    -------
+    str
+        "solved", "inaccurate", "infeasible-reported" or "failed" (:mod:`qpbench_husky.outcomes`).
+
+    Raises
+    ------
+    UnknownProfileError
+        When ``tolerance`` names no profile.
+    """
     tol = _as_tolerance(tolerance)
     if exception is not None:
         return "failed"

@@ -175,9 +175,26 @@ def _as_vec(value: Any, size: int) -> np.ndarray:
 
 def kkt_residuals(problem: qpsolvers.Problem, x: Any, y: Any = None, z: Any = None,
                   z_box: Any = None) -> KKTReport:
-    """KKT residuals of ``x`` with multipliers ``y`` (equalities, (m_eq,)), ``z`` (inequalities,
-    (m_in,)) and ``z_box`` (bounds, (n,)) on the symmetrised ``problem``; see the module docstring
-    for definitions. Missing multipliers are estimated from the active set (``duals_estimated``)."""
+    """KKT residuals of an answer on the symmetrised problem (definitions in the module docstring).
+
+    Parameters
+    ----------
+    problem : qpsolvers.Problem
+        The QP; P is symmetrised, (P + P') / 2, before any figure is computed.
+    x : array_like or None
+        Primal answer, (n,).
+    y, z, z_box : array_like or None
+        Multipliers of the equalities (m_eq,), inequalities (m_in,) and bounds (n,), in qpsolvers'
+        sign convention. When one that the problem needs is missing, all are estimated from the
+        active set of ``x`` (the report's ``duals_estimated`` is then True).
+
+    Returns
+    -------
+    KKTReport
+        Absolute and scaled primal residual, dual residual and duality gap, dual infeasibility
+        (multipliers of the wrong sign), cost; infinite residuals and ``x_finite`` False when ``x`` is
+        missing, has the wrong size or is not finite.
+    """
     data = symmetrised_data(problem)
     if x is None:
         return KKTReport(**_FAILED_REPORT_FIELDS, duals_estimated=False, x_finite=False)

@@ -177,7 +177,19 @@ def _infeasibility_verdict(solution: qpsolvers.Solution) -> str | None:
 
 
 def reference_solution(problem: qpsolvers.Problem) -> ReferenceSolution:
-    """Reference solution of ``problem`` (see the module docstring for the rule)."""
+    """Reference solution of a QP, by the rule of the module docstring.
+
+    Parameters
+    ----------
+    problem : qpsolvers.Problem
+        The QP (dense-only candidates get a dense copy of a sparse one).
+
+    Returns
+    -------
+    ReferenceSolution
+        The agreed answer (``status`` "agreed", ``reliable`` True), the best-KKT candidate
+        ("disagreement"), or no answer ("nonconvex", "infeasible", "unbounded", "no-solution").
+    """
     if detect_nonconvex(problem):
         return ReferenceSolution(None, None, [], False,
                                  "P has a negative eigenvalue: non-convex, no reference", status="nonconvex")

@@ -125,13 +125,41 @@ def _load_all(datasets: Sequence[str | Path], limit: int | None) -> tuple[list[t
 def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int = 1,
            scheduler: str | None = None, progress: bool = False, limit: int | None = None,
            options: dict[str, Any] | None = None) -> ReplayReport:
-    """Run (or resume) the campaign that writes ``out``.
+    """Run (or resume) the replay campaign that writes ``out``.
 
     Cells already in ``out`` are skipped; new rows are written incrementally (see
-    :mod:`~qpbench_husky.bench.results`) and compacted at the end. ``options`` is stored in the
-    session record verbatim (the CLI passes its arguments). ``limit`` keeps the first instances of
-    each dataset only. Unreadable datasets are skipped, the others replayed and saved, and then a
-    :class:`~qpbench_husky.errors.DatasetError` names the unreadable ones.
+    :mod:`~qpbench_husky.bench.results`) and compacted at the end.
+
+    Parameters
+    ----------
+    datasets : sequence of str or Path
+        Instance logs (``problems/`` datasets) or directories of qpsolvers ``.npz`` problems.
+    config : CampaignConfig
+        Solvers, profiles, modes, paths, timing policy and per-call timeout.
+    out : str or Path
+        The results Parquet file (created or resumed).
+    n_workers : int
+        Worker processes on this machine (each runs solvers in its own child process).
+    scheduler : str or None
+        Address of a dask scheduler to run chunks on instead of local workers.
+    progress : bool
+        Show a progress bar on stderr.
+    limit : int or None
+        Keep only the first ``limit`` instances of each dataset.
+    options : dict or None
+        Stored verbatim in the session record (the CLI passes its arguments).
+
+    Returns
+    -------
+    ReplayReport
+        Counts of cells run and skipped, wall time, and the per-group summary.
+
+    Raises
+    ------
+    InputError
+        For a bad solver name, path, worker count or limit, before any cell runs.
+    DatasetError
+        After the readable datasets were replayed and saved, naming the unreadable ones.
     """
     started = time.monotonic()
     if n_workers < 1:
