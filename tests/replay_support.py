@@ -8,13 +8,18 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import qpsolvers
 
-__all__ = ["TESTS_DIR", "FOREIGN_DIR", "fake", "env_with_fakes", "box_qp", "write_npz_run", "write_dataset",
+__all__ = ["TESTS_DIR", "FOREIGN_DIR", "requires_foreign", "fake", "env_with_fakes", "box_qp", "write_npz_run", "write_dataset",
            "run_cli"]
 
 TESTS_DIR = Path(__file__).resolve().parent
+#: Foreign test data (never copied into the repository): ``../shared/foreign`` beside the repository.
 FOREIGN_DIR = TESTS_DIR.parent.parent / "shared" / "foreign" / "mpc_qpbenchmark"
+#: Skips a test that needs the foreign data, saying where it was looked for.
+requires_foreign = pytest.mark.skipif(
+    not FOREIGN_DIR.is_dir(), reason=f"foreign test data absent: {FOREIGN_DIR} (../shared/foreign beside the repository)")
 
 
 def fake(name: str) -> str:

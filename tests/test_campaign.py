@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
 
+from qpbench_husky.bench.results import read_results
 from qpbench_husky.campaign import load_campaign, run_campaign
 from qpbench_husky.cli import main as cli_main
 from qpbench_husky.errors import InputError
@@ -51,8 +53,12 @@ def test_a_small_campaign_logs_replays_and_reports(tmp_path: Path, monkeypatch: 
         "[replay]\nsolvers = ['quadprog', 'daqp']\nout = 'out/r.parquet'\n")
     result = run_campaign(load_campaign(tmp_path / "c.toml"))
     assert result["simulations"][0]["survived"]
-    assert Path(result["report"]).read_text().count("| quadprog |") == 1
+    assert len(re.findall(r"^\| quadprog +\|", Path(result["report"]).read_text(), re.MULTILINE)) == 1
     assert result["picks"]["default/cold"]["solver"] in ("quadprog", "daqp")
+    first, _ = read_results(tmp_path / "out" / "r.parquet")
     again = run_campaign(load_campaign(tmp_path / "c.toml"))  # resumes: the log is reused
     assert again["simulations"] == [None] and again["picks"] == result["picks"]
-    assert json.loads(json.dumps(again))  # JSON-serialisable, as --json prints it
+    resumed, sessions = read_results(tmp_path / "out" / "r.parquet")
+    assert len(resumed) == len(first) > 0 and len(sessions) == 2  # no cell replayed twice
+    assert set(resumed["finished_unix_s"]) == set(first["finished_unix_s"])  # the same rows, untouched
+    assert json.loads(json.dumps(again)) == again  # plain JSON types only, as --json prints it

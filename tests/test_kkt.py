@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +10,7 @@ import qpsolvers
 import scipy.sparse as spa
 
 from qpbench_husky.bench.kkt import estimate_duals, kkt_residuals
-
-FOREIGN_DIR = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
+from replay_support import FOREIGN_DIR, requires_foreign
 
 
 def box_qp() -> qpsolvers.Problem:
@@ -144,7 +142,7 @@ def test_scaled_residuals_are_invariant_to_problem_scaling() -> None:
     assert 0.0 < base.primal_residual_scaled <= 2.0 and 0.0 < base.dual_residual_scaled <= 5.0
 
 
-@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="foreign problems absent")
+@requires_foreign
 @pytest.mark.parametrize("solver", ["quadprog", "clarabel", "osqp", "proxqp"])
 def test_matches_qpsolvers_residuals_on_foreign_problems(solver: str) -> None:
     for path in sorted(FOREIGN_DIR.glob("LIPMWALK*.npz"))[:5]:

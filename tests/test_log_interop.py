@@ -20,8 +20,8 @@ from qpbench_husky.log.reader import open_dataset
 from qpbench_husky.log.synthetic import mpc_shaped_problem, mpc_step_meta
 from qpbench_husky.log.validate import validate_problem
 from qpbench_husky.log.writer import InstanceLogger
+from replay_support import FOREIGN_DIR, requires_foreign
 
-FOREIGN = Path("/work/shared/foreign/mpc_qpbenchmark")
 KEYS = ("P", "q", "G", "h", "A", "b", "lb", "ub")
 
 
@@ -67,7 +67,7 @@ def test_npz_export_loads_with_qpsolvers(tmp_path: Path, mixed_dataset: tuple[Pa
 
 
 def test_qpbenchmark_reads_and_runs_the_export(tmp_path: Path, mixed_dataset: tuple[Path, list]) -> None:
-    qpbenchmark = pytest.importorskip("qpbenchmark")
+    import qpbenchmark
     from qpbenchmark.benchmark import load_test_set
 
     path, problems = mixed_dataset
@@ -149,10 +149,10 @@ def test_load_npz_problem_errors_name_the_file(tmp_path: Path) -> None:
         import_npz_dir(tmp_path / "not_there", tmp_path / "y")
 
 
-@pytest.mark.skipif(not FOREIGN.is_dir(), reason="foreign test set /work/shared/foreign/mpc_qpbenchmark absent")
+@requires_foreign
 def test_import_foreign_lipm_set_cli(tmp_path: Path) -> None:
     exe = Path(sys.executable).parent / "qpbench-husky"
-    result = subprocess.run([str(exe), "import", str(FOREIGN), "--out", str(tmp_path / "lipm"), "--scenario",
+    result = subprocess.run([str(exe), "import", str(FOREIGN_DIR), "--out", str(tmp_path / "lipm"), "--scenario",
                              "lipm_walk", "--json"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
@@ -160,7 +160,7 @@ def test_import_foreign_lipm_set_cli(tmp_path: Path) -> None:
     dataset = open_dataset(tmp_path / "lipm")
     assert len(dataset) == 30
     for inst in dataset.iter_instances(scenario="lipm_walk"):
-        original = qpsolvers.Problem.load(str(FOREIGN / f"{inst.instance_id}.npz"))
+        original = qpsolvers.Problem.load(str(FOREIGN_DIR / f"{inst.instance_id}.npz"))
         assert_same_values(inst.problem, original)
         assert inst.problem.P.shape == (16, 16) and inst.problem.G.shape == (32, 16)
     validated = subprocess.run([str(exe), "validate", str(tmp_path / "lipm")], capture_output=True, text=True,

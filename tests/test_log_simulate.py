@@ -14,8 +14,6 @@ import pytest
 from qpbench_husky.log.reader import open_dataset
 from qpbench_husky.log.validate import validate_problem
 
-pytest.importorskip("qpbench_husky.scenarios_walking")
-
 
 @pytest.mark.slow
 def test_simulate_log_writes_every_mpc_qp(tmp_path: Path) -> None:

@@ -23,8 +23,8 @@ from qpbench_husky.bench.native import (
 from qpbench_husky.bench.native.layout import StackedCSC
 from qpbench_husky.bench.profiles import UnknownProfileError
 from qpbench_husky.bench.reference import reference_solution
+from replay_support import FOREIGN_DIR, requires_foreign
 
-FOREIGN_DIR = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
 DENSE_ONLY = ("daqp", "quadprog")
 WARM_STARTING = ("daqp", "osqp", "proxqp")
 CASES = [(name, sparse) for name in sorted(NATIVE_BACKENDS) for sparse in (False, True)
@@ -210,7 +210,7 @@ def test_every_profile_maps_to_native_options(name: str) -> None:
         native_backend("gurobi")
 
 
-@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="foreign problems absent")
+@requires_foreign
 @pytest.mark.parametrize("name", sorted(NATIVE_BACKENDS))
 def test_native_agrees_with_qpsolvers_on_foreign_problems(name: str) -> None:
     paths = sorted(FOREIGN_DIR.glob("LIPMWALK*.npz"), key=lambda p: int(p.stem.removeprefix("LIPMWALK")))
@@ -292,7 +292,7 @@ def test_warm_and_cold_sequences_differ_only_in_work(name: str) -> None:
             np.testing.assert_array_equal(w.result.x, c.result.x)
 
 
-@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="foreign problems absent")
+@requires_foreign
 @pytest.mark.parametrize("name", sorted(WARM_STARTING))
 def test_warm_sequence_on_foreign_problems_keeps_the_answers(name: str) -> None:
     """Same answers warm and cold wherever both are found; a step after a not-found step starts cold

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import qpsolvers
@@ -11,8 +9,7 @@ import scipy.sparse as spa
 
 from qpbench_husky.bench import reference as reference_module
 from qpbench_husky.bench.reference import agree, problem_digest, reference_solution
-
-FOREIGN_DIR = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
+from replay_support import FOREIGN_DIR, requires_foreign
 
 
 def box_qp() -> qpsolvers.Problem:
@@ -97,7 +94,7 @@ def test_single_trustworthy_solver_is_flagged_as_disagreement(monkeypatch: pytes
     assert "KKT" in ref.note
 
 
-@pytest.mark.skipif(not FOREIGN_DIR.is_dir(), reason="foreign problems absent")
+@requires_foreign
 def test_foreign_problems_have_agreed_references() -> None:
     for path in sorted(FOREIGN_DIR.glob("LIPMWALK*.npz")):
         ref = reference_solution(qpsolvers.Problem.load(str(path)))

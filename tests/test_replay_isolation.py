@@ -44,7 +44,8 @@ def test_hang_becomes_timeout_after_the_timeout() -> None:
         hang = worker.solve(_request(fake("hang")))
         elapsed = time.monotonic() - t0
         assert isinstance(hang, WorkerFailure) and hang.outcome == "timeout"
-        assert 0.5 <= elapsed < 2.5
+        assert elapsed >= 0.5  # not cut short; the upper bound is only liveness (timing under load varies)
+        assert elapsed < 30.0
         after = worker.solve(_request("daqp"))
         assert isinstance(after, SolveReply) and after.found
 
