@@ -51,6 +51,7 @@ from qpbench_husky.bench.profiles import PROFILES  # noqa: E402
 from qpbench_husky.bench.timing import gc_disabled  # noqa: E402
 from qpbench_husky.envinfo import environment_metadata  # noqa: E402
 from qpbench_husky.errors import InputError  # noqa: E402
+from qpbench_husky.solvers import check_solver  # noqa: E402
 from qpbench_husky.threads import limit_threads  # noqa: E402
 
 #: Solvers qpsolvers only calls on dense problems.
@@ -216,7 +217,9 @@ def main(dataset: Path | None, foreign: Path, solvers: str, profile: str, matrix
     """Median per-instance time: qpsolvers.solve_problem vs the native set-up-once/update path."""
     names = sorted(n for n in NATIVE_BACKENDS if n in qpsolvers.available_solvers) if solvers == "all" \
         else [s.strip() for s in solvers.split(",") if s.strip()]
-    unknown = [s for s in names if s not in NATIVE_BACKENDS or s not in qpsolvers.available_solvers]
+    for name in names:
+        check_solver(name)
+    unknown = [s for s in names if s not in NATIVE_BACKENDS]
     if unknown:
         raise InputError(f"no installed native backend for: {', '.join(unknown)}; "
                          f"known: {', '.join(sorted(NATIVE_BACKENDS))}")

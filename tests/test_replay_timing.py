@@ -22,10 +22,12 @@ def test_repeats_policy_minimum_count_and_minimum_total() -> None:
     calls = []
     timing = time_call(lambda: calls.append(1), RepeatPolicy(min_repeats=7, min_total_s=0.0, max_repeats=50))
     assert len(timing.times_s) == 7 and len(calls) == 8  # one warm-up call, untimed
-    # a 1 ms call with a 10 ms minimum total needs about 10 repeats (more than min_repeats=3)
+    # a >= 1 ms call with a 10 ms minimum total: repeats until the total is reached, then stops at
+    # once (how many that takes depends on the machine's load, so only the rule is checked)
     timing = time_call(lambda: time.sleep(1e-3), RepeatPolicy(min_repeats=3, min_total_s=10e-3, max_repeats=100))
-    assert 5 <= len(timing.times_s) <= 11
-    assert sum(timing.times_s) >= 10e-3 and sum(timing.times_s[:-1]) < 10e-3  # stops as soon as reached
+    assert 3 <= len(timing.times_s) <= 10 and min(timing.times_s) >= 1e-3
+    assert sum(timing.times_s) >= 10e-3
+    assert len(timing.times_s) == 3 or sum(timing.times_s[:-1]) < 10e-3  # stops as soon as reached
     assert timing.min_s <= timing.median_s
     # capped by max_repeats however fast the call is
     timing = time_call(lambda: None, RepeatPolicy(min_repeats=2, min_total_s=1.0, max_repeats=9))
