@@ -7,9 +7,12 @@ import time
 import numpy as np
 import pytest
 
+from qpbench_husky.bench.campaign import CampaignConfig
+from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.timing import RepeatPolicy
 from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
-from replay_support import box_qp, env_with_fakes, fake
+from qpbench_husky.errors import InputError
+from replay_support import box_qp, env_with_fakes, fake, write_npz_run
 
 
 @pytest.fixture(autouse=True)
@@ -118,3 +121,14 @@ def test_replay_refuses_a_bad_test_solver_before_any_cell(tmp_path) -> None:
         replay([run], CampaignConfig(solvers=("quadprog", "no_such_module:solve"), timing=False),
                tmp_path / "r.parquet")
     assert not (tmp_path / "r.parquet").exists()
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"modes": ("lukewarm",)}, "unknown mode 'lukewarm'"),
+    ({"paths": ("cuda",)}, "unknown path 'cuda'"),
+    ({"paths": ("codegen",)}, "path 'codegen' is not available here"),
+])
+def test_replay_refuses_unknown_modes_and_paths(tmp_path, changes: dict, message: str) -> None:
+    run = write_npz_run(tmp_path / "box", [box_qp(np.array([0.5, 2.0, -1.0]))[0]])
+    with pytest.raises(InputError, match=message):
+        replay([run], CampaignConfig(solvers=("quadprog",), timing=False, **changes), tmp_path / "r.parquet")

@@ -84,11 +84,14 @@ class _Writer:
         self.last_flush = time.monotonic()
 
 
-def _check_solvers(solvers: Sequence[str], paths: Sequence[str]) -> None:
+def _check_config(config: CampaignConfig) -> None:
+    """Solver names, modes and paths of ``config``, checked before any cell runs (InputError)."""
     from ..solvers import check_solver
-    from ..vocabulary import PATHS, check_choice
+    from ..vocabulary import MODES, PATHS, check_choice
     from .worker_child import SOLVE_PATHS
 
+    solvers, paths = config.solvers, config.paths
+    check_choice("modes", "mode", config.modes, MODES)
     for name in solvers:
         check_solver(name, allow_test_solvers=True)
     for path in check_choice("paths", "path", paths, PATHS):
@@ -164,7 +167,7 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
     started = time.monotonic()
     if n_workers < 1:
         raise InputError(f"--workers must be >= 1, got {n_workers}")
-    _check_solvers(config.solvers, config.paths)
+    _check_config(config)
     if scheduler:
         from .dask_backend import check_scheduler
 
