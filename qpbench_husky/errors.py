@@ -9,7 +9,7 @@ Layer: base.
 
 from __future__ import annotations
 
-__all__ = ["QpbenchError", "InputError", "DatasetError", "SchemaVersionError", "SolverError"]
+__all__ = ["QpbenchError", "InputError", "DatasetError", "SchemaVersionError", "SolverError", "OutputError"]
 
 
 class QpbenchError(Exception):
@@ -30,3 +30,8 @@ class SchemaVersionError(DatasetError):
 
 class SolverError(QpbenchError):
     """A solver could not be called (not installed, bad settings)."""
+
+
+class OutputError(QpbenchError):
+    """Writing an output failed in mid-run (disk full, folder removed or made read-only): CLI exit 1.
+    Everything finished before the failure is kept, so rerunning the same command resumes."""

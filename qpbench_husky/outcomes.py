@@ -1,10 +1,11 @@
 """The outcomes of one QP solve, one vocabulary for the controller and the harness (layer: base).
 
 * ``solved``: the solver claimed a solution and our own check accepts it;
-* ``inaccurate``: the solver claimed a solution that our check rejects (residuals above the
-  tolerance, NaN/inf entries, a cost off the reference, or an answer to a problem with none);
+* ``inaccurate``: the solver claimed a solution that our check rejects (residuals or constraint
+  violation above the tolerance, a cost off the reference, or an answer to a problem with none);
 * ``infeasible-reported``: the solver reported (primal or dual) infeasibility;
-* ``failed``: the solver raised, or returned without claiming a solution;
+* ``failed``: the solver raised, returned without claiming a solution, or claimed one with no x or
+  an x with NaN/inf entries (nothing a controller could apply);
 * ``crashed``: the process running the solver died (segfault, abort);
 * ``timeout``: the solve ran past its time limit;
 * ``invalid-input``: the instance was rejected by the validator before any solver saw it.

@@ -3,7 +3,7 @@
 Layers, lowest first (``docs/CONTRACTS.md``): robot -> sim -> controller -> log -> bench ->
 closedloop -> report -> campaign -> cli. A module may import its own layer and the layers below it,
 plus the base modules (``errors``, ``threads``, ``envinfo``, ``solvers``, ``outcomes``,
-``vocabulary``, ``answer``, ``tables``), which import no layer at all. The controller never imports PyBullet.
+``vocabulary``, ``answer``, ``tables``, ``atomic``), which import no layer at all. The controller never imports PyBullet.
 Every import counts, also those inside functions and under ``TYPE_CHECKING``: a lazy import hides a
 dependency from the interpreter, not from the reader.
 """
@@ -23,19 +23,18 @@ PACKAGE = "qpbench_husky"
 ROOT = Path(qpbench_husky.__file__).resolve().parent
 LAYERS: tuple[str, ...] = ("base", "robot", "sim", "controller", "log", "bench", "closedloop", "report",
                            "campaign", "cli")
-BASE_MODULES = frozenset({"errors", "threads", "envinfo", "solvers", "outcomes", "vocabulary", "answer", "tables"})
+BASE_MODULES = frozenset({"errors", "threads", "envinfo", "solvers", "outcomes", "vocabulary", "answer", "tables",
+                          "atomic"})
 #: Top-level modules of the run loop, layer closedloop (they move into closedloop/).
 CLOSEDLOOP_MODULES = frozenset({"runner", "scenarios", "scenarios_walking"})
 
 #: Cycles and layer breaks that remain in modules other work streams are changing (each entry is
 #: removed when its fix lands; a listed problem that is gone shows as XPASS).
 KNOWN_CYCLES: tuple[frozenset[str], ...] = (
-    frozenset({"qpbench_husky.log.writer", "qpbench_husky.log.shm_writer"}),
     frozenset({"qpbench_husky.scenarios", "qpbench_husky.scenarios_walking"}),
     frozenset({"qpbench_husky.report.plots", "qpbench_husky.runner"}),
 )
 KNOWN_LAYER_BREAKS: tuple[tuple[str, str], ...] = (
-    ("qpbench_husky.sim.record", "qpbench_husky.log.atomic"),
     ("qpbench_husky.runner", "qpbench_husky.report.plots"),
 )
 

@@ -60,8 +60,8 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
 
     Returns an outcome (:mod:`qpbench_husky.outcomes`) whose status is "solved" only if the solver
     returned a finite x that satisfies the constraints within :data:`MAX_PRIMAL_VIOLATION`;
-    "inaccurate" when it claimed a solution that is not finite or violates them, "failed" when it
-    raised or claimed none (``error`` says which). ``used_fallback`` is left False: the caller
+    "inaccurate" when it claimed a finite solution that violates them, "failed" when it raised,
+    claimed none, or gave NaN/inf entries (``error`` says which). ``used_fallback`` is left False: the caller
     decides what to apply when the status is not "solved".
     """
     problem_in = as_solver_input(problem, solver)
@@ -81,7 +81,7 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
     if sol is None or sol.x is None or not sol.found:
         return SolveOutcome(sol, FAILED, elapsed, False, "solver returned no solution")
     if not np.all(np.isfinite(sol.x)):
-        return SolveOutcome(sol, INACCURATE, elapsed, False, "solution has NaN or inf")
+        return SolveOutcome(sol, FAILED, elapsed, False, "solution has NaN or inf")
     viol = primal_violation(problem, sol.x)
     if viol > MAX_PRIMAL_VIOLATION:
         return SolveOutcome(sol, INACCURATE, elapsed, False, f"constraint violation {viol:.2e}")

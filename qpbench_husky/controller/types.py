@@ -57,8 +57,8 @@ class SolveOutcome:
     """Result of one in-loop solve.
 
     ``status`` is one of :data:`qpbench_husky.outcomes.SOLVER_OUTCOMES`: "solved", "inaccurate"
-    (the solver claimed a solution with NaN/inf or that fails our constraint check) or "failed" (the
-    solver raised or claimed no solution); ``error`` says why when it is not "solved".
+    (the solver claimed a finite solution that fails our constraint check) or "failed" (the solver
+    raised, claimed no solution, or gave NaN/inf entries); ``error`` says why when it is not "solved".
     ``solution`` is the solver's answer (an :class:`~qpbench_husky.answer.Answer` from
     :func:`~qpbench_husky.controller.solve.solve_checked`; any ``qpsolvers.Solution`` when read back
     from a log), None when the solver raised. ``solve_time_s`` is the wall time of the
