@@ -23,6 +23,8 @@ Format (paths relative to the directory the command runs in)::
     out = "out/beam-replay"                  # optional: a directory gets report.md and report.html of
                                              #   every results file of the campaign; a .md path a
                                              #   replay-only Markdown report (the default: results .md)
+
+Layer: campaign.
 """
 
 from __future__ import annotations

@@ -11,8 +11,7 @@ import scipy.sparse as sp
 
 from qpbench_husky.controller.centroidal import CentroidalModel, skew
 from qpbench_husky.controller.gait import TrotGait
-from qpbench_husky.controller.mpc_qp import (MPCConfig, build_mpc_problem, decision_layout,
-                                             friction_pyramid_rows)
+from qpbench_husky.controller.mpc_qp import MPCConfig, build_mpc_problem, decision_layout, friction_pyramid_rows
 from qpbench_husky.controller.solve import primal_violation, shift_plan, solve_checked
 from qpbench_husky.robot import DEFAULT_PARAMS, Kinematics
 
@@ -159,8 +158,8 @@ def test_failed_solves_are_outcomes_not_crashes(setup):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         outcome = solve_checked(problem, "quadprog")
-    assert outcome.status in ("failed", "exception")
-    assert solve_checked(problem, "no_such_solver").status == "exception"
+    assert outcome.status == "failed"
+    assert solve_checked(problem, "no_such_solver").status == "failed"
 
 
 def test_shift_plan_moves_inputs_one_step():

@@ -12,6 +12,8 @@ Per instance: validate first (:func:`qpbench_husky.log.validate.validate_problem
 gives ``invalid-input`` rows and is never sent to a solver), compute the reference solution in the
 worker process (its solvers may crash too), then run each cell in the worker and classify the answer
 by our own KKT check (:mod:`~qpbench_husky.bench.kkt`, :mod:`~qpbench_husky.bench.classify`).
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -25,22 +27,21 @@ from typing import Any
 
 import numpy as np
 
+from ..outcomes import ANSWERED_OUTCOMES
 from .profiles import PROFILES, solver_kwargs
 from .sources import ReplayInstance
 from .timing import RepeatPolicy
 from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
 
-__all__ = ["MODES", "PATHS", "CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
+__all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
            "run_chunk", "cell_order", "reported_infeasible"]
 
 log = logging.getLogger(__name__)
 
-MODES: tuple[str, ...] = ("cold", "warm")
-PATHS: tuple[str, ...] = ("qpsolvers", "native")
 #: Outcomes after which the solver's x is carried to the next step as a warm start (a controller
 #: would use any answer its solver returned).
-_WARM_SOURCE_OUTCOMES = frozenset({"solved", "inaccurate"})
+_WARM_SOURCE_OUTCOMES = ANSWERED_OUTCOMES
 
 
 @dataclass(frozen=True)
@@ -214,10 +215,13 @@ def _evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply, reference: 
 
     problem = task.instance.problem
     tolerance = PROFILES[cell.profile].tolerance  # classify() applies the same value by profile name
-    x = None if reply.x is None else np.asarray(reply.x, dtype=float)
-    kkt = kkt_residuals(problem, x, reply.y, reply.z, reply.z_box) if x is not None else None
-    infeasible = reported_infeasible(reply.status_text, reply.exception)
-    outcome = classify(bool(reply.found), x, kkt, reference, cell.profile, reply.exception, infeasible)
+    answer = reply.answer
+    x = None if answer is None or answer.x is None else np.asarray(answer.x, dtype=float)
+    kkt = None
+    if answer is not None and x is not None:
+        kkt = kkt_residuals(problem, x, answer.y, answer.z, answer.z_box)
+    infeasible = reported_infeasible(answer.status if answer is not None else "", reply.exception)
+    outcome = classify(reply.found, x, kkt, reference, cell.profile, reply.exception, infeasible)
     row: dict[str, Any] = {"outcome": outcome, "found": reply.found, "reported_infeasible": infeasible,
                            "tolerance": tolerance}
     if kkt is not None:
@@ -250,7 +254,8 @@ def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
         "first_call_s": _finite_or_none(reply.first_call_s),
         "build_time_s": reply.build_time_s, "solve_time_s": reply.solve_time_s,
         "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
-        "native_update_kind": reply.extras.get("update_kind"), "worker_pid": reply.worker_pid,
+        "native_update_kind": (reply.answer.update_kind or None) if reply.answer is not None else None,
+        "worker_pid": reply.worker_pid,
     }
 
 
@@ -290,8 +295,9 @@ def _result_columns(task: InstanceTask, cell: CellSpec, reply: SolveReply | Work
         return {"outcome": reply.outcome, "error": reply.error, "found": None, "first_call_s": reply.elapsed_s,
                 "timed": False, "repeats": 0}, None
     columns = {**_timing_columns(reply, timing), **_evaluate(task, cell, reply, reference),
-               "status_text": reply.status_text or None, "error": reply.exception}
-    x = None if reply.x is None else np.asarray(reply.x, dtype=float)
+               "status_text": (reply.answer.status or None) if reply.answer is not None else None,
+               "error": reply.exception}
+    x = None if reply.answer is None or reply.answer.x is None else np.asarray(reply.answer.x, dtype=float)
     columns["x"] = None if x is None else x.tolist()
     return columns, (x if columns["outcome"] in _WARM_SOURCE_OUTCOMES else None)
 

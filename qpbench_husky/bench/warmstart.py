@@ -11,6 +11,8 @@ whether thrusts are variables) and trusted only if it reproduces the logged ``fi
 shift itself is the controller's :func:`~qpbench_husky.controller.solve.shift_plan`, so replay and
 closed loop warm-start the same way. Without that meta (e.g. imported foreign problems) the layout is
 unknown.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from ..controller.mpc_qp import FORMULATIONS, DecisionLayout, MPCConfig, decision_layout
+from ..controller.mpc_qp import DecisionLayout, MPCConfig, decision_layout
 from ..controller.solve import shift_plan
 from ..controller.types import N_INPUT
+from ..vocabulary import FORMULATIONS
 
 __all__ = ["shift_solution", "layout_from_meta", "WARM_SHIFTED", "WARM_UNSHIFTED_LAYOUT",
            "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE"]

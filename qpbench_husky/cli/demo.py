@@ -14,6 +14,8 @@ Everything goes to ``--out`` (default ``out/demo``). Rerunning reuses complete l
 replay and the closed loop, so an interrupted demo costs only what was not done. ``--quick`` logs
 250 QPs, replays them cold only, runs 2 s closed-loop scenarios and no bisections (about a minute on
 an idle machine).
+
+Layer: cli.
 """
 
 from __future__ import annotations

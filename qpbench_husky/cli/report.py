@@ -1,5 +1,5 @@
 """``qpbench-husky report RESULTS... --out DIR``: Markdown and self-contained HTML reports from
-replay and closed-loop results (any mix), and the solver pick at the default target."""
+replay and closed-loop results (any mix), and the solver pick at the default target (layer: cli)."""
 
 from __future__ import annotations
 

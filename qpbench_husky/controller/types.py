@@ -1,4 +1,5 @@
-"""Types shared by the controller and whatever attaches to its per-step hook (logging, benchmarks).
+"""Types shared by the controller and whatever attaches to its per-step hook (logging, benchmarks)
+(layer: controller).
 
 The controller builds a ``qpsolvers.Problem`` each MPC step, solves it, and then calls every hook
 with ``(problem, outcome, meta)``. Hooks must not modify the problem.
@@ -55,9 +56,13 @@ class StepMeta:
 class SolveOutcome:
     """Result of one in-loop solve.
 
-    ``status`` is one of "solved", "failed" (solver returned no solution), "exception",
-    "nonfinite" (solution had NaN/inf) or "rejected" (our own residual check failed).
-    ``solve_time_s`` is the wall time of the ``qpsolvers.solve_problem`` call.
+    ``status`` is one of :data:`qpbench_husky.outcomes.SOLVER_OUTCOMES`: "solved", "inaccurate"
+    (the solver claimed a finite solution that fails our constraint check) or "failed" (the solver
+    raised, claimed no solution, or gave NaN/inf entries); ``error`` says why when it is not "solved".
+    ``solution`` is the solver's answer (an :class:`~qpbench_husky.answer.Answer` from
+    :func:`~qpbench_husky.controller.solve.solve_checked`; any ``qpsolvers.Solution`` when read back
+    from a log), None when the solver raised. ``solve_time_s`` is the wall time of the
+    ``qpsolvers.solve_problem`` call.
     ``used_fallback`` is True when the applied input came from the previous plan.
     """
 

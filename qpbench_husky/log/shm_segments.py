@@ -72,7 +72,7 @@ def reap_stale_segments(shm_dir: Path = SEM_DIR) -> list[Path]:
     """Remove every ring ``shm_dir/qpbench-log-*`` none of whose processes (producer, writer) is
     alive, and the semaphores it records; returns the rings removed. The producer's pid is in the
     file name from the moment it exists, so a ring being set up is never taken for a stale one."""
-    reaped = []
+    reaped: list[Path] = []
     try:
         candidates = [p for p in Path(shm_dir).iterdir() if p.name.startswith(SEGMENT_PREFIX)]
     except OSError:

@@ -45,9 +45,11 @@ import numpy as np
 import scipy.sparse as spa
 
 from ..errors import DatasetError, InputError, QpbenchError
-from .shm_segments import (CONTROL_BYTES as _CONTROL_BYTES, NAMES_OFFSET as _NAMES_OFFSET, SEGMENT_PREFIX,
-                           SLOT_PRODUCER_PID as _SLOT_PRODUCER_PID, SLOT_WRITER_PID as _SLOT_WRITER_PID,
-                           reap_stale_segments)
+from .shm_segments import CONTROL_BYTES as _CONTROL_BYTES
+from .shm_segments import NAMES_OFFSET as _NAMES_OFFSET
+from .shm_segments import SEGMENT_PREFIX, reap_stale_segments
+from .shm_segments import SLOT_PRODUCER_PID as _SLOT_PRODUCER_PID
+from .shm_segments import SLOT_WRITER_PID as _SLOT_WRITER_PID
 
 __all__ = ["SharedMemoryInstanceLogger", "RING_BYTES"]
 
@@ -188,7 +190,7 @@ def _writer_main(ring_path: str, ring_bytes: int, ready: Any, freed: Any, conn: 
             return
 
 
-class _Close(Exception):
+class _Close(QpbenchError):
     def __init__(self, error: str | None) -> None:
         super().__init__(error)
         self.error = error
@@ -259,7 +261,8 @@ class SharedMemoryInstanceLogger:
         ctx = multiprocessing.get_context("spawn")  # never fork a process that holds PyBullet
         self._ready, self._freed = ctx.Semaphore(0), ctx.Semaphore(0)
         self._control[_SLOT_PRODUCER_PID] = os.getpid()
-        names = "\n".join(str(getattr(sem._semlock, "name", None) or "") for sem in (self._ready, self._freed))
+        names = "\n".join(str(getattr(sem._semlock, "name", None) or "")  # type: ignore[attr-defined]
+                           for sem in (self._ready, self._freed))
         raw = (names.encode() + b"\0")[:_CONTROL_BYTES - _NAMES_OFFSET]
         self._mm[_NAMES_OFFSET:_NAMES_OFFSET + len(raw)] = raw
         self._conn, child = ctx.Pipe()

@@ -12,6 +12,8 @@ the right sign when given, else constraints with slack <= 1e-9 * max(1, |bound|)
 Layout, as qpsolvers builds it: simple bounds first (``blower``/``bupper`` entries not backed by rows
 of ``A``), then rows ``[G; A]`` with ``sense = 5`` (equality) on the ``A`` rows; ``lam`` splits into
 ``z_box``, ``z``, ``y``. Infinite bounds are passed as +-1e30, DAQP's "no bound".
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from typing import Any
 import daqp
 import numpy as np
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
 
 __all__ = ["DAQPBackend"]
 
@@ -41,10 +44,6 @@ class DAQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "working set: constraints active at the guess start in the working set (sense flags)"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"primal_tol": eps_abs, "dual_tol": eps_abs}
-
     def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
         """(bupper, blower): simple bounds first, then G rows, then A rows (equalities)."""
         ms = data.n if data.has_box else 0
@@ -53,7 +52,7 @@ class DAQPBackend(NativeBackend):
         return np.minimum(upper, DAQP_INF), np.maximum(lower, -DAQP_INF)
 
     def _constraint_matrix(self, data: QPData) -> np.ndarray:
-        rows = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
+        rows: list[Any] = [data.dense(M) for M, m in ((data.G, data.m_in), (data.A, data.m_eq)) if m]
         return np.vstack(rows) if rows else np.zeros((0, data.n))
 
     def _setup(self, data: QPData) -> float:
@@ -113,12 +112,12 @@ class DAQPBackend(NativeBackend):
         return sense
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         warm = x0 is not None
         if self._data_error is not None:
-            return RawResult(None, None, None, None, False, self._data_error, None, 0.0, warm)
+            return self._answer(None, None, None, None, False, self._data_error, None, 0.0, warm)
         sense = self._warm_sense(np.asarray(x0, dtype=float), z0, z_box0) if warm else self._base_sense.copy()
         start = time.perf_counter()
         # Setting the working set is part of solving: without it DAQP reuses the previous one.
@@ -128,7 +127,7 @@ class DAQPBackend(NativeBackend):
         found = exitflag > 0
         ms = data.n if data.has_box else 0
         lam = np.asarray(info["lam"], dtype=float)
-        return RawResult(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(),
+        return self._answer(x=np.array(x, dtype=float), y=lam[ms + data.m_in:].copy(),
                          z=lam[ms:ms + data.m_in].copy(), z_box=lam[:ms].copy() if data.has_box else None,
                          found=bool(found), status=f"exitflag {exitflag}", iterations=int(info["iterations"]),
                          solve_time_s=solve_s, warm_started=warm)
