@@ -177,7 +177,7 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
 
 def _closed_loop_outs(campaign: Campaign) -> list[Path]:
     """The closed-loop results files of the campaign that exist."""
-    outs = {Path(getattr(step, "out")) for step in getattr(campaign, "closed_loop", ())}
+    outs = {Path(step.out) for step in getattr(campaign, "closed_loop", ())}
     return sorted(p for p in outs if p.exists())
 
 

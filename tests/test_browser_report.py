@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from report_support import report_inputs
 
 from qpbench_husky.report.build import SECTION_ANCHORS, write_report
+from report_support import report_inputs
 
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync",

@@ -139,9 +139,8 @@ def test_bad_rules_are_input_errors():
 
 
 def test_pick_command_prints_every_configuration_with_its_reason(tmp_path: Path, capsys: pytest.CaptureFixture):
-    from report_support import write_closed_loop
-
     from qpbench_husky.bench.results import ResultsStore
+    from report_support import write_closed_loop
 
     store = ResultsStore(tmp_path / "r.parquet")
     rows = replay_rows("daqp", 5e-5) + replay_rows("quadprog", 6e-5)

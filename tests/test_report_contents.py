@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from report_support import report_inputs, write_closed_loop
-
 import qpsolvers
+
 from qpbench_husky.cli import main as cli_main
 from qpbench_husky.report.build import SECTION_ANCHORS, write_report
 from qpbench_husky.report.document import heading_slug
 from qpbench_husky.report.facts import FACT_FIELDS, SOLVER_FACTS, facts_table
+from report_support import report_inputs, write_closed_loop
 
 FIGURES = ("runtime_ecdf", "performance_profile", "solve_time_trajectory", "accuracy_runtime_pareto",
            "closed_loop_beam", "closed_loop_push", "push_thrust_comparison", "max_push", "max_slowdown")

@@ -1,5 +1,5 @@
 """``qpbench-husky pick RESULTS...``: rank solver configurations for an embedded target and say why
-each one passed or failed (rules: :mod:`qpbench_husky.report.pick`)."""
+each one passed or failed (rules: :mod:`qpbench_husky.report.pick`; layer: cli)."""
 
 from __future__ import annotations
 

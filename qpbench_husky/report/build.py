@@ -1,4 +1,4 @@
-"""Assemble the full report from replay and closed-loop results and write it (report layer).
+"""Assemble the full report from replay and closed-loop results and write it (layer: report).
 
 ``write_report(paths, out_dir)`` writes ``out_dir/report.md`` (figures in ``out_dir/figures/``) and
 the self-contained ``out_dir/report.html``, and returns a JSON-serialisable summary with the pick.
@@ -7,16 +7,16 @@ Every number is read from the results files; nothing is typed in.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from ..atomic import atomic_write, atomic_write_text
 from ..errors import InputError
 from . import figures as F
 from . import tables as T
-from ..atomic import atomic_write, atomic_write_text
 from .document import Document, Paragraph, Section, Table, render_html, render_markdown
 from .facts import facts_table
 from .inputs import ResultsSet, load_results
@@ -223,6 +223,13 @@ def build_document(results: ResultsSet, rules: PickRules | None = None) -> tuple
     return doc, out
 
 
+def _bytes_writer(data: bytes) -> Callable[[Path], None]:
+    def write(tmp: Path) -> None:
+        tmp.write_bytes(data)
+
+    return write
+
+
 def write_report(paths: Sequence[str | Path], out_dir: str | Path, rules: PickRules | None = None) -> dict[str, Any]:
     """Write ``out_dir/report.md`` (with ``figures/*.png``) and ``out_dir/report.html``; return the
     summary of :func:`build_document` plus the written paths."""
@@ -239,7 +246,7 @@ def write_report(paths: Sequence[str | Path], out_dir: str | Path, rules: PickRu
     except OSError as exc:
         raise InputError(f"--out {out_dir}: cannot create the directory ({exc.strerror or exc})") from None
     for fig in doc.figures():
-        atomic_write(fig_dir / f"{fig.name}.png", lambda tmp, png=fig.png: tmp.write_bytes(png))
+        atomic_write(fig_dir / f"{fig.name}.png", _bytes_writer(fig.png))
     atomic_write_text(out_dir / "report.md", render_markdown(doc))
     atomic_write_text(out_dir / "report.html", render_html(doc))
     summary.update({"report_md": str(out_dir / "report.md"), "report_html": str(out_dir / "report.html")})

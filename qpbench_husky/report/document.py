@@ -1,5 +1,5 @@
 """A report as sections of paragraphs, tables and figures, rendered to Markdown or to one
-self-contained HTML file (report layer).
+self-contained HTML file (layer: report).
 
 Markdown (for a code-hosting site) references the figures as PNG files beside it; HTML embeds them
 as ``data:`` URIs and carries its own style sheet, so the single file opens anywhere offline: no
@@ -13,7 +13,6 @@ import base64
 import html
 import re
 from dataclasses import dataclass, field
-from typing import Union
 
 import pandas as pd
 
@@ -38,7 +37,7 @@ class Table:
     caption: str = ""
 
 
-Block = Union[Paragraph, Table, Figure]
+Block = Paragraph | Table | Figure
 
 
 @dataclass
@@ -49,7 +48,7 @@ class Section:
     title: str
     blocks: list[Block] = field(default_factory=list)
 
-    def add(self, *blocks: Block | None) -> "Section":
+    def add(self, *blocks: Block | None) -> Section:
         """Append the blocks that are not None; returns self."""
         self.blocks += [b for b in blocks if b is not None]
         return self

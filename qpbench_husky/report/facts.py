@@ -1,4 +1,4 @@
-"""Solver facts that rule a solver in or out of an embedded build (report layer).
+"""Solver facts that rule a solver in or out of an embedded build (layer: report).
 
 One table, :data:`SOLVER_FACTS`, one :class:`SolverFacts` per solver qpsolvers can call here, each
 entry with the source it was taken from. These are properties of the solver's code and license, not

@@ -1,4 +1,4 @@
-"""The report's figures, drawn from replay and closed-loop results (report layer).
+"""The report's figures, drawn from replay and closed-loop results (layer: report).
 
 Each builder takes results DataFrames and returns a :class:`Figure` (PNG bytes, a title and a
 one-line caption saying what to read from it), or None when the results hold nothing to draw.
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 from dataclasses import dataclass
+from typing import Any
 
 import matplotlib
 
@@ -87,7 +88,7 @@ def _style(solver: str, path: str) -> dict:
 def _legend_below(ax: plt.Axes, ncol: int = 4) -> None:
     """One legend under the figure (the constrained layout makes room for it): the lines would hide
     data inside the axes, and a phone-width image has no room beside them."""
-    seen: dict[str, object] = {}
+    seen: dict[str, Any] = {}
     for axes in ax.figure.axes:  # every panel's entries, once each
         for handle, label in zip(*axes.get_legend_handles_labels()):
             seen.setdefault(label, handle)

@@ -1,4 +1,4 @@
-"""Read any mix of results files for a report or a pick (report layer).
+"""Read any mix of results files for a report or a pick (layer: report).
 
 The kind of a file is read from its Parquet key-value metadata ``qpbench_husky.kind``:
 ``replay-results`` (written by ``qpbench-husky replay``, read through

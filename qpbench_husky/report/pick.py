@@ -1,4 +1,4 @@
-"""Rank solver configurations for the embedded target (report layer; ``qpbench-husky pick``).
+"""Rank solver configurations for the embedded target (layer: report; ``qpbench-husky pick``).
 
 A configuration is one (solver, path, profile, formulation, mode) of the replay results. It
 qualifies only if every rule holds:
@@ -182,7 +182,8 @@ def _judge(key: dict[str, Any], cells: pd.DataFrame, runs: pd.DataFrame, rules: 
         (passed if need <= rules.budget_s else failed).append(text)
     entry.update({"p99_s": p99, "max_s": worst, "median_s": float(np.median(t)) if len(t) else None,
                   "budget_s": rules.budget_s,
-                  "time_margin_s": None if worst is None else rules.budget_s - rules.slowdown * max(p99, worst)})
+                  "time_margin_s": None if worst is None or p99 is None
+                  else rules.budget_s - rules.slowdown * max(p99, worst)})
 
     residual = answered[["primal_residual", "dual_residual", "duality_gap"]].max(axis=1) if len(answered) else \
         pd.Series(dtype=float)

@@ -1,4 +1,4 @@
-"""The report's tables, as pandas DataFrames ready to render (report layer).
+"""The report's tables, as pandas DataFrames ready to render (layer: report).
 
 Every builder reads results DataFrames and returns a DataFrame whose columns carry their units
 (``us``, ``N``); numbers are rounded here so Markdown and HTML show the same digits. Per-solver
@@ -141,6 +141,15 @@ def qpsolvers_overhead(replay: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _min(rows: pd.DataFrame, col: str) -> float | None:
+    v = rows[col].dropna() if col in rows else pd.Series(dtype=float)
+    return None if v.empty else round(float(v.min()), 2)
+
+
+def _sum(rows: pd.DataFrame, col: str) -> int | None:
+    return int(rows[col].fillna(0).sum()) if col in rows and len(rows) else None
+
+
 def closed_loop_summary(loop: pd.DataFrame) -> pd.DataFrame:
     """Per closed-loop configuration: survival rate over runs, deadline misses, QP failures, solve
     times, max push survived with and without thrust, max slowdown survived."""
@@ -154,18 +163,12 @@ def closed_loop_summary(loop: pd.DataFrame) -> pd.DataFrame:
         push = g[g["experiment"] == "max_push"]
         slow = g[g["experiment"] == "max_slowdown"]
 
-        def _min(rows: pd.DataFrame, col: str) -> float | None:
-            v = rows[col].dropna() if col in rows else pd.Series(dtype=float)
-            return None if v.empty else round(float(v.min()), 2)
-
-        def _sum(col: str) -> int | None:
-            return int(runs[col].fillna(0).sum()) if col in runs and len(runs) else None
 
         rows.append({**dict(zip(key, k)), "runs": len(runs),
                      "survived %": round(100.0 * up.mean(), 1) if len(runs) else None,
                      "fell in": ", ".join(sorted({f"{s} ({'thrust' if t else 'no thrust'})" for s, t in
                                                   zip(runs.loc[~up, "scenario"], runs.loc[~up, "thrust"])})) or "-",
-                     "deadline misses": _sum("deadline_misses"), "QP failures": _sum("qp_failures"),
+                     "deadline misses": _sum(runs, "deadline_misses"), "QP failures": _sum(runs, "qp_failures"),
                      "solve p99 us": _us(runs["solve_time_p99_s"].max()) if "solve_time_p99_s" in runs and len(runs)
                      else None,
                      "solve max us": _us(runs["solve_time_max_s"].max()) if "solve_time_max_s" in runs and len(runs)
