@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,11 +36,25 @@ class TrotGait:
     def swing_duration_s(self) -> float:
         return (1.0 - self.duty) * self.period_s
 
+    @functools.cached_property
+    def _offsets(self) -> np.ndarray:
+        """``offsets`` as a read-only (4,) array (built once: the controller asks every step)."""
+        out = np.asarray(self.offsets, dtype=float)
+        out.setflags(write=False)
+        return out
+
+    @functools.lru_cache(maxsize=8)  # noqa: B019 - frozen, hashable gaits; a handful per process
+    def _step_offsets_s(self, horizon: int, dt_s: float) -> np.ndarray:
+        """dt_s * [0, 1, ..., horizon - 1] as a (horizon, 1) read-only column."""
+        out = dt_s * np.arange(horizon)[:, None]
+        out.setflags(write=False)
+        return out
+
     def phase(self, t_s: float) -> np.ndarray:
         """Per-leg phase in [0, 1), (4,). Before ``start_s`` every leg is at phase 0 (stance)."""
         if t_s < self.start_s:
             return np.zeros(4)
-        return np.mod((t_s - self.start_s) / self.period_s + np.asarray(self.offsets), 1.0)
+        return np.mod((t_s - self.start_s) / self.period_s + self._offsets, 1.0)
 
     def in_stance(self, t_s: float) -> np.ndarray:
         """Planned contact (4,) bool at time ``t_s``."""
@@ -47,15 +62,21 @@ class TrotGait:
 
     def contact_schedule(self, t_s: float, horizon: int, dt_s: float) -> np.ndarray:
         """Planned contacts (horizon, 4) bool for t, t + dt, ..."""
-        t = t_s + dt_s * np.arange(horizon)[:, None]
-        phase = np.mod((t - self.start_s) / self.period_s + np.asarray(self.offsets), 1.0)
+        t = t_s + self._step_offsets_s(horizon, dt_s)
+        phase = np.mod((t - self.start_s) / self.period_s + self._offsets, 1.0)
         return (phase < self.duty - 1e-12) | (t < self.start_s)
 
     def swing_progress(self, t_s: float) -> np.ndarray:
         """Per-leg progress through the swing in [0, 1] (4,); 0 for legs in stance."""
+        return self.stance_and_swing_progress(t_s)[1]
+
+    def stance_and_swing_progress(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`in_stance` and :meth:`swing_progress` from one phase evaluation (the leg plan
+        needs both)."""
         ph = self.phase(t_s)
         s = (ph - self.duty) / max(1.0 - self.duty, 1e-12)
-        return np.where(ph >= self.duty, np.clip(s, 0.0, 1.0), 0.0)
+        # minimum/maximum: the same values as np.clip at a fraction of its overhead on 4 elements.
+        return ph < self.duty - 1e-12, np.where(ph >= self.duty, np.minimum(np.maximum(s, 0.0), 1.0), 0.0)
 
     def gait_phase(self, t_s: float) -> float:
         """Phase of the gait cycle in [0, 1) (that of leg FL); 0 while standing."""
@@ -85,15 +106,16 @@ def bezier_control_points(start_m: np.ndarray, end_m: np.ndarray, height_m: floa
 
 
 _BINOM4 = np.array([1.0, 4.0, 6.0, 4.0, 1.0])
+_BINOM3 = np.array([1.0, 3.0, 3.0, 1.0])
+_K4, _K4_REV = np.arange(5), 4 - np.arange(5)
+_K3, _K3_REV = np.arange(4), 3 - np.arange(4)
 
 
 def bezier_swing_point(ctrl: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
     """Position (3,) and velocity per unit s (3,) of the Bezier curve at s in [0, 1]."""
     s = min(max(s, 0.0), 1.0)
-    k = np.arange(5)
-    basis = _BINOM4 * s**k * (1.0 - s) ** (4 - k)
+    basis = _BINOM4 * s**_K4 * (1.0 - s) ** _K4_REV
     pos = basis @ ctrl
     d = 4.0 * (ctrl[1:] - ctrl[:-1])  # derivative: 3rd-order Bezier on differences
-    k3 = np.arange(4)
-    basis3 = np.array([1.0, 3.0, 3.0, 1.0]) * s**k3 * (1.0 - s) ** (3 - k3)
+    basis3 = _BINOM3 * s**_K3 * (1.0 - s) ** _K3_REV
     return pos, basis3 @ d

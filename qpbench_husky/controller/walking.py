@@ -32,6 +32,9 @@ from .types import SolveOutcome, StepHook, StepMeta
 
 __all__ = ["WalkingConfig", "WalkingController"]
 
+#: Regularisation of the swing-rate solve J^-1 v (a constant: built once, not per leg and step).
+_JAC_REG = 1e-6 * np.eye(3)
+
 
 @dataclass(frozen=True)
 class WalkingConfig:
@@ -107,6 +110,14 @@ class WalkingController:
         self._qd_des = np.zeros(12)
         self._kp = np.zeros(12)
         self._kd = np.zeros(12)
+        # Per-leg constants of the swing-foot target: nominal hip position in the base frame (3,)
+        # with the narrow-path lateral offset applied.
+        self._hip_base = []
+        for leg in range(4):
+            hip = params.hip_position_m(leg)
+            if config.foot_half_width_m is not None:
+                hip[1] = LEG_SIGN_Y[leg] * config.foot_half_width_m
+            self._hip_base.append(hip)
         self._timing = {"kinematics": 0.0, "qp_build": 0.0, "solve": 0.0, "leg_control": 0.0, "hooks": 0.0}
         self._counts = {"mpc_steps": 0, "qp_failures": 0, "ik_failures": 0}
         self.mpc_trace: dict[str, list] = {"t_s": [], "u0": [], "contact": [], "status": []}
@@ -250,18 +261,17 @@ class WalkingController:
             self._timing["hooks"] += time.perf_counter() - t1
         self._mpc_step += 1
 
-    def _foot_target(self, leg: int, state: RobotState, t_s: float, remaining_s: float) -> np.ndarray:
-        """Raibert touchdown target for a swing leg (world frame)."""
+    def _foot_target(self, leg: int, state: RobotState, t_s: float, remaining_s: float,
+                     rot: np.ndarray | None = None) -> np.ndarray:
+        """Raibert touchdown target for a swing leg (world frame). ``rot`` is the base rotation
+        (3, 3) when the caller has it already."""
         cfg = self.config
-        rot = self.kin.base_rotation()
-        hip_base = self.params.hip_position_m(leg)
-        if cfg.foot_half_width_m is not None:
-            hip_base = hip_base.copy()
-            hip_base[1] = LEG_SIGN_Y[leg] * cfg.foot_half_width_m
+        if rot is None:
+            rot = self.kin.base_rotation()
         v = state.base_lin_vel_m_s.copy()
         v[2] = 0.0
         # Where the nominal foot position will be at touchdown, projected onto the ground.
-        hip_world = state.base_pos_m + rot @ hip_base + v * remaining_s
+        hip_world = state.base_pos_m + rot @ self._hip_base[leg] + v * remaining_s
         ground = np.array([hip_world[0], hip_world[1], cfg.terrain_top_z_m + self.params.foot_radius_m])
         target = raibert_foot_target(ground, v, np.array([self._v_des(t_s), 0.0, 0.0]),
                                      cfg.gait.stance_duration_s, cfg.raibert_gain)
@@ -275,13 +285,13 @@ class WalkingController:
         cfg = self.config
         t_s = state.t_s
         self._leg_plan_t_s = t_s
-        stance = cfg.gait.in_stance(t_s)
-        progress = cfg.gait.swing_progress(t_s)
+        stance, progress = cfg.gait.stance_and_swing_progress(t_s)
         jac = self.kin.foot_jacobians()
         # The legs are 2.6 kg of the 6.6 kg: without compensating their own weight, -J^T f
         # over-extends the stance legs (prototype finding 4).
         tau_gravity = self.kin.joint_gravity_torques()
-        feet = None
+        feet = rot = None
+        swing_duration_s = cfg.gait.swing_duration_s
         for leg in range(4):
             sl = slice(3 * leg, 3 * leg + 3)
             if stance[leg]:
@@ -294,18 +304,19 @@ class WalkingController:
                 continue
             if feet is None:
                 feet = self.kin.foot_positions()
+                rot = self.kin.base_rotation()
             if self._was_stance[leg]:
                 self._swing_start[leg] = feet[leg]
                 self._was_stance[leg] = False
-            remaining = (1.0 - progress[leg]) * cfg.gait.swing_duration_s
-            target = self._foot_target(leg, state, t_s, remaining)
+            remaining = (1.0 - progress[leg]) * swing_duration_s
+            target = self._foot_target(leg, state, t_s, remaining, rot)
             ctrl = bezier_control_points(self._swing_start[leg], target, cfg.swing_height_m)
             pos, dpos_ds = bezier_swing_point(ctrl, float(progress[leg]))
             try:
                 self._q_des[sl] = self.kin.leg_ik(leg, pos, self._q_des[sl], tol_m=1e-4, max_iter=5)
             except IKError:
                 self._counts["ik_failures"] += 1  # keep the last reachable joint target
-            self._qd_des[sl] = np.linalg.solve(jac[leg] + 1e-6 * np.eye(3), dpos_ds / cfg.gait.swing_duration_s)
+            self._qd_des[sl] = np.linalg.solve(jac[leg] + _JAC_REG, dpos_ds / swing_duration_s)
             self._tau_ff[sl] = tau_gravity[sl]
             self._kp[sl] = cfg.swing_kp
             self._kd[sl] = cfg.swing_kd

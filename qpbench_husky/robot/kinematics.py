@@ -16,10 +16,28 @@ import pinocchio as pin
 from .params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from .urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
 
-__all__ = ["Kinematics", "IKError"]
+__all__ = ["Kinematics", "IKError", "solve_small"]
 
 
 _EYE3 = np.eye(3)
+
+try:  # numpy's own LAPACK gesv kernel, the one np.linalg.solve calls (same results, bit for bit)
+    from numpy.linalg import _umath_linalg as _np_linalg_kernels
+except ImportError:  # pragma: no cover - a numpy without the private module: the public path
+    _np_linalg_kernels = None
+
+
+def solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with a x = b, for a small float64 square ``a`` (n, n) and ``b`` (n,): the same LAPACK call
+    as ``np.linalg.solve``, without its ~5 us of argument checks and error-state set-up (the leg
+    control solves a few 3 x 3 systems per leg and plan). A singular ``a`` falls back to
+    ``np.linalg.solve``, which raises ``LinAlgError``."""
+    if _np_linalg_kernels is not None:
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
+            x = _np_linalg_kernels.solve1(a, b, signature="dd->d")
+        if np.isfinite(x).all():
+            return x
+    return np.linalg.solve(a, b)
 
 
 class IKError(RuntimeError):
@@ -75,19 +93,31 @@ class Kinematics:
         return self._q.copy()
 
     # -- positions ----------------------------------------------------------------------------
+    def _frame_translations(self, frame_ids: list[int]) -> np.ndarray:
+        """Translations (len(frame_ids), 3) of frames, world (m); rows filled in place, which is
+        cheaper than building an array from a list of Pinocchio's vectors."""
+        oMf = self.data.oMf
+        out = np.empty((len(frame_ids), 3))
+        for row, fid in enumerate(frame_ids):
+            out[row] = oMf[fid].translation
+        return out
+
     def foot_positions(self) -> np.ndarray:
         """Foot-sphere centres, shape (4, 3), world frame (m)."""
-        return np.array([self.data.oMf[i].translation for i in self._foot_ids])
+        return self._frame_translations(self._foot_ids)
 
     def thruster_positions(self) -> np.ndarray:
         """Thruster (propeller hub) positions, shape (4, 3), world frame (m)."""
-        return np.array([self.data.oMf[i].translation for i in self._thruster_ids])
+        return self._frame_translations(self._thruster_ids)
 
     def thrust_axes(self) -> np.ndarray:
         """Unit thrust directions e_i, shape (4, 3), world frame: fixed in the shank, so the leg's
         posture turns them."""
-        return np.array([self.data.oMf[fid].rotation @ self.thrust_axes_local[k]
-                         for k, fid in enumerate(self._thruster_ids)])
+        oMf, local = self.data.oMf, self.thrust_axes_local
+        out = np.empty((4, 3))
+        for k, fid in enumerate(self._thruster_ids):
+            out[k] = oMf[fid].rotation @ local[k]
+        return out
 
     def base_rotation(self) -> np.ndarray:
         """Rotation base -> world, shape (3, 3)."""
@@ -143,8 +173,16 @@ class Kinematics:
         ``reference_m`` is the point the centroidal model treats as its CoM (3,). Returns three
         (4, 3) arrays in the world frame.
         """
-        return (self.foot_positions() - reference_m, self.thruster_positions() - reference_m,
-                self.thrust_axes())
+        oMf, local = self.data.oMf, self.thrust_axes_local
+        d, r, e = np.empty((4, 3)), np.empty((4, 3)), np.empty((4, 3))
+        for k, (foot, thruster) in enumerate(zip(self._foot_ids, self._thruster_ids)):
+            d[k] = oMf[foot].translation
+            placement = oMf[thruster]
+            r[k] = placement.translation
+            e[k] = placement.rotation @ local[k]
+        d -= reference_m
+        r -= reference_m
+        return d, r, e
 
     # -- inverse kinematics -------------------------------------------------------------------
     def leg_ik(self, leg: int, foot_target_m: np.ndarray, q_start_rad: np.ndarray,
@@ -159,6 +197,9 @@ class Kinematics:
         iq = self._iq[3 * leg:3 * leg + 3]
         iv = self._iv[3 * leg:3 * leg + 3]
         fid = self._foot_ids[leg]
+        model = self.model
+        oMf = data.oMf
+        reg = damping * _EYE3
         q = self._q.copy()
         q[iq] = q_start_rad
         err_norm = np.inf
@@ -166,11 +207,11 @@ class Kinematics:
             # computeFrameJacobian also updates the placements of the foot's supporting joints,
             # so one call serves both the error and the Jacobian (about half the cost of full FK
             # plus computeJointJacobians).
-            jac = pin.computeFrameJacobian(self.model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3, iv]
-            pin.updateFramePlacement(self.model, data, fid)
-            err = foot_target_m - data.oMf[fid].translation
+            jac = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3, iv]
+            pin.updateFramePlacement(model, data, fid)
+            err = foot_target_m - oMf[fid].translation
             err_norm = float(np.sqrt(err @ err))
             if err_norm < tol_m:
                 return q[iq].copy()
-            q[iq] += jac.T @ np.linalg.solve(jac @ jac.T + damping * _EYE3, err)
+            q[iq] += jac.T @ solve_small(jac @ jac.T + reg, err)
         raise IKError(f"leg {leg}: foot target {foot_target_m} not reached (error {err_norm:.2e} m)")
