@@ -98,8 +98,36 @@ class CentroidalModel:
         h_g[11] = -GRAVITY_M_S2
         return a_c, b_c, h_g
 
+    @functools.cached_property
+    def _discrete_parts(self) -> dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per time step: the parts of (A, B, c) that do not depend on the state (cache)."""
+        return {}
+
     def discrete(self, yaw_rad: float, d_m: np.ndarray, r_m: np.ndarray, e: np.ndarray,
                  dt_s: float) -> DiscreteDynamics:
-        """Forward-Euler discretisation with step ``dt_s``."""
-        a_c, b_c, h_g = self.continuous(yaw_rad, d_m, r_m, e)
-        return DiscreteDynamics(A=np.eye(12) + dt_s * a_c, B=dt_s * b_c, c=dt_s * h_g)
+        """Forward-Euler discretisation with step ``dt_s``: A = I + dt A_c, B = dt B_c, c = dt h_g.
+
+        Built block by block from :meth:`continuous`'s blocks, with the same floating-point
+        operations on every entry (so the same bits); the constant blocks are made once per dt.
+        """
+        parts = self._discrete_parts.get(dt_s)
+        if parts is None:
+            a0 = np.eye(12)
+            a0[3:6, 9:12] = 0.0 + dt_s * _EYE3
+            b0 = np.zeros((12, 16))
+            b0[9:12, 0:12] = dt_s * self._force_to_accel
+            c0 = np.zeros(12)
+            c0[11] = dt_s * -GRAVITY_M_S2
+            parts = self._discrete_parts[dt_s] = (a0, b0, c0)
+        a0, b0, c0 = parts
+        rz = yaw_rotation(yaw_rad)
+        a = a0.copy()
+        # 0.0 + dt x, as in I + dt A_c: turns a -0.0 of R_z into +0.0 exactly as that sum does.
+        a[0:3, 6:9] = 0.0 + dt_s * rz.T
+        inv_i = rz @ self._inv_inertia_body @ rz.T
+        b = b0.copy()
+        b[6:9, 0:12] = dt_s * (inv_i @ _skew_stack(d_m)).transpose(1, 0, 2).reshape(3, 12)
+        r_cross_e = r_m[:, _YZX] * e[:, _ZXY] - r_m[:, _ZXY] * e[:, _YZX]
+        b[6:9, 12:16] = dt_s * (inv_i @ r_cross_e.T)
+        b[9:12, 12:16] = dt_s * (e.T / self.mass_kg)
+        return DiscreteDynamics(A=a, B=b, c=c0.copy())

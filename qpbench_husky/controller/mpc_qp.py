@@ -281,44 +281,122 @@ def _sparse_structure(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, n
     return order, r[order], indptr, np.concatenate(b_rows), np.concatenate(b_cols)
 
 
+def _csc_checked(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+                 shape: tuple[int, int]) -> sp.csc_matrix:
+    """CSC matrix from arrays already in canonical CSC form, through scipy's constructor (which
+    validates them: ~30 us per matrix)."""
+    return sp.csc_matrix((data, indices, indptr), shape=shape)
+
+
+def _csc_trusted(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+                 shape: tuple[int, int]) -> sp.csc_matrix:
+    """The same matrix as :func:`_csc_checked` without the validation (~2 us): only for arrays this
+    module made canonical once per layout (the three matrices of a sparse build cost ~90 us
+    through the constructor, more than the rest of the build)."""
+    m = sp.csc_matrix.__new__(sp.csc_matrix)
+    m.data, m.indices, m.indptr, m._shape = data, indices, indptr, shape
+    return m
+
+
+def _trusted_construction_works() -> bool:
+    """Whether this scipy's csc_matrix accepts the trusted construction (checked once at import:
+    a scipy whose internals differ falls back to the validating constructor)."""
+    try:
+        data, indices, indptr = np.array([1.0, 2.0, 3.0]), np.array([0, 1, 0]), np.array([0, 2, 3])
+        fast = _csc_trusted(data, indices, indptr, (2, 2))
+        ref = _csc_checked(data, indices, indptr, (2, 2))
+        return bool(fast.nnz == ref.nnz and np.array_equal(fast.toarray(), ref.toarray())
+                    and np.array_equal((fast @ np.ones(2)), ref @ np.ones(2)) and fast.format == "csc")
+    except (AttributeError, TypeError, ValueError):
+        return False
+
+
+_csc = _csc_trusted if _trusted_construction_works() else _csc_checked
+
+
+@functools.lru_cache(maxsize=256)
+def _sparse_constants(layout: DecisionLayout) -> dict[str, np.ndarray]:
+    """The parts of a sparse build fixed per layout: P's diagonal, G in CSC form, the bounds."""
+    nx, nu = 12 * layout.horizon, layout.n_input_var
+    fr, fc, fv, n_fric = layout.friction_coo
+    g = sp.csc_matrix((fv, (fr, fc)), shape=(n_fric, nx + nu))
+    # Index arrays as scipy's constructor makes them (it picks their integer type).
+    p = _csc_checked(2.0 * np.concatenate([layout.state_w, layout.r_diag]), np.arange(nx + nu),
+                     np.arange(nx + nu + 1), (nx + nu, nx + nu))
+    order, indices, indptr, _, _ = _sparse_structure(layout)
+    a = _csc_checked(np.ones(order.size), indices, indptr, (nx, nx + nu))
+    out = {"p_diag": p.data, "p_index": p.indices, "p_indptr": p.indptr,
+           "a_indices": a.indices, "a_indptr": a.indptr,
+           "g_data": g.data, "g_indices": g.indices, "g_indptr": g.indptr,
+           "lb": np.concatenate([np.full(nx, -np.inf), layout.lb_u]),
+           "ub": np.concatenate([np.full(nx, np.inf), layout.ub_u])}
+    for arr in out.values():
+        arr.setflags(write=False)
+    return out
+
+
 def _build_sparse(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np.ndarray, r_diag: np.ndarray,
                   u_nom: np.ndarray, layout: DecisionLayout) -> qpsolvers.Problem:
     """z = [x_1..x_N, u]: separable cost, dynamics x_{k+1} - A x_k - B_k u_k = c as equalities
-    (x_0 known: A x_0 moves to the right-hand side). Matrices are CSC with a pattern fixed per layout."""
+    (x_0 known: A x_0 moves to the right-hand side). Matrices are CSC with a pattern fixed per layout;
+    every array of the Problem is its own copy (callers may keep or modify them)."""
     n, nx, nu = layout.horizon, 12 * layout.horizon, layout.n_input_var
-    p_diag = 2.0 * np.concatenate([w, r_diag])
-    P = sp.csc_matrix((p_diag, np.arange(nx + nu), np.arange(nx + nu + 1)), shape=(nx + nu, nx + nu))
+    k = _sparse_constants(layout)
+    P = _csc(k["p_diag"].copy(), k["p_index"].copy(), k["p_indptr"].copy(), (nx + nu, nx + nu))
     q = np.concatenate([-2.0 * w * x_ref.reshape(-1), -2.0 * r_diag * u_nom])
-    order, indices, indptr, b_rows, b_cols = _sparse_structure(layout)
+    order, _, _, b_rows, b_cols = _sparse_structure(layout)
     values = np.concatenate([np.ones(nx), np.tile(-dyn.A[_A_ROWS, _A_COLS], n - 1), -dyn.B[b_rows, b_cols]])
-    A_eq = sp.csc_matrix((values[order], indices, indptr), shape=(nx, nx + nu))
+    A_eq = _csc(values[order], k["a_indices"].copy(), k["a_indptr"].copy(), (nx, nx + nu))
     b_eq = np.tile(dyn.c, n)
     b_eq[:12] += dyn.A @ x0
+    G = _csc(k["g_data"].copy(), k["g_indices"].copy(), k["g_indptr"].copy(), (layout.friction_coo[3], nx + nu))
+    h = np.zeros(layout.friction_coo[3])
+    return qpsolvers.Problem(P, q, G, h, A_eq, b_eq, k["lb"].copy(), k["ub"].copy())
+
+
+@functools.lru_cache(maxsize=256)
+def _dense_structure(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per layout: (gather, all_cols, G). ``gather`` (12 N, nu) indexes the flattened stack
+    [A^0 B; ...; A^(N-1) B; 0] (12 N + 1 rows of 16) so that it gives S_u (block (k, j) =
+    A^(k-j) B_j for j <= k, else the zero row); ``all_cols`` (nu,) are the active input columns;
+    ``G`` the dense friction rows (read-only)."""
+    n, nu = layout.horizon, layout.n_input_var
+    all_cols = np.concatenate(layout.active_cols)
+    zero = 12 * n * 16  # the appended zero entry
+    gather = np.full((12 * n, nu), zero, dtype=np.intp)
+    rows = np.arange(12)
+    for j, sl in enumerate(layout.step_slices):
+        cols = all_cols[sl]
+        for k in range(j, n):
+            gather[12 * k:12 * k + 12, sl] = (12 * (k - j) + rows)[:, None] * 16 + cols[None, :]
     fr, fc, fv, n_fric = layout.friction_coo
-    G = sp.csc_matrix((fv, (fr, fc)), shape=(n_fric, nx + nu))
-    h = np.zeros(n_fric)
-    lb = np.concatenate([np.full(nx, -np.inf), layout.lb_u])
-    ub = np.concatenate([np.full(nx, np.inf), layout.ub_u])
-    return qpsolvers.Problem(P, q, G, h, A_eq, b_eq, lb, ub)
+    g = np.zeros((n_fric, nu))
+    g[fr, fc] = fv
+    for arr in (gather, all_cols, g):
+        arr.setflags(write=False)
+    return gather, all_cols, g
 
 
 def _build_dense(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np.ndarray, r_diag: np.ndarray,
                  u_nom: np.ndarray, layout: DecisionLayout, lb: np.ndarray,
                  ub: np.ndarray) -> qpsolvers.Problem:
-    """Condensed QP: X = S_x x0 + S_c + S_u U, with S_u's block (k, j) = A^(k-j) B_j for j <= k."""
+    """Condensed QP: X = S_x x0 + S_c + S_u U, with S_u's block (k, j) = A^(k-j) B_j for j <= k.
+
+    B_j is B restricted to step j's active inputs, so S_u is a gather (fixed per layout) from the
+    one product [A^0; ...; A^(N-1)] B: a single matrix product per MPC step instead of one per step
+    of the horizon."""
     n = layout.horizon
-    nu = layout.n_input_var
     a = dyn.A
+    gather, _, g_template = _dense_structure(layout)
     # Stacked powers [A^0; A^1; ...; A^(N-1)] (12 N, 12).
     powers = np.empty((n, 12, 12))
     powers[0] = _EYE12
     for m in range(1, n):
-        powers[m] = a @ powers[m - 1]
-    stacked = powers.reshape(12 * n, 12)
-    s_u = np.zeros((12 * n, nu))
-    b_active = dyn.B[:, np.concatenate(layout.active_cols)]  # (12, nu): each step's B_k side by side
-    for j, sl in enumerate(layout.step_slices):
-        s_u[12 * j:, sl] = stacked[:12 * (n - j)] @ b_active[:, sl]
+        np.matmul(a, powers[m - 1], out=powers[m])
+    powers_b = np.empty(12 * n * 16 + 1)
+    powers_b[-1] = 0.0
+    np.matmul(powers.reshape(12 * n, 12), dyn.B, out=powers_b[:-1].reshape(12 * n, 16))
+    s_u = powers_b[gather]
     # Free response x_{k+1} = A x_k + c from x0.
     x_free = np.empty((n, 12))
     x = x0
@@ -328,11 +406,7 @@ def _build_dense(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np
     err = x_free.reshape(-1) - x_ref.reshape(-1)
     wsu = w[:, None] * s_u
     P = 2.0 * (s_u.T @ wsu)
-    P.flat[::nu + 1] += 2.0 * r_diag
+    P.flat[::layout.n_input_var + 1] += 2.0 * r_diag
     P = 0.5 * (P + P.T)  # exact symmetry: the product above is symmetric only up to rounding
     q = 2.0 * (wsu.T @ err - r_diag * u_nom)
-    fr, fc, fv, n_fric = layout.friction_coo
-    G = np.zeros((n_fric, nu))
-    G[fr, fc] = fv
-    h = np.zeros(n_fric)
-    return qpsolvers.Problem(P, q, G, h, None, None, lb, ub)
+    return qpsolvers.Problem(P, q, g_template.copy(), np.zeros(g_template.shape[0]), None, None, lb, ub)

@@ -195,21 +195,35 @@ class WalkingController:
         return x0, origin
 
     def _reference(self, x0: np.ndarray, t_s: float) -> np.ndarray:
+        """x_ref (N, 12): the commanded forward speed (ramped from the gait start), its integral
+        from x0's position, the path's y and the standing height. Scalar math over the N steps
+        (N = 5: cheaper than numpy calls), in the same operation order as the vector form
+        t = t_s + dt k, v = v_des clip((t - t_0) / T, 0, 1), x = x0 + cumsum(v) dt."""
         cfg = self.config
         n, dt = cfg.mpc.horizon, cfg.mpc.dt_s
         height = cfg.terrain_top_z_m + self.params.stand_height_m
         if cfg.lever_arm_origin == "com":
             height += self._com_drop_m
         x_ref = np.zeros((n, 12))
-        gait = cfg.gait
-        t = t_s + dt * np.arange(1, n + 1)
-        ramp = (np.clip((t - gait.start_s) / cfg.speed_ramp_s, 0.0, 1.0) if cfg.speed_ramp_s > 0
-                else (t >= gait.start_s).astype(float))
-        v = cfg.v_des_m_s * np.where(t < gait.start_s, 0.0, ramp)
-        x_ref[:, 3] = x0[3] + np.cumsum(v) * dt
+        start, ramp_s, v_des = cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s
+        x_start = float(x0[3])
+        xs, vs = [], []
+        cum = 0.0
+        for k in range(1, n + 1):
+            t = t_s + dt * k
+            if t < start:
+                v = v_des * 0.0
+            elif ramp_s > 0:
+                v = v_des * min(max((t - start) / ramp_s, 0.0), 1.0)
+            else:
+                v = v_des * 1.0
+            cum = v if k == 1 else cum + v
+            xs.append(x_start + cum * dt)
+            vs.append(v)
+        x_ref[:, 3] = xs
         x_ref[:, 4] = cfg.path_y_m
         x_ref[:, 5] = height
-        x_ref[:, 9] = v
+        x_ref[:, 9] = vs
         return x_ref
 
     def _replan(self, state: RobotState) -> None:
