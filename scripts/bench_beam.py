@@ -2,8 +2,15 @@
 
 Usage: python scripts/bench_beam.py [--solver quadprog] [--formulation dense] [--repeats 3] [--json]
 Threads pinned to 1. Reports the median over repeats of the run's wall time, its real-time factor
-and the split physics / kinematics / QP build / solve / leg control / rest. Target (issue 3): >= 5x
-real time with quadprog on one core here.
+and the split physics / kinematics / QP build / solve / leg control / rest. Targets (issue 12),
+each a ratio of two figures of the same run (the median run):
+
+* wall / the run's own physics time (``timing_s.physics``: ``World.state`` + ``World.step``)
+  <= 1.4 (quadprog, dense);
+* QP build / solve of the same QPs (``timing_s.qp_build`` / ``timing_s.solve``) <= 0.5 dense,
+  <= 1 sparse.
+
+The exit status is 0 when the run survived and both targets hold.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import json  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 
 from qpbench_husky.runner import run_scenario  # noqa: E402
 from qpbench_husky.scenarios import RunOptions  # noqa: E402
@@ -23,7 +31,12 @@ from qpbench_husky.scenarios import RunOptions  # noqa: E402
 PARTS = ("physics", "kinematics", "qp_build", "solve", "leg_control", "hooks")
 
 
-def main() -> None:
+#: Target ratios (issue 12).
+WALL_OVER_PHYSICS_MAX = 1.4
+BUILD_OVER_SOLVE_MAX = {"dense": 0.5, "sparse": 1.0}
+
+
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--solver", default="quadprog")
     ap.add_argument("--formulation", default="dense")
@@ -39,15 +52,25 @@ def main() -> None:
     out = {"solver": args.solver, "formulation": args.formulation, "repeats": args.repeats,
            "wall_s_median": statistics.median(walls), "wall_s_all": walls,
            "real_time_factor": round(10.0 / statistics.median(walls), 2), "survived": med["survived"],
-           "split_s_of_median_run": split}
+           "split_s_of_median_run": split,
+           "wall_over_physics": round(med["wall_s"] / split["physics"], 3),
+           "qp_build_over_solve": round(split["qp_build"] / split["solve"], 3) if split["solve"] else None}
+    build_max = BUILD_OVER_SOLVE_MAX.get(args.formulation, 1.0)
+    out["targets"] = {"wall_over_physics_max": WALL_OVER_PHYSICS_MAX, "qp_build_over_solve_max": build_max}
+    ok = (med["survived"] and out["wall_over_physics"] <= WALL_OVER_PHYSICS_MAX
+          and out["qp_build_over_solve"] is not None and out["qp_build_over_solve"] <= build_max)
+    out["ok"] = bool(ok)
     if args.json:
         print(json.dumps(out))
     else:
         print(f"beam 10 s, {args.solver}/{args.formulation}: wall {out['wall_s_median']:.2f} s (median of "
               f"{args.repeats}: {walls}), {out['real_time_factor']}x real time, survived={out['survived']}")
+        print(f"  wall / physics      {out['wall_over_physics']:.3f}  (target <= {WALL_OVER_PHYSICS_MAX})")
+        print(f"  QP build / solve    {out['qp_build_over_solve']:.3f}  (target <= {build_max})")
         for k, v in split.items():
             print(f"  {k:12s} {v:7.3f} s  ({100 * v / med['wall_s']:4.1f} %)")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

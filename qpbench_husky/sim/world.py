@@ -201,6 +201,7 @@ class World:
         self._leg_of_link = {link: leg for leg, link in enumerate(self._foot_list)}
         # Thrust points along -y of the shank frame on left legs and +y on right legs (inward).
         self._inward_sign = -np.array(LEG_SIGN_Y, dtype=float)
+        self._inward_sign_list = [float(v) for v in self._inward_sign]
 
     def set_base_pose(self, pos_m: np.ndarray, quat_xyzw: np.ndarray) -> None:
         """Teleport the URDF root to ``pos_m`` (3,) with orientation ``quat_xyzw`` (4,), world frame;
@@ -321,12 +322,19 @@ class World:
             thrust = np.minimum(np.maximum(np.asarray(thrust_n, dtype=float), 0.0), self.config.thrust_max_n)
         self.last_thrust_n = thrust
         if thrust.any():
-            pos, axes = self.thruster_frames()
-            for k in range(4):
-                if thrust[k] <= 0.0:
+            # thruster_frames() and the force on Python floats: the same operations in the same
+            # order (so the same bits), without building five small arrays every step.
+            states = pybullet.getLinkStates(rid, self._thruster_list, physicsClientId=cid)
+            for k, thrust_k in enumerate(thrust.tolist()):
+                if thrust_k <= 0.0:
                     continue
-                pybullet.applyExternalForce(rid, self._thruster_list[k], (axes[k] * thrust[k]).tolist(),
-                                            pos[k].tolist(), pybullet.WORLD_FRAME, physicsClientId=cid)
+                state = states[k]
+                x, y, z, w = state[5]
+                sign = self._inward_sign_list[k]
+                force = [2.0 * (x * y - z * w) * sign * thrust_k, (1.0 - 2.0 * (x * x + z * z)) * sign * thrust_k,
+                         2.0 * (y * z + x * w) * sign * thrust_k]
+                pybullet.applyExternalForce(rid, self._thruster_list[k], force, state[4], pybullet.WORLD_FRAME,
+                                            physicsClientId=cid)
         if self.config.pushes:
             t = self.t_s
             for push in self.config.pushes:
