@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..robot.kinematics import IKError, Kinematics
+from ..robot.kinematics import IKError, Kinematics, solve_small
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..sim.world import RobotState
 from .centroidal import CentroidalModel
@@ -290,7 +290,8 @@ class WalkingController:
         target = raibert_foot_target(ground, v, np.array([self._v_des(t_s), 0.0, 0.0]),
                                      cfg.gait.stance_duration_s, cfg.raibert_gain)
         if cfg.foot_y_limit_m is not None:
-            target[1] = np.clip(target[1], cfg.path_y_m - cfg.foot_y_limit_m, cfg.path_y_m + cfg.foot_y_limit_m)
+            # min/max on floats: np.clip's value at a fraction of its cost on a scalar.
+            target[1] = min(max(float(target[1]), cfg.path_y_m - cfg.foot_y_limit_m), cfg.path_y_m + cfg.foot_y_limit_m)
         return target
 
     def _plan_legs(self, state: RobotState) -> None:
@@ -330,7 +331,7 @@ class WalkingController:
                 self._q_des[sl] = self.kin.leg_ik(leg, pos, self._q_des[sl], tol_m=1e-4, max_iter=5)
             except IKError:
                 self._counts["ik_failures"] += 1  # keep the last reachable joint target
-            self._qd_des[sl] = np.linalg.solve(jac[leg] + _JAC_REG, dpos_ds / swing_duration_s)
+            self._qd_des[sl] = solve_small(jac[leg] + _JAC_REG, dpos_ds / swing_duration_s)
             self._tau_ff[sl] = tau_gravity[sl]
             self._kp[sl] = cfg.swing_kp
             self._kd[sl] = cfg.swing_kd
