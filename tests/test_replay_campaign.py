@@ -17,6 +17,7 @@ import qpsolvers
 from replay_support import FOREIGN_DIR, box_qp, env_with_fakes, fake, run_cli, write_npz_run
 
 from qpbench_husky.bench.campaign import CampaignConfig
+from qpbench_husky.bench.profiles import PROFILES
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.results import KEY_COLUMNS, read_results
 from qpbench_husky.bench.timing import RepeatPolicy
@@ -327,3 +328,27 @@ def test_infeasible_problem_is_reported_infeasible_not_solved(tmp_path: Path) ->
     assert rows.loc["proxqp", "outcome"] == "infeasible-reported"
     assert rows.loc["quadprog", "outcome"] in ("failed", "infeasible-reported")
     assert set(df["reference_status"]) == {"infeasible"}
+
+
+def test_profile_independent_solver_is_timed_once_and_rows_say_so(box_run: Path, tmp_path: Path) -> None:
+    """quadprog takes no tolerance parameter: one timed run per instance serves all four profiles,
+    each row classified at its own tolerance; osqp's settings differ by profile, so every row is its
+    own measurement. Adaptive repeats record the confidence interval reached."""
+    config = CampaignConfig(solvers=("quadprog", "osqp"), profiles=("default", "low_accuracy", "mid_accuracy",
+                                                                      "high_accuracy"),
+                            policy=RepeatPolicy(min_repeats=5, max_repeats=50, ci_rel=0.02), reference=False)
+    replay([box_run], config, tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert len(df) == 3 * 2 * 4
+    for instance_id, rows in df[df.solver == "quadprog"].groupby("instance_id"):
+        own = rows[rows.timing_shared_with.isna()]
+        assert len(own) == 1, instance_id
+        shared = rows[rows.timing_shared_with.notna()]
+        assert set(shared.timing_shared_with) == set(own.profile)
+        assert (shared.runtime_median_s == own.runtime_median_s.iloc[0]).all()
+        assert sorted(rows.tolerance) == sorted(PROFILES[p].tolerance for p in rows.profile)
+        assert set(rows.outcome) == {"solved"}
+    assert df[df.solver == "osqp"].timing_shared_with.isna().all()
+    timed = df[df.timing_shared_with.isna()]
+    assert (timed.repeats >= 5).all() and (timed.repeats <= 50).all()
+    assert ((timed.runtime_ci_rel <= 0.02) | (timed.repeats == 50)).all()

@@ -120,3 +120,30 @@ def test_every_installed_solver_accepts_its_profile_settings(solver: str, profil
     # the requested tolerance is what the solver aims at; allow its own scaling a factor of 1e3
     assert np.max(np.abs(sol.x - x_star)) < max(1e3 * PROFILES[profile].tolerance, 1e-5)
     assert report.primal_residual < max(1e3 * PROFILES[profile].tolerance, 1e-5)
+
+
+def test_adaptive_repeats_stop_once_the_median_is_known_to_2_percent() -> None:
+    """ci_rel: a steady call stops soon after min_repeats with the interval within +-2 %; a call whose
+    time alternates by a factor 2 never gets there and runs to max_repeats."""
+    from qpbench_husky.bench.timing import median_ci_rel
+
+    steady = time_call(lambda: sum(range(3000)), RepeatPolicy(min_repeats=5, max_repeats=2000, ci_rel=0.02,
+                                                              max_total_s=10.0))
+    assert 5 <= len(steady.times_s) < 2000
+    assert steady.ci_rel <= 0.02
+    state = {"k": 0}
+
+    def bimodal() -> None:
+        state["k"] += 1
+        time.sleep(1e-4 if state["k"] % 2 else 2e-4)
+
+    noisy = time_call(bimodal, RepeatPolicy(min_repeats=5, max_repeats=40, ci_rel=0.02))
+    assert len(noisy.times_s) == 40 and noisy.ci_rel > 0.02
+    capped = time_call(bimodal, RepeatPolicy(min_repeats=5, max_repeats=10_000, ci_rel=0.02, max_total_s=5e-3))
+    assert len(capped.times_s) < 100  # the time cap ends it long before max_repeats
+    # The interval of 5 values spans min..max; of 100 values, ranks 39..60 (0-based).
+    assert median_ci_rel([1.0, 1.0, 1.0, 1.0, 2.0]) == 0.5
+    values = [float(v) for v in range(100)]
+    assert median_ci_rel(values) == (60.0 - 39.0) / (2.0 * 49.5)
+    with pytest.raises(ValueError):
+        RepeatPolicy(ci_rel=0.0)

@@ -27,7 +27,7 @@ import numpy as np
 
 from .profiles import PROFILES, solver_kwargs
 from .sources import ReplayInstance
-from .timing import RepeatPolicy
+from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
 from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
 
@@ -53,7 +53,7 @@ class CampaignConfig:
     modes: tuple[str, ...] = ("cold",)
     paths: tuple[str, ...] = ("qpsolvers",)
     timing: bool = True
-    policy: RepeatPolicy = field(default_factory=RepeatPolicy)
+    policy: RepeatPolicy = field(default_factory=lambda: RepeatPolicy(ci_rel=ADAPTIVE_CI_REL))
     timeout_s: float = 1.0
     seed: int = 0
     reference: bool = True
@@ -247,6 +247,7 @@ def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
         "timed": bool(timed and times.size > 0), "repeats": int(times.size),
         "runtime_min_s": float(times.min()) if times.size else None,
         "runtime_median_s": float(np.median(times)) if times.size else None,
+        "runtime_ci_rel": _finite_or_none(median_ci_rel(times.tolist())) if times.size >= 2 else None,
         "first_call_s": _finite_or_none(reply.first_call_s),
         "build_time_s": reply.build_time_s, "solve_time_s": reply.solve_time_s,
         "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
@@ -303,11 +304,30 @@ def _invalid_rows(task: InstanceTask, base: dict[str, Any], problems: list[str])
             for pos, c in task.cells]
 
 
+def _share_key(cell: CellSpec, kwargs: Mapping[str, Any]) -> tuple[Any, ...] | None:
+    """What makes two cells of one instance the same solver call: a solver whose settings do not
+    change between profiles (quadprog: no tolerance parameter) makes the same call under each of
+    them, so it is timed once and the other profiles' rows share that measurement. Only the
+    stateless qpsolvers path is shared (a native backend is set up per profile)."""
+    if cell.path != "qpsolvers":
+        return None
+    return (cell.solver, cell.mode, tuple(sorted((k, repr(v)) for k, v in kwargs.items())))
+
+
+def _same_initvals(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return bool(np.array_equal(a, b))
+
+
 def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
               execution: Mapping[str, Any]) -> Iterator[list[dict[str, Any]]]:
     """Run every cell of ``chunk`` through ``worker``; yields the rows of one instance at a time.
 
-    ``execution`` supplies the execution columns (session_id, backend, n_workers).
+    ``execution`` supplies the execution columns (session_id, backend, n_workers). Cells that would
+    make the same solver call as one already run on the instance (see :func:`_share_key`; same
+    warm start too) reuse its reply; their rows name the profile measured in
+    ``timing_shared_with`` and are classified at their own profile's tolerance.
     """
     memory: _WarmMemory = {}
     for task in chunk.tasks:
@@ -327,18 +347,26 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
             else:
                 reference = ref
         rows = []
+        measured: dict[tuple[Any, ...], tuple[np.ndarray | None, str, SolveReply | WorkerFailure]] = {}
         for pos, cell in task.cells:
             initvals, warm_how, warm_from = _warm_start(task, cell, memory)
-            reply = worker.solve(SolveRequest(
-                solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
-                initvals=initvals, kwargs=solver_kwargs(cell.solver, cell.profile), timing=config.timing,
-                policy=config.policy,
-                # native solver objects live per run and cell kind, so cold and warm never share state
-                chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}"))
+            kwargs = solver_kwargs(cell.solver, cell.profile)
+            share = _share_key(cell, kwargs)
+            shared_with = None
+            if share is not None and share in measured and _same_initvals(measured[share][0], initvals):
+                _, shared_with, reply = measured[share]
+            else:
+                reply = worker.solve(SolveRequest(
+                    solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
+                    initvals=initvals, kwargs=kwargs, timing=config.timing, policy=config.policy,
+                    # native solver objects live per run and cell kind, so cold and warm never share state
+                    chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}"))
+                if share is not None:
+                    measured[share] = (initvals, cell.profile, reply)
             columns, x_next = _result_columns(task, cell, reply, reference, config.timing)
             rows.append({**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
                          "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance,
-                         **columns, "finished_unix_s": time.time()})
+                         **columns, "timing_shared_with": shared_with, "finished_unix_s": time.time()})
             if cell.mode == "warm":
                 memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, x_next, inst.meta)
         yield rows

@@ -71,6 +71,9 @@ RESULTS_SCHEMA = pa.schema([
     ("timed", _BOOL), ("repeats", _I64), ("runtime_min_s", _F64), ("runtime_median_s", _F64),
     ("first_call_s", _F64), ("build_time_s", _F64), ("solve_time_s", _F64), ("setup_time_s", _F64),
     ("native_setup", _BOOL), ("native_update_kind", _STR),
+    # adaptive repeats: the median's 95 % confidence half-width reached, relative; for a solver whose
+    # settings are the same under several profiles, the profile whose timed run this row shares
+    ("runtime_ci_rel", _F64), ("timing_shared_with", _STR),
     # accuracy (our KKT check on the symmetrised problem)
     ("primal_residual", _F64), ("dual_residual", _F64), ("duality_gap", _F64),
     ("dual_infeasibility", _F64), ("primal_residual_scaled", _F64), ("dual_residual_scaled", _F64),
@@ -87,6 +90,9 @@ RESULTS_SCHEMA = pa.schema([
     ("x", pa.list_(_F64)),
 ])
 _COLUMN_NAMES = frozenset(RESULTS_SCHEMA.names)
+#: Nullable columns added after schema version 1 was first written: files without them are read
+#: with the column null.
+_LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with"})
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
 
@@ -125,8 +131,10 @@ def _read_table(path: Path) -> tuple[pa.Table, list[dict[str, Any]]]:
     except (OSError, pa.ArrowException) as exc:
         raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
     missing = [f.name for f in RESULTS_SCHEMA if f.name not in table.column_names]
-    if missing:
-        raise DatasetError(f"{path}: results file lacks column {missing[0]!r}")
+    if any(name not in _LATER_COLUMNS for name in missing):
+        raise DatasetError(f"{path}: results file lacks column {next(n for n in missing if n not in _LATER_COLUMNS)!r}")
+    for name in missing:
+        table = table.append_column(name, pa.nulls(table.num_rows, RESULTS_SCHEMA.field(name).type))
     return table.select(RESULTS_SCHEMA.names).cast(RESULTS_SCHEMA), _sessions_of(kv)
 
 

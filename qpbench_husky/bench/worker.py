@@ -289,7 +289,7 @@ class SolverWorker:
 
     def solve(self, request: SolveRequest) -> SolveReply | WorkerFailure:
         """Run one cell. The evaluated call must finish within ``timeout_s``; the timing phase then
-        gets ``timeout_s`` per call of its minimum count plus ``min_total_s`` (a hang there is still
+        gets ``timeout_s`` per call of its minimum count plus the policy's time budget (a hang there is still
         caught, later)."""
         proc = self._ensure()
         assert proc.stdin is not None and proc.stdout is not None
@@ -307,7 +307,7 @@ class SolverWorker:
                 if isinstance(msg, tuple) and msg and msg[0] == "first-call-done":
                     # Each further call (warm-up, repeats, one overrun) gets timeout_s too.
                     n_calls = request.policy.warmup + request.policy.min_repeats + 1
-                    deadline = time.monotonic() + n_calls * self.timeout_s + request.policy.min_total_s
+                    deadline = time.monotonic() + n_calls * self.timeout_s + request.policy.time_budget_s
                     continue
                 assert isinstance(msg, SolveReply), f"unexpected message {type(msg).__name__}"
                 return msg

@@ -80,8 +80,11 @@ def _table(summary: list[dict[str, Any]]) -> str:
               help="Results Parquet file; rerunning the same command resumes it.")
 @click.option("--timeout", "timeout_s", default=1.0, type=float, help="Per-instance solver timeout, seconds.")
 @click.option("--repeats", "min_repeats", default=5, type=int, help="Minimum timed repeats per cell.")
+@click.option("--ci", "ci_percent", default=2.0, type=float, show_default=True,
+              help="Adaptive repeats: stop once the median's 95 % confidence interval is within +-CI % "
+                   "of it (between --repeats and --max-repeats). 0: the fixed rule of --min-time-ms.")
 @click.option("--min-time-ms", default=2.0, type=float,
-              help="Keep repeating until the repeats total at least this long, milliseconds.")
+              help="With --ci 0: keep repeating until the repeats total at least this long, milliseconds.")
 @click.option("--max-repeats", default=200, type=int, help="Upper bound on timed repeats per cell.")
 @click.option("--timing/--no-timing", default=True,
               help="--no-timing: one call per cell (accuracy-only replay, fit for --workers > 1).")
@@ -94,7 +97,7 @@ def _table(summary: list[dict[str, Any]]) -> str:
 @click.option("--progress/--no-progress", default=True, help="Progress bar on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable per-solver summary.")
 def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str, paths: str, out: Path,
-            timeout_s: float, min_repeats: int, min_time_ms: float, max_repeats: int, timing: bool,
+            timeout_s: float, min_repeats: int, ci_percent: float, min_time_ms: float, max_repeats: int, timing: bool,
             n_workers: int, scheduler: str | None, seed: int, limit: int | None, reference: bool,
             progress: bool, as_json: bool) -> None:
     """Replay logged QP instances across solvers: runtime, accuracy, warm start, isolation.
@@ -113,14 +116,17 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
         raise InputError(f"--repeats ({min_repeats}) must be >= 1 and <= --max-repeats ({max_repeats})")
     if not math.isfinite(min_time_ms) or min_time_ms < 0:
         raise InputError(f"--min-time-ms must be >= 0, got {min_time_ms}")
+    if not math.isfinite(ci_percent) or ci_percent < 0:
+        raise InputError(f"--ci must be a percentage >= 0, got {ci_percent}")
     config = CampaignConfig(
         solvers=_parse_solvers(solvers), profiles=tuple(parse_profiles(settings)), modes=_parse_modes(modes),
         paths=_parse_paths(paths), timing=timing,
-        policy=RepeatPolicy(min_repeats=min_repeats, min_total_s=min_time_ms * 1e-3, max_repeats=max_repeats),
+        policy=RepeatPolicy(min_repeats=min_repeats, min_total_s=min_time_ms * 1e-3, max_repeats=max_repeats,
+                            ci_rel=ci_percent * 1e-2 if ci_percent > 0 else None),
         timeout_s=timeout_s, seed=seed, reference=reference)
     options = {"datasets": [str(d) for d in datasets], "solvers": solvers, "settings": settings, "modes": modes,
                "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
-               "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
+               "ci_percent": ci_percent, "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
                "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference}
     report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler, progress=progress,
                     limit=limit, options=options)

@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""Issue 12: import + replay + report of the 30 LIPMWALK problems against qpbenchmark's own run.
+
+Both sides work on the same problems (``../shared/foreign/mpc_qpbenchmark/LIPMWALK*.npz``), the
+same six solvers and the four profiles, in this session, alternating which side goes first:
+
+* ours: ``qpbench-husky import DIR --out DS``, ``qpbench-husky replay DS --settings all`` (timing on:
+  >= 5 repeats per cell, reference solution per instance, our KKT check of every answer),
+  ``qpbench-husky report``;
+* qpbenchmark: ``qpbenchmark SET.py run`` (its single-shot timing, one call per cell; it writes
+  its report at the end), on a test-set file this script writes (it loads the same .npz files and
+  keeps the same six solvers).
+
+Each side is a fresh subprocess, so interpreter and import start-up is paid by both. The figure is
+the median over rounds of (our wall time / qpbenchmark's wall time), with its spread; target
+<= 0.5. Usage::
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_vs_qpbenchmark.py \
+        [--rounds 3] [--foreign DIR] [--json]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # before numpy is imported, here and in every subprocess
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import shutil  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+DEFAULT_FOREIGN = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
+SOLVERS = ("quadprog", "daqp", "piqp", "proxqp", "osqp", "clarabel")
+TARGET_RATIO = 0.5
+
+#: A qpbenchmark test set over a folder of .npz problems (written into the temporary directory).
+_TEST_SET = '''"""The LIPMWALK problems as a qpbenchmark test set (written by bench_vs_qpbenchmark.py)."""
+from pathlib import Path
+
+import qpsolvers
+from qpbenchmark.problem import Problem
+from qpbenchmark.test_set import TestSet
+
+PROBLEM_DIR = Path({problem_dir!r})
+SOLVERS = {solvers!r}
+
+
+class LipmWalk(TestSet):
+    """Same problems, same six solvers as the qpbench-husky side."""
+
+    @property
+    def description(self) -> str:
+        return "LIPMWALK problems of mpc_qpbenchmark"
+
+    @property
+    def title(self) -> str:
+        return "LIPMWALK"
+
+    @property
+    def sparse_only(self) -> bool:
+        return False
+
+    def __init__(self):
+        super().__init__()
+        self.solvers = set(SOLVERS) & set(self.solvers)
+
+    def __iter__(self):
+        for path in sorted(PROBLEM_DIR.glob("LIPMWALK*.npz")):
+            p = qpsolvers.Problem.load(str(path))
+            yield Problem(p.P, p.q, p.G, p.h, p.A, p.b, p.lb, p.ub, name=path.stem)
+'''
+
+
+def _run(cmd: list[str], cwd: Path) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def ours_s(foreign: Path, work: Path) -> float:
+    """Wall time of import + replay (4 profiles, timing, reference, KKT) + report, seconds."""
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir()
+    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import main; main()"]
+    total = _run([*exe, "import", str(foreign), "--out", str(work / "ds")], work)
+    total += _run([*exe, "replay", str(work / "ds"), "--solvers", ",".join(SOLVERS), "--settings", "all",
+                   "--out", str(work / "results.parquet"), "--no-progress"], work)
+    total += _run([*exe, "report", str(work / "results.parquet"), "--out", str(work / "report.md")], work)
+    return total
+
+
+def theirs_s(foreign: Path, work: Path) -> float:
+    """Wall time of qpbenchmark's ``run`` (all settings, fresh results, report written), seconds."""
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir()
+    test_set = work / "lipm_walk.py"
+    test_set.write_text(_TEST_SET.format(problem_dir=str(foreign), solvers=list(SOLVERS)))
+    exe = [str(Path(sys.executable).parent / "qpbenchmark")]
+    results = ["--results-path", str(work / "results.csv")]
+    # ``run`` writes its report at the end (``--author`` answers the question it would ask).
+    return _run([*exe, *results, str(test_set), "run", "--author", "qpbench-husky"], work)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--foreign", type=Path, default=DEFAULT_FOREIGN)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    if not sorted(args.foreign.glob("LIPMWALK*.npz")):
+        print(f"bench_vs_qpbenchmark: error: {args.foreign}: no LIPMWALK*.npz problems", file=sys.stderr)
+        return 2
+    ours, theirs = [], []
+    with tempfile.TemporaryDirectory(prefix="qpbench-vs-qpb-") as tmp:
+        for r in range(args.rounds):
+            # Alternate which side goes first, so a load change on this shared machine hits both.
+            if r % 2 == 0:
+                ours.append(ours_s(args.foreign, Path(tmp) / "ours"))
+                theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
+            else:
+                theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
+                ours.append(ours_s(args.foreign, Path(tmp) / "ours"))
+    ratios = [o / t for o, t in zip(ours, theirs)]
+    out = {"rounds": args.rounds, "solvers": list(SOLVERS), "ours_s": ours, "qpbenchmark_s": theirs,
+           "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
+           "target": TARGET_RATIO}
+    out["ok"] = out["ratio_median"] <= TARGET_RATIO
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"ours (import + replay + report) / qpbenchmark (run with report): median {out['ratio_median']:.3f} "
+              f"(min {out['ratio_min']:.3f}, max {out['ratio_max']:.3f}) over {args.rounds} rounds; "
+              f"target <= {TARGET_RATIO}")
+        print(f"  ours {['%.2f' % v for v in ours]} s; qpbenchmark {['%.2f' % v for v in theirs]} s")
+    return 0 if out["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
