@@ -41,7 +41,6 @@ from typing import Any
 import numpy as np
 import qpsolvers
 import scipy.sparse as spa
-from scipy.optimize import lsq_linear
 
 __all__ = ["KKTReport", "kkt_residuals", "estimate_duals", "symmetrised_data", "ProblemData"]
 
@@ -269,6 +268,8 @@ def estimate_duals(problem: qpsolvers.Problem, x: np.ndarray, data: ProblemData 
         if columns.shape[1] == 0:
             sol = np.zeros(0)
         else:
+            from scipy.optimize import lsq_linear  # ~0.5 s to import, needed only here
+
             sol = lsq_linear(columns, -grad, bounds=(lower, np.full(columns.shape[1], np.inf)),
                              method="bvls").x
         y = sol[:m_eq]

@@ -51,7 +51,7 @@ class RepeatPolicy:
     max_repeats: int = 200
     warmup: int = 1
     ci_rel: float | None = None
-    max_total_s: float = 0.25
+    max_total_s: float = 2e-3
 
     @property
     def time_budget_s(self) -> float:
