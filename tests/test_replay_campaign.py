@@ -336,7 +336,8 @@ def test_profile_independent_solver_is_timed_once_and_rows_say_so(box_run: Path,
     own measurement. Adaptive repeats record the confidence interval reached."""
     config = CampaignConfig(solvers=("quadprog", "osqp"), profiles=("default", "low_accuracy", "mid_accuracy",
                                                                       "high_accuracy"),
-                            policy=RepeatPolicy(min_repeats=5, max_repeats=50, ci_rel=0.02), reference=False)
+                            policy=RepeatPolicy(min_repeats=5, max_repeats=50, ci_rel=0.02, max_total_s=1.0),
+                            reference=False)
     replay([box_run], config, tmp_path / "r.parquet")
     df, _ = read_results(tmp_path / "r.parquet")
     assert len(df) == 3 * 2 * 4
@@ -352,3 +353,24 @@ def test_profile_independent_solver_is_timed_once_and_rows_say_so(box_run: Path,
     timed = df[df.timing_shared_with.isna()]
     assert (timed.repeats >= 5).all() and (timed.repeats <= 50).all()
     assert ((timed.runtime_ci_rel <= 0.02) | (timed.repeats == 50)).all()
+
+
+def test_accuracy_lane_gives_the_rows_of_the_inline_path(box_run: Path) -> None:
+    """References solved on the second worker and answers checked on the lane's thread: the same
+    outcomes, residuals, references and solutions as doing it all in line, in the same order."""
+    from qpbench_husky.bench.campaign import AccuracyLane, plan_chunks, run_chunk
+    from qpbench_husky.bench.sources import load_instances
+    from qpbench_husky.bench.worker import SolverWorker
+
+    config = CampaignConfig(solvers=("quadprog", "daqp"), profiles=("default", "high_accuracy"), policy=FAST,
+                            modes=("cold", "warm"))
+    chunks = plan_chunks([load_instances(box_run, None)], config, set(), {})
+    columns = ("instance_id", "solver", "profile", "mode", "outcome", "primal_residual", "reference_cost",
+               "cost_error", "warm_start", "timing_shared_with")
+    with SolverWorker(timeout_s=1.0) as worker:
+        inline = [[tuple(r.get(c) for c in columns) + (tuple(r["x"]),) for r in rows]
+                  for chunk in chunks for rows in run_chunk(chunk, config, worker, {})]
+        with AccuracyLane(1.0) as lane:
+            laned = [[tuple(r.get(c) for c in columns) + (tuple(r["x"]),) for r in rows]
+                     for chunk in chunks for rows in run_chunk(chunk, config, worker, {}, lane)]
+    assert len(inline) == len(C_VECTORS) and laned == inline

@@ -32,7 +32,7 @@ from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solutio
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
 
 __all__ = ["MODES", "PATHS", "CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
-           "run_chunk", "cell_order", "reported_infeasible"]
+           "run_chunk", "cell_order", "reported_infeasible", "AccuracyLane"]
 
 log = logging.getLogger(__name__)
 
@@ -320,33 +320,137 @@ def _same_initvals(a: np.ndarray | None, b: np.ndarray | None) -> bool:
     return bool(np.array_equal(a, b))
 
 
+class AccuracyLane:
+    """Accuracy-only work beside the one timing worker: reference solves in a second worker process
+    (its own thread, started at once so both children import in parallel) and the KKT evaluation of
+    answers (another thread of this process). Both then run on the second core while the timing
+    worker runs cells on the first; no second *timing* worker ever runs. Use as a context manager.
+    """
+
+    def __init__(self, timeout_s: float) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._timeout_s = timeout_s
+        self._worker: SolverWorker | None = None
+        self._ref_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-reference")
+        self._eval_pool = ThreadPoolExecutor(1, thread_name_prefix="replay-kkt")
+        self._ref_pool.submit(self._own_worker)  # start the child now, on its own thread
+
+    def _own_worker(self) -> SolverWorker:
+        # Created and used on the reference thread only (the child dies with the thread that made it).
+        if self._worker is None:
+            self._worker = SolverWorker(timeout_s=self._timeout_s)
+            self._worker._ensure()
+        return self._worker
+
+    def reference(self, problem: Any, timeout_s: float) -> Any:
+        """Future of ``SolverWorker.reference(problem, timeout_s)`` on the accuracy worker."""
+        return self._ref_pool.submit(lambda: self._own_worker().reference(problem, timeout_s))
+
+    def evaluate(self, fn: Any, *args: Any) -> Any:
+        """Future of ``fn(*args)`` on the evaluation thread."""
+        return self._eval_pool.submit(fn, *args)
+
+    def close(self) -> None:
+        def stop() -> None:
+            if self._worker is not None:
+                self._worker.close()
+
+        self._ref_pool.submit(stop).result()
+        self._ref_pool.shutdown()
+        self._eval_pool.shutdown()
+
+    def __enter__(self) -> AccuracyLane:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Done:
+    """A finished future (the inline path: no accuracy lane, everything on the calling thread)."""
+
+    def __init__(self, value: Any) -> None:
+        self._value = value
+
+    def result(self) -> Any:
+        return self._value
+
+
+class _InlineLane:
+    """The accuracy work done in order on the calling thread, references on the timing worker."""
+
+    def __init__(self, worker: SolverWorker) -> None:
+        self._worker = worker
+
+    def reference(self, problem: Any, timeout_s: float) -> _Done:
+        return _Done(self._worker.reference(problem, timeout_s))
+
+    def evaluate(self, fn: Any, *args: Any) -> _Done:
+        return _Done(fn(*args))
+
+
+def _reference_or_none(future: Any, instance_id: str) -> Any:
+    ref = future.result()
+    if isinstance(ref, WorkerFailure):
+        log.warning("%s: no reference solution (%s: %s)", instance_id, ref.outcome, ref.error)
+        return None
+    return ref
+
+
 def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
-              execution: Mapping[str, Any]) -> Iterator[list[dict[str, Any]]]:
-    """Run every cell of ``chunk`` through ``worker``; yields the rows of one instance at a time.
+              execution: Mapping[str, Any], accuracy: AccuracyLane | None = None) -> Iterator[list[dict[str, Any]]]:
+    """Run every cell of ``chunk`` through ``worker``; yields the rows of one instance at a time, in
+    instance order.
 
     ``execution`` supplies the execution columns (session_id, backend, n_workers). Cells that would
     make the same solver call as one already run on the instance (see :func:`_share_key`; same
     warm start too) reuse its reply; their rows name the profile measured in
     ``timing_shared_with`` and are classified at their own profile's tolerance.
+
+    With an ``accuracy`` lane, each instance's reference is solved ahead on the lane's worker and
+    answers are evaluated on its thread while ``worker`` times the next cells; the rows are the same.
     """
+    lane: Any = accuracy if accuracy is not None else _InlineLane(worker)
     memory: _WarmMemory = {}
-    for task in chunk.tasks:
+    tasks = chunk.tasks
+    invalid: dict[int, list[str]] = {}
+    refs: dict[int, Any] = {}
+
+    def prefetch(i: int) -> None:
+        """Validate instance i and queue its reference (one instance ahead of the timing)."""
+        if i >= len(tasks) or i in invalid or i in refs:
+            return
+        problems = _validation_errors(tasks[i].instance.problem)
+        if problems:
+            invalid[i] = problems
+        elif config.reference:
+            refs[i] = lane.reference(tasks[i].instance.problem, config.reference_timeout_s)
+
+    def evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply | WorkerFailure, ref_future: Any,
+                 row: dict[str, Any]) -> tuple[dict[str, Any], np.ndarray | None]:
+        reference = None if ref_future is None else _reference_or_none(ref_future, task.instance.instance_id)
+        columns, x_next = _result_columns(task, cell, reply, reference, config.timing)
+        return {**row, **columns, "finished_unix_s": time.time()}, x_next
+
+    pending: list[Any] | None = None  # row futures of the previous instance
+    prefetch(0)
+    for i, task in enumerate(tasks):
         inst = task.instance
         base = {**_instance_columns(task), **{k: execution.get(k) for k in ("session_id", "backend", "n_workers")},
                 "seed": config.seed}
-        problems = _validation_errors(inst.problem)
-        if problems:
+        if i in invalid:
+            problems = invalid[i]
             log.info("%s: invalid instance, not sent to solvers: %s", inst.instance_id, "; ".join(problems))
+            if pending is not None:
+                yield [f.result()[0] for f in pending]
+                pending = None
             yield _invalid_rows(task, base, problems)
+            prefetch(i + 1)
             continue
-        reference = None
-        if config.reference:
-            ref = worker.reference(inst.problem, config.reference_timeout_s)
-            if isinstance(ref, WorkerFailure):
-                log.warning("%s: no reference solution (%s: %s)", inst.instance_id, ref.outcome, ref.error)
-            else:
-                reference = ref
-        rows = []
+        ref_future = refs.pop(i, None)
+        prefetch(i + 1)
+        futures = []
         measured: dict[tuple[Any, ...], tuple[np.ndarray | None, str, SolveReply | WorkerFailure]] = {}
         for pos, cell in task.cells:
             initvals, warm_how, warm_from = _warm_start(task, cell, memory)
@@ -363,13 +467,18 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
                     chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}"))
                 if share is not None:
                     measured[share] = (initvals, cell.profile, reply)
-            columns, x_next = _result_columns(task, cell, reply, reference, config.timing)
-            rows.append({**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
-                         "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance,
-                         **columns, "timing_shared_with": shared_with, "finished_unix_s": time.time()})
-            if cell.mode == "warm":
-                memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, x_next, inst.meta)
-        yield rows
+            row = {**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
+                   "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance,
+                   "timing_shared_with": shared_with}
+            future = lane.evaluate(evaluate, task, cell, reply, ref_future, row)
+            futures.append(future)
+            if cell.mode == "warm":  # the next step's warm start needs this answer's outcome now
+                memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, future.result()[1], inst.meta)
+        if pending is not None:
+            yield [f.result()[0] for f in pending]
+        pending = futures
+    if pending is not None:
+        yield [f.result()[0] for f in pending]
 
 
 def _cell_key(cell: CellSpec) -> dict[str, str]:

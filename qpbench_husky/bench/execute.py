@@ -8,14 +8,16 @@ accuracy-only replays (``timing=False``); results record how they were run eithe
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import queue
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from .campaign import CampaignConfig, Chunk, run_chunk
+from .campaign import AccuracyLane, CampaignConfig, Chunk, run_chunk
 from .worker import SolverWorker
 
 __all__ = ["run_local", "RowSink"]
@@ -37,15 +39,21 @@ def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, s
     results: queue.Queue[Any] = queue.Queue(maxsize=256)
     stop = threading.Event()
 
+    # One timing worker: reference solves and KKT checks go to an accuracy lane on the second core.
+    # Several workers (accuracy-only replays) keep everything in their own thread, as before.
+    lane_wanted = n_workers == 1 and (os.cpu_count() or 1) >= 2
+
     def drive() -> None:
         try:
-            with SolverWorker(timeout_s=config.timeout_s) as worker:
+            with contextlib.ExitStack() as stack:
+                lane = stack.enter_context(AccuracyLane(config.timeout_s)) if lane_wanted else None
+                worker = stack.enter_context(SolverWorker(timeout_s=config.timeout_s))
                 while not stop.is_set():
                     try:
                         chunk = todo.get_nowait()
                     except queue.Empty:
                         break
-                    for rows in run_chunk(chunk, config, worker, execution):
+                    for rows in run_chunk(chunk, config, worker, execution, lane):
                         results.put(rows)
                         if stop.is_set():
                             break
