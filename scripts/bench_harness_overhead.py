@@ -9,10 +9,19 @@ For each solver, on the same instance, side by side and interleaved over several
   repeat policy of the same length), i.e. the figure a replay writes to ``runtime_median_s``.
 
 The figure per side is the median over rounds of each round's per-call median; rounds alternate
-which side runs first. Exit status 0 when every solver is within the limit. Usage::
+which side runs first. Exit status 0 when every solver is within the limit.
+
+``--interleaved`` (issue 12): both sides in the same process, batch after batch: a bare batch and a
+harness batch (the worker's own request handler, ``_solve_qpsolvers`` -> ``time_call``, called in
+this process: the code the worker runs per request, without the pipe, which is outside the timed
+region anyway), alternating which goes first, for ``--rounds`` >= 10 rounds. The figure is the
+median over rounds of the per-round ratio harness median / bare median, with its spread (the
+inter-quartile range of the ratios, and the 95 % confidence interval of their median, as in the
+replay's adaptive repeats); a solver whose bare loop itself drifts between rounds then still gives
+a stable ratio. "stable" means that interval is within +-2 % (more rounds narrow it). Usage::
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_harness_overhead.py \
-        [--instance PATH.npz] [--solvers all] [--rounds 7] [--calls 200] [--json]
+        [--instance PATH.npz] [--solvers all] [--rounds 7] [--calls 200] [--interleaved] [--json]
 """
 
 from __future__ import annotations
@@ -33,8 +42,8 @@ from typing import Any  # noqa: E402
 
 import qpsolvers  # noqa: E402
 
-from qpbench_husky.bench.timing import RepeatPolicy  # noqa: E402
-from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker  # noqa: E402
+from qpbench_husky.bench.timing import RepeatPolicy, median_ci_rel  # noqa: E402
+from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker, _solve_qpsolvers  # noqa: E402
 from qpbench_husky.threads import limit_threads  # noqa: E402
 
 DEFAULT_INSTANCE = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark" / "LIPMWALK0.npz"
@@ -64,14 +73,64 @@ def harness_median_s(worker: SolverWorker, problem: qpsolvers.Problem, solver: s
     return statistics.median(reply.times_s)
 
 
+#: Interleaved mode: the median ratio is "stable" when its 95 % confidence interval is within +-this.
+STABLE_SPREAD = 0.02
+MIN_INTERLEAVED_ROUNDS = 10
+
+
+def harness_inprocess_median_s(problem: qpsolvers.Problem, solver: str, calls: int) -> float:
+    """Median per-call time of the worker's request handler run in this process (same calls)."""
+    policy = RepeatPolicy(min_repeats=calls, min_total_s=0.0, max_repeats=calls, warmup=1)
+    reply = _solve_qpsolvers(SolveRequest(solver=solver, profile="default", path="qpsolvers", problem=problem,
+                                          initvals=None, kwargs={}, timing=True, policy=policy), lambda _msg: None)
+    if not reply.times_s:
+        raise RuntimeError(f"{solver}: harness call failed: {reply.exception}")
+    return statistics.median(reply.times_s)
+
+
+def interleaved_rows(problem: qpsolvers.Problem, solvers: list[str], rounds: int, calls_for: Any) -> list[dict[str, Any]]:
+    """Per solver: median and spread of the per-round ratio harness / bare, same process."""
+    rows = []
+    for solver in solvers:
+        calls = calls_for(solver)
+        ratios, bare, harness = [], [], []
+        for r in range(rounds):
+            if r % 2 == 0:
+                b = bare_median_s(problem, solver, calls)
+                h = harness_inprocess_median_s(problem, solver, calls)
+            else:
+                h = harness_inprocess_median_s(problem, solver, calls)
+                b = bare_median_s(problem, solver, calls)
+            bare.append(b)
+            harness.append(h)
+            ratios.append(h / b)
+        q1, med, q3 = statistics.quantiles(ratios, n=4, method="inclusive")
+        spread = median_ci_rel(ratios)
+        b_med = statistics.median(bare)
+        overhead = (med - 1.0) * b_med
+        rows.append({"solver": solver, "calls_per_round": calls, "rounds": rounds, "ratio_median": med,
+                     "ratio_q1": q1, "ratio_q3": q3, "ratio_min": min(ratios), "ratio_max": max(ratios),
+                     "ratio_spread_rel": spread, "stable": spread <= STABLE_SPREAD,
+                     "bare_median_s": b_med, "bare_drift_rel": (max(bare) - min(bare)) / b_med,
+                     "overhead_s": overhead, "limit_s": max(REL_LIMIT * b_med, ABS_LIMIT_S),
+                     "ok": overhead <= max(REL_LIMIT * b_med, ABS_LIMIT_S)})
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--instance", type=Path, default=DEFAULT_INSTANCE, help="qpsolvers Problem .npz")
     parser.add_argument("--solvers", default="all", help="comma-separated, or 'all' installed")
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--calls", type=int, default=200, help="timed calls per side per round")
+    parser.add_argument("--interleaved", action="store_true",
+                        help="both sides in this process, batches alternating; median of per-round ratios")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    if args.interleaved and args.rounds < MIN_INTERLEAVED_ROUNDS:
+        print(f"bench_harness_overhead: error: --interleaved needs --rounds >= {MIN_INTERLEAVED_ROUNDS}",
+              file=sys.stderr)
+        return 2
     if not args.instance.is_file():
         print(f"bench_harness_overhead: error: {args.instance}: no such instance file", file=sys.stderr)
         return 2
@@ -79,10 +138,29 @@ def main() -> int:
     _limits = limit_threads()  # noqa: F841
     problem = qpsolvers.Problem.load(str(args.instance))
     solvers = qpsolvers.available_solvers if args.solvers == "all" else args.solvers.split(",")
+    def calls_for(solver: str) -> int:
+        return args.calls if solver not in ("highs", "scs", "clarabel", "osqp") else max(20, args.calls // 4)
+
+    if args.interleaved:
+        rows = interleaved_rows(problem, solvers, args.rounds, calls_for)
+        if args.json:
+            print(json.dumps({"instance": str(args.instance), "mode": "interleaved", "results": rows}, indent=2))
+        else:
+            print(f"instance {args.instance.name}; same process, {args.rounds} alternating rounds; ratio = harness "
+                  f"median / bare median per round; stable = 95 % CI of the median ratio within "
+                  f"+-{100 * STABLE_SPREAD:.0f} %")
+            print(f"{'solver':<10} {'ratio':>7} {'IQR':>15} {'CI +-%':>9} stable {'bare us':>9} {'bare drift %':>13}"
+                  f" {'overhead us':>12}  ok")
+            for r in rows:
+                print(f"{r['solver']:<10} {r['ratio_median']:>7.4f} {r['ratio_q1']:>7.4f}-{r['ratio_q3']:<7.4f} "
+                      f"{100 * r['ratio_spread_rel']:>9.2f} {'yes' if r['stable'] else 'NO ':<6} "
+                      f"{r['bare_median_s'] * 1e6:>9.2f} {100 * r['bare_drift_rel']:>13.1f} "
+                      f"{r['overhead_s'] * 1e6:>12.2f}  {'yes' if r['ok'] else 'NO'}")
+        return 0 if all(r["ok"] and r["stable"] for r in rows) else 1
     rows: list[dict[str, Any]] = []
     with SolverWorker(timeout_s=5.0) as worker:
         for solver in solvers:
-            calls = args.calls if solver not in ("highs", "scs", "clarabel", "osqp") else max(20, args.calls // 4)
+            calls = calls_for(solver)
             bare, harness = [], []
             for r in range(args.rounds):
                 # Alternate which side goes first, so a load change on this shared machine hits both.
