@@ -41,7 +41,8 @@ def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, s
 
     # One timing worker: reference solves and KKT checks go to an accuracy lane on the second core.
     # Several workers (accuracy-only replays) keep everything in their own thread, as before.
-    lane_wanted = n_workers == 1 and (os.cpu_count() or 1) >= 2
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    lane_wanted = n_workers == 1 and cores >= 2
 
     def drive() -> None:
         try:
