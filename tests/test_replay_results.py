@@ -77,3 +77,26 @@ def test_schema_has_the_key_and_timing_columns() -> None:
                  "runtime_min_s", "build_time_s", "solve_time_s", "primal_residual", "first_input_error_n",
                  "warm_start", "backend", "n_workers"):
         assert name in RESULTS_SCHEMA.names
+
+
+def test_file_without_the_later_columns_reads_them_as_null(tmp_path: Path) -> None:
+    """A results file written before runtime_ci_rel / timing_shared_with existed still loads (the
+    columns null) and resumes; a file lacking an original column is still refused."""
+    store = ResultsStore(tmp_path / "r.parquet")
+    store.append([_row("i0", runtime_ci_rel=0.01, timing_shared_with="default")], SESSION)
+    store.compact(SESSION)
+    table = pq.read_table(tmp_path / "r.parquet")
+    meta = table.schema.metadata
+    old = table.drop_columns(["runtime_ci_rel", "timing_shared_with"]).replace_schema_metadata(meta)
+    pq.write_table(old, tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert df["runtime_ci_rel"].isna().all() and df["timing_shared_with"].isna().all()
+    store = ResultsStore(tmp_path / "r.parquet")
+    store.append([_row("i1", runtime_ci_rel=0.02)], SESSION)
+    store.compact(SESSION)
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert sorted(df["instance_id"]) == ["i0", "i1"]
+    assert df.set_index("instance_id").loc["i1", "runtime_ci_rel"] == 0.02
+    pq.write_table(old.drop_columns(["repeats"]).replace_schema_metadata(meta), tmp_path / "r.parquet")
+    with pytest.raises(DatasetError, match="lacks column 'repeats'"):
+        ResultsStore(tmp_path / "r.parquet").load()
