@@ -60,7 +60,7 @@ def test_outcomes_and_residuals_on_qps_with_known_solutions(box_run: Path, tmp_p
         wrong = by[(f"STEP{k}", fake("wrong_but_found"))]
         assert wrong.found and wrong.outcome == "inaccurate" and wrong.primal_residual > 0.05
         nan = by[(f"STEP{k}", fake("nan_but_found"))]
-        assert nan.found and nan.outcome in ("inaccurate", "failed")
+        assert nan.found and nan.outcome == "failed"  # found but NaN: invalid output
         crash = by[(f"STEP{k}", fake("segfault"))]
         assert crash.outcome == "crashed" and "SIGSEGV" in crash.error
         hang = by[(f"STEP{k}", fake("hang"))]
@@ -359,12 +359,13 @@ def test_accuracy_lane_gives_the_rows_of_the_inline_path(box_run: Path) -> None:
     """References solved on the second worker and answers checked on the lane's thread: the same
     outcomes, residuals, references and solutions as doing it all in line, in the same order."""
     from qpbench_husky.bench.campaign import AccuracyLane, plan_chunks, run_chunk
-    from qpbench_husky.bench.sources import load_instances
+    from qpbench_husky.bench.sources import load_source
     from qpbench_husky.bench.worker import SolverWorker
 
     config = CampaignConfig(solvers=("quadprog", "daqp"), profiles=("default", "high_accuracy"), policy=FAST,
                             modes=("cold", "warm"))
-    chunks = plan_chunks([load_instances(box_run, None)], config, set(), {})
+    source = load_source(box_run)
+    chunks = plan_chunks([(source.label, source.instances)], config, set(), {})
     columns = ("instance_id", "solver", "profile", "mode", "outcome", "primal_residual", "reference_cost",
                "cost_error", "warm_start", "timing_shared_with")
     with SolverWorker(timeout_s=1.0) as worker:

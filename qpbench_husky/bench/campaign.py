@@ -196,7 +196,7 @@ def _instance_columns(task: InstanceTask) -> dict[str, Any]:
         "step_index": int(step) if step is not None else None,
         "t_s": float(t_s) if t_s is not None else None,
         "contact_mask": "".join("1" if m else "0" for m in np.asarray(mask).ravel()) if mask is not None else None,
-        **_problem_sizes(task.instance.problem),
+        **(_problem_sizes(task.instance.problem) if task.instance.problem is not None else {}),
     }
 
 
@@ -421,11 +421,12 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         """Validate instance i and queue its reference (one instance ahead of the timing)."""
         if i >= len(tasks) or i in invalid or i in refs:
             return
-        problems = _validation_errors(tasks[i].instance.problem)
+        inst = tasks[i].instance
+        problems = list(inst.invalid) or _validation_errors(inst.problem)
         if problems:
             invalid[i] = problems
         elif config.reference:
-            refs[i] = lane.reference(tasks[i].instance.problem, config.reference_timeout_s)
+            refs[i] = lane.reference(inst.problem, config.reference_timeout_s)
 
     def evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply | WorkerFailure, ref_future: Any,
                  row: dict[str, Any]) -> tuple[dict[str, Any], np.ndarray | None]:

@@ -11,7 +11,6 @@ manifest, whose absence tells a reader the run did not end cleanly.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import time
@@ -30,11 +29,12 @@ import scipy.sparse as spa
 from ..controller.types import SolveOutcome, StepMeta
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError, QpbenchError
-from .atomic import atomic_write, atomic_write_text
-from .format import (DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
-                     SCHEMA_VERSION, RowBuffer, chunk_file_name, to_jsonable)
+from ..atomic import atomic_write, atomic_write_text
+from .encode import RowBuffer
+from .format import (CHECKSUM_KEY, DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
+                     SCHEMA_VERSION, chunk_checksum, chunk_file_name, to_jsonable)
 
-__all__ = ["InstanceLogger", "logger_for_run", "DEFAULT_CHUNK_INSTANCES"]
+__all__ = ["InstanceLogger", "prepare_log_directory", "DEFAULT_CHUNK_INSTANCES"]
 
 _log = logging.getLogger(__name__)
 
@@ -206,6 +206,14 @@ class InstanceLogger:
         finally:
             if self._executor is not None:
                 self._executor.shutdown(wait=True)
+        # Checksums of the files as they are on disk, taken at close rather than per chunk: hashing
+        # costs ~10 % of the logging time, which the closed loop's budget has no room for, and a
+        # killed run has no manifest to hold them anyway.
+        for chunk in self._chunks:
+            try:
+                chunk[CHECKSUM_KEY] = chunk_checksum(self.out_dir / chunk["file"])
+            except OSError as exc:
+                raise DatasetError(f"{self.out_dir / chunk['file']}: cannot read back chunk ({exc})") from exc
         manifest = {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "complete": True,
                     "n_instances": self._n_written, "chunks": self._chunks, "closed_unix_s": time.time(),
                     "ended_with_error": error, "write_time_s": self._write_time_s,
@@ -242,25 +250,3 @@ def prepare_log_directory(out_dir: Path) -> None:
         raise InputError(f"{out_dir}: not a directory")
     if any(out_dir.iterdir()):
         raise InputError(f"{out_dir}: log directory is not empty (one dataset per directory)")
-
-
-def logger_for_run(options: Any, dataset_meta: dict[str, Any], in_process: bool = False, **kwargs: Any) -> Any:
-    """The logger for a closed-loop run: dataset directory ``options.log_dir``, with the run's
-    options (a dataclass such as ``RunOptions``) stored under ``dataset_meta["run_options"]``.
-
-    By default a :class:`~qpbench_husky.log.shm_writer.SharedMemoryInstanceLogger`: the control loop
-    only copies each step's arrays into shared memory and a writer process does the rest, which
-    keeps logging within 10 % of the loop's wall time (the in-process logger costs 12-14 % here).
-    ``in_process=True`` gives a plain :class:`InstanceLogger`. ``kwargs`` go to the logger.
-    """
-    log_dir = getattr(options, "log_dir", None)
-    if log_dir is None:
-        raise InputError("no log directory given (RunOptions.log_dir is None)")
-    meta = dict(dataset_meta)
-    if dataclasses.is_dataclass(options) and not isinstance(options, type):
-        meta.setdefault("run_options", to_jsonable(options))
-    if in_process:
-        return InstanceLogger(Path(log_dir), meta, **kwargs)
-    from .shm_writer import SharedMemoryInstanceLogger
-
-    return SharedMemoryInstanceLogger(Path(log_dir), meta, **kwargs)
