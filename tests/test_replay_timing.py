@@ -137,7 +137,7 @@ def test_adaptive_repeats_stop_once_the_median_is_known_to_2_percent() -> None:
         state["k"] += 1
         time.sleep(1e-4 if state["k"] % 2 else 2e-4)
 
-    noisy = time_call(bimodal, RepeatPolicy(min_repeats=5, max_repeats=40, ci_rel=0.02))
+    noisy = time_call(bimodal, RepeatPolicy(min_repeats=5, max_repeats=40, ci_rel=0.02, max_total_s=1.0))
     assert len(noisy.times_s) == 40 and noisy.ci_rel > 0.02
     capped = time_call(bimodal, RepeatPolicy(min_repeats=5, max_repeats=10_000, ci_rel=0.02, max_total_s=5e-3))
     assert len(capped.times_s) < 100  # the time cap ends it long before max_repeats
