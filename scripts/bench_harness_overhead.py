@@ -12,7 +12,7 @@ The figure per side is the median over rounds of each round's per-call median; r
 which side runs first. Exit status 0 when every solver is within the limit.
 
 ``--interleaved`` (issue 12): both sides in the same process, batch after batch: a bare batch and a
-harness batch (the worker's own request handler, ``_solve_qpsolvers`` -> ``time_call``, called in
+harness batch (the worker's own request handler, ``worker_child._solve_qpsolvers`` -> ``time_call``, called in
 this process: the code the worker runs per request, without the pipe, which is outside the timed
 region anyway), alternating which goes first, for ``--rounds`` >= 10 rounds. The figure is the
 median over rounds of the per-round ratio harness median / bare median, with its spread (the
@@ -43,7 +43,8 @@ from typing import Any  # noqa: E402
 import qpsolvers  # noqa: E402
 
 from qpbench_husky.bench.timing import RepeatPolicy, median_ci_rel  # noqa: E402
-from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker, _solve_qpsolvers  # noqa: E402
+from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker  # noqa: E402
+from qpbench_husky.bench.worker_child import _solve_qpsolvers  # noqa: E402
 from qpbench_husky.threads import limit_threads  # noqa: E402
 
 DEFAULT_INSTANCE = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark" / "LIPMWALK0.npz"
@@ -82,7 +83,7 @@ def harness_inprocess_median_s(problem: qpsolvers.Problem, solver: str, calls: i
     """Median per-call time of the worker's request handler run in this process (same calls)."""
     policy = RepeatPolicy(min_repeats=calls, min_total_s=0.0, max_repeats=calls, warmup=1)
     reply = _solve_qpsolvers(SolveRequest(solver=solver, profile="default", path="qpsolvers", problem=problem,
-                                          initvals=None, kwargs={}, timing=True, policy=policy), lambda _msg: None)
+                                          initvals=None, kwargs={}, timing=True, policy=policy), {}, lambda _msg: None)
     if not reply.times_s:
         raise RuntimeError(f"{solver}: harness call failed: {reply.exception}")
     return statistics.median(reply.times_s)

@@ -140,7 +140,7 @@ def main() -> int:
         print(f"ours (import + replay + report) / qpbenchmark (run with report): median {out['ratio_median']:.3f} "
               f"(min {out['ratio_min']:.3f}, max {out['ratio_max']:.3f}) over {args.rounds} rounds; "
               f"target <= {TARGET_RATIO}")
-        print(f"  ours {['%.2f' % v for v in ours]} s; qpbenchmark {['%.2f' % v for v in theirs]} s")
+        print(f"  ours {', '.join(f'{v:.2f}' for v in ours)} s; qpbenchmark {', '.join(f'{v:.2f}' for v in theirs)} s")
     return 0 if out["ok"] else 1
 
 

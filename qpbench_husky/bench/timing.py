@@ -13,6 +13,8 @@ at least ``min_repeats`` and at most ``max_repeats`` of them. In between, the st
 The garbage collector is off during the timed calls so that a collection triggered by someone
 else's allocations is not charged to the solver. We keep the minimum (best case, the solver's own
 cost) and the median (typical cost) of the repeats.
+
+Layer: bench.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``qpbench-husky replay``: every solver through qpsolvers (and native APIs) on logged instances."""
+"""``qpbench-husky replay``: every solver through qpsolvers (and native APIs) on logged instances (layer: cli)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ from typing import Any
 import click
 
 from ..errors import InputError
+from ..vocabulary import MODES
 
 __all__ = ["command"]
 
-_MODE_ALIASES = {"cold": "cold", "warm": "warm", "sequence": "warm"}
-_PATHS = ("qpsolvers", "native")
+_MODE_ALIASES = {**{mode: mode for mode in MODES}, "sequence": "warm"}
 
 
 def _split(text: str) -> list[str]:
@@ -24,17 +24,19 @@ def _split(text: str) -> list[str]:
 def _parse_solvers(text: str) -> tuple[str, ...]:
     import qpsolvers
 
+    from ..solvers import check_solver
+
     names = list(qpsolvers.available_solvers) if text.strip() == "all" else _split(text)
     if not names:
         raise InputError("--solvers: no solver given")
-    return tuple(dict.fromkeys(names))
+    return tuple(check_solver(n, allow_test_solvers=True) for n in dict.fromkeys(names))
 
 
 def _parse_modes(text: str) -> tuple[str, ...]:
     out = []
     for name in _split(text):
         if name not in _MODE_ALIASES:
-            raise InputError(f"--modes: unknown mode {name!r} (choose from cold, warm; 'sequence' = warm)")
+            raise InputError(f"--modes: unknown mode {name!r} (choose from {', '.join(MODES)}; 'sequence' = warm)")
         out.append(_MODE_ALIASES[name])
     if not out:
         raise InputError("--modes: no mode given")
@@ -42,11 +44,13 @@ def _parse_modes(text: str) -> tuple[str, ...]:
 
 
 def _parse_paths(text: str) -> tuple[str, ...]:
-    names = list(_PATHS) if text.strip() == "all" else _split(text)
-    bad = [n for n in names if n not in _PATHS]
-    if bad or not names:
-        raise InputError(f"--paths: unknown path {bad[0] if bad else text!r} (choose from {', '.join(_PATHS)})")
-    return tuple(dict.fromkeys(names))
+    from ..bench.worker_child import SOLVE_PATHS
+    from ..vocabulary import check_choice
+
+    names = list(SOLVE_PATHS) if text.strip() == "all" else _split(text)
+    if not names:
+        raise InputError("--paths: no path given")
+    return check_choice("--paths", "path", names, tuple(SOLVE_PATHS))
 
 
 def _us(value: float | None) -> str:
@@ -54,16 +58,17 @@ def _us(value: float | None) -> str:
 
 
 def _table(summary: list[dict[str, Any]]) -> str:
-    head = (f"{'solver':<22} {'profile':<13} {'mode':<4} {'path':<9} {'solved':>9} "
-            f"{'median us':>10} {'p90':>9} {'p99':>9} {'max':>9} {'sgm':>9}")
-    lines = [head, "-" * len(head)]
+    from ..tables import text_table
+
+    rows = []
     for s in summary:
         n_valid = s["n_cells"] - s["outcomes"]["invalid-input"]
         rt = s["runtime_s"]
-        lines.append(f"{s['solver']:<22} {s['profile']:<13} {s['mode']:<4} {s['path']:<9} "
-                     f"{s['outcomes']['solved']:>4}/{n_valid:<4} {_us(rt['median']):>10} {_us(rt['p90']):>9} "
-                     f"{_us(rt['p99']):>9} {_us(rt['max']):>9} {_us(rt['shifted_geometric_mean']):>9}")
-    return "\n".join(lines)
+        rows.append({"solver": s["solver"], "profile": s["profile"], "mode": s["mode"], "path": s["path"],
+                     "solved": f"{s['outcomes']['solved']}/{n_valid}", "median us": _us(rt["median"]),
+                     "p90": _us(rt["p90"]), "p99": _us(rt["p99"]), "max": _us(rt["max"]),
+                     "sgm": _us(rt["shifted_geometric_mean"])})
+    return text_table(rows, align_right=("solved", "median us", "p90", "p99", "max", "sgm"))
 
 
 @click.command(name="replay", context_settings={"show_default": True})

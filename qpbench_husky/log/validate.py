@@ -202,8 +202,9 @@ def validate_instance(instance: Instance, **tolerances: float) -> list[str]:
         problems.append(f"x0 has {x0.size} entries, expected 12")
     # Logged state and reference feed analyses (and must never feed a warm start): NaN or inf there
     # is a broken log. A stored solution may be non-finite only where the log says the in-loop solve
-    # returned that (status "nonfinite"): then it is a faithful record.
-    fields = ["x0", "x_ref"] + ([] if meta.get("status") == "nonfinite" else ["x", "y", "z", "z_box"])
+    # returned that (status "failed", written "nonfinite" by older logs): then it is a faithful record.
+    faithful = meta.get("status") in ("failed", "nonfinite")
+    fields = ["x0", "x_ref"] + ([] if faithful else ["x", "y", "z", "z_box"])
     for name in fields:
         value = meta.get(name)
         if value is not None and not np.all(np.isfinite(np.asarray(value, dtype=float))):
@@ -289,6 +290,6 @@ def validate_dataset(path: str | Path, **tolerances: float) -> DatasetReport:
     """Validate every instance of one dataset; never raises for an unreadable file (see
     ``DatasetReport.error``)."""
     report = DatasetReport(Path(path))
-    for report, _ in iter_validation(path, **tolerances):
+    for report, _ in iter_validation(path, **tolerances):  # noqa: B007 - the last report is the total
         pass
     return report

@@ -4,15 +4,19 @@ All positions are in metres in the world frame unless a name says ``_base``; Jac
 leg (foot position with respect to that leg's abad, pitch and knee angles, world-aligned axes), since
 the base-velocity columns are not needed by the controller. Joint vectors use the package order
 :data:`~qpbench_husky.robot.urdf.JOINT_NAMES`; Pinocchio's own order is mapped by joint name.
+
+Layer: robot.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
+from ..errors import QpbenchError
 from .params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from .urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
 
@@ -21,6 +25,7 @@ __all__ = ["Kinematics", "IKError", "solve_small"]
 
 _EYE3 = np.eye(3)
 
+_np_linalg_kernels: Any
 try:  # numpy's own LAPACK gesv kernel, the one np.linalg.solve calls (same results, bit for bit)
     from numpy.linalg import _umath_linalg as _np_linalg_kernels
 except ImportError:  # pragma: no cover - a numpy without the private module: the public path
@@ -40,7 +45,7 @@ def solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.solve(a, b)
 
 
-class IKError(RuntimeError):
+class IKError(QpbenchError):
     """Raised when leg inverse kinematics does not converge to the requested tolerance."""
 
 

@@ -8,6 +8,8 @@ triangle. Data updates (``q``, ``b`` and the values of ``P`` and ``A``, same pat
 this Clarabel version when ``is_data_update_allowed()`` (no presolve reduction, no chordal
 decomposition); otherwise, or when the pattern or the set of finite bounds changes, the solver is
 rebuilt. No warm start: Clarabel is an interior-point method without an initial-guess API.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from typing import Any
 import clarabel
 import numpy as np
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult, csc_value_updates
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, csc_value_updates
 from .layout import StackedCSC
 
 __all__ = ["ClarabelBackend"]
@@ -30,10 +33,6 @@ class ClarabelBackend(NativeBackend):
     name = "clarabel"
     supports_warm_start = False
     warm_start_note = "none: interior-point method, no initial-guess API (initvals ignored)"
-
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"tol_feas": eps_abs, "tol_gap_abs": eps_abs, "tol_gap_rel": 0.0}
 
     def _finite_bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
         return data.finite_bound_indices
@@ -83,7 +82,7 @@ class ClarabelBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         start = time.perf_counter()
@@ -96,7 +95,7 @@ class ClarabelBackend(NativeBackend):
             z_box = np.zeros(data.n)
             z_box[self._lower_idx] -= duals[m_eq + m_in:m_eq + m_in + n_lower]
             z_box[self._upper_idx] += duals[m_eq + m_in + n_lower:]
-        return RawResult(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(),
+        return self._answer(x=np.asarray(res.x, dtype=float), y=duals[:m_eq].copy(),
                          z=duals[m_eq:m_eq + m_in].copy(), z_box=z_box,
                          found=res.status == clarabel.SolverStatus.Solved, status=str(res.status),
                          iterations=int(res.iterations), solve_time_s=solve_s, warm_started=False)
