@@ -25,7 +25,6 @@ Format (paths relative to the directory the command runs in)::
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import tomllib
 from dataclasses import dataclass, field
@@ -124,16 +123,17 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
     from .bench.campaign import CampaignConfig
     from .bench.replay import replay
     from .report.replay_report import write_replay_report
-    from .runner import run_scenario
-    from .scenarios import RunOptions, check_options
+    from .closedloop.observers import QPLogObserver
+    from .closedloop.runner import run_scenario
+    from .closedloop.scenarios import RunOptions, check_options
     from .solvers import available_solvers, check_solver
 
     solvers = (tuple(info.name for info in available_solvers()) if campaign.solvers == "all"
                else tuple(check_solver(s) for s in campaign.solvers))
     runs = []
     for step in campaign.simulate:  # check every option before the first long run
-        runs.append(RunOptions(step.scenario, log_dir=step.log, progress=progress, **step.options))
-        check_options(dataclasses.replace(runs[-1], log_dir=None))
+        runs.append(RunOptions(step.scenario, progress=progress, **step.options))
+        check_options(runs[-1])
     simulations: list[dict[str, Any] | None] = []
     for step, options in zip(campaign.simulate, runs):
         if _log_is_complete(step.log):
@@ -143,7 +143,7 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
         if step.log.exists() and any(step.log.iterdir()):
             raise InputError(f"{step.log} holds an incomplete log (a crashed run?); move it away and rerun")
         step.log.parent.mkdir(parents=True, exist_ok=True)
-        simulations.append(run_scenario(options).summary)
+        simulations.append(run_scenario(options, observers=[QPLogObserver(step.log)]).summary)
     config = CampaignConfig(solvers=solvers, profiles=campaign.settings, modes=campaign.modes, paths=campaign.paths)
     datasets = [s.log for s in campaign.simulate] + list(campaign.datasets)
     campaign.replay_out.parent.mkdir(parents=True, exist_ok=True)

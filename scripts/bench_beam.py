@@ -17,8 +17,8 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import statistics  # noqa: E402
 
-from qpbench_husky.runner import run_scenario  # noqa: E402
-from qpbench_husky.scenarios import RunOptions  # noqa: E402
+from qpbench_husky.closedloop.runner import run_scenario  # noqa: E402
+from qpbench_husky.closedloop.scenarios import RunOptions  # noqa: E402
 
 PARTS = ("physics", "kinematics", "qp_build", "solve", "leg_control", "hooks")
 

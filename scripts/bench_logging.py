@@ -29,8 +29,9 @@ pin_threads_env()
 
 from qpbench_husky.log.reader import open_dataset  # noqa: E402
 from qpbench_husky.log.writer import InstanceLogger  # noqa: E402
-from qpbench_husky.runner import run_scenario  # noqa: E402
-from qpbench_husky.scenarios import RunOptions  # noqa: E402
+from qpbench_husky.closedloop.observers import QPLogObserver  # noqa: E402
+from qpbench_husky.closedloop.runner import run_scenario  # noqa: E402
+from qpbench_husky.closedloop.scenarios import RunOptions  # noqa: E402
 
 
 def main() -> None:
@@ -61,7 +62,7 @@ def main() -> None:
                 if mode == "off":
                     result = run_scenario(base)
                 elif mode == "log":  # exactly what `simulate --log DIR` does
-                    result = run_scenario(replace(base, log_dir=Path(tmp) / f"run{r}"))
+                    result = run_scenario(base, observers=[QPLogObserver(Path(tmp) / f"run{r}")])
                 else:
                     with InstanceLogger(Path(tmp) / f"inproc{r}", {"bench": "in process"}) as logger:
                         result = run_scenario(base, hooks=[logger])

@@ -20,8 +20,8 @@ import statistics  # noqa: E402
 import time  # noqa: E402
 
 from qpbench_husky.envinfo import environment_metadata  # noqa: E402
-from qpbench_husky.runner import run_scenario  # noqa: E402
-from qpbench_husky.scenarios import RunOptions  # noqa: E402
+from qpbench_husky.closedloop.runner import run_scenario  # noqa: E402
+from qpbench_husky.closedloop.scenarios import RunOptions  # noqa: E402
 
 #: The issue's performance target: simulated seconds per wall second.
 TARGET_REAL_TIME_FACTOR = 10.0

@@ -4,7 +4,7 @@
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/make_problems.py
 
 For each scenario (beam 10 s, push with thrusters, trot) and formulation (dense, sparse) this runs
-the closed loop through ``qpbench_husky.runner.run_scenario`` with ``log_dir`` set (what
+the closed loop through ``qpbench_husky.closedloop.runner.run_scenario`` with a ``QPLogObserver`` (what
 ``qpbench-husky simulate ... --log DIR`` does), then keeps every ``--every``-th MPC step of the
 full log (10 -> one QP per 0.1 s of sim time) recompressed with zstd, as
 ``problems/<scenario>-<formulation>/``. In-loop solvers: quadprog for dense, piqp for sparse
@@ -26,8 +26,9 @@ pin_threads_env()
 
 from qpbench_husky.log.compact import compact_dataset  # noqa: E402
 from qpbench_husky.log.validate import validate_dataset  # noqa: E402
-from qpbench_husky.runner import run_scenario  # noqa: E402
-from qpbench_husky.scenarios import FORMULATIONS, SCENARIOS, RunOptions  # noqa: E402
+from qpbench_husky.closedloop.observers import QPLogObserver  # noqa: E402
+from qpbench_husky.closedloop.runner import run_scenario  # noqa: E402
+from qpbench_husky.closedloop.scenarios import FORMULATIONS, SCENARIOS, RunOptions  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 #: scenario -> simulated seconds (None: the scenario's default). Beam: the paper's 10 s walk.
@@ -68,8 +69,8 @@ def main() -> int:
                 duration = args.duration if args.duration is not None else CANONICAL.get(scenario)
                 solver = args.sparse_solver if formulation == "sparse" else args.dense_solver
                 options = RunOptions(scenario=scenario, duration_s=duration, seed=SEED, formulation=formulation,
-                                     solver=solver, thrust=True, log_dir=Path(tmp) / name, progress=True)
-                result = run_scenario(options)
+                                     solver=solver, thrust=True, progress=True)
+                result = run_scenario(options, observers=[QPLogObserver(Path(tmp) / name)])
                 kept = compact_dataset(Path(tmp) / name, args.out / name, every=args.every, overwrite=True)
                 report = validate_dataset(args.out / name)
                 all_valid &= report.ok

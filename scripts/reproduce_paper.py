@@ -27,8 +27,8 @@ import numpy as np  # noqa: E402
 
 from qpbench_husky.controller.mpc_qp import pyramid_friction_ratio
 from qpbench_husky.report.plots import plot_push_comparison, plot_run  # noqa: E402
-from qpbench_husky.runner import RunResult, run_scenario  # noqa: E402
-from qpbench_husky.scenarios import RunOptions  # noqa: E402
+from qpbench_husky.closedloop.runner import RunResult, run_scenario  # noqa: E402
+from qpbench_husky.closedloop.scenarios import RunOptions  # noqa: E402
 
 PAPER_THRUST_BOUND_N = 7.0
 MU = 0.6
@@ -107,7 +107,7 @@ def _thruster_pairs(result: RunResult, start_s: float) -> dict:
 def _roll_budget() -> dict:
     """Thruster height below the CoM and the ground's roll-torque budget at the narrow stance."""
     from qpbench_husky.robot import DEFAULT_PARAMS, Kinematics
-    from qpbench_husky.scenarios_walking import NARROW_FOOT_HALF_WIDTH_M
+    from qpbench_husky.closedloop.scenarios_walking import NARROW_FOOT_HALF_WIDTH_M
 
     kin = Kinematics()
     base = np.array([0.0, 0.0, DEFAULT_PARAMS.stand_height_m])

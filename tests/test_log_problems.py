@@ -36,7 +36,7 @@ def test_shipped_datasets_are_valid_and_small() -> None:
 
 @pytest.mark.slow
 def test_make_problems_builds_valid_datasets(tmp_path: Path) -> None:
-    pytest.importorskip("qpbench_husky.scenarios_walking")
+    pytest.importorskip("qpbench_husky.closedloop.scenarios_walking")
     result = subprocess.run([sys.executable, str(REPO / "scripts" / "make_problems.py"), "--out", str(tmp_path),
                              "--scenarios", "trot", "--duration", "0.5", "--every", "5", "--json"],
                             capture_output=True, text=True, timeout=300,

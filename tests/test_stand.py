@@ -11,13 +11,16 @@ import numpy as np
 import pybullet
 import pytest
 
-from qpbench_husky import runner, scenarios
+from qpbench_husky.closedloop import runner, scenarios
 from qpbench_husky.controller.stand import GRAVITY_M_S2, StandController
 from qpbench_husky.errors import InputError
 from qpbench_husky.robot.params import DEFAULT_PARAMS
-from qpbench_husky.runner import failure_reason, roll_pitch_yaw_rad, run_scenario
-from qpbench_husky.scenarios import SCENARIOS, RunOptions, check_options, register_scenario
-from qpbench_husky.sim.world import BEAM_HEIGHT_M, Push, RobotState, World, WorldConfig
+from qpbench_husky.closedloop.runner import failure_reason, roll_pitch_yaw_rad, run_scenario
+from qpbench_husky.closedloop.observers import QPLogObserver
+from qpbench_husky.closedloop.scenarios import (SCENARIOS, RunOptions, check_creatable_dir, check_options,
+                                                register_scenario)
+from qpbench_husky.sim.world import BEAM_HEIGHT_M, Push, World, WorldConfig
+from qpbench_husky.state import RobotState
 
 NOMINAL_HEIGHT_M = DEFAULT_PARAMS.stand_height_m
 
@@ -226,11 +229,12 @@ def test_output_paths_under_a_file_are_rejected(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="record path .* not writable"):
         check_options(RunOptions("stand", record_path=blocker / "run.gif"))
     with pytest.raises(InputError, match="plot directory .* cannot be created"):
-        check_options(RunOptions("stand", plot_dir=blocker / "plots"))
+        check_creatable_dir("plot directory", blocker / "plots")
     with pytest.raises(InputError, match="log directory .* exists and is not a directory"):
-        check_options(RunOptions("stand", log_dir=blocker))
+        QPLogObserver(blocker)
     # A directory that does not exist yet under a writable parent is fine, and is not created.
-    assert check_options(RunOptions("stand", plot_dir=tmp_path / "a" / "b")).name == "stand"
+    check_creatable_dir("plot directory", tmp_path / "a" / "b")
+    QPLogObserver(tmp_path / "a" / "c")
     assert not (tmp_path / "a").exists()
 
 

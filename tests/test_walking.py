@@ -9,8 +9,8 @@ import qpsolvers
 from qpbench_husky.controller import solve as solve_module
 from qpbench_husky.controller.gait import TrotGait
 from qpbench_husky.controller.walking import WalkingConfig, WalkingController
-from qpbench_husky.runner import run_scenario
-from qpbench_husky.scenarios import RunOptions
+from qpbench_husky.closedloop.runner import run_scenario
+from qpbench_husky.closedloop.scenarios import RunOptions
 from qpbench_husky.sim import World, WorldConfig
 
 M_G = 6.6 * 9.81

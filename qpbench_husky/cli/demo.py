@@ -44,7 +44,7 @@ def print_picks(picks: dict, report: str) -> None:
 def command(out_dir: Path, duration_s: float, as_json: bool, progress: bool) -> None:
     """Log a 10 s beam walk's QPs, replay them across all solvers, report and pick a solver."""
     from ..campaign import DEMO, SimulateStep, run_campaign
-    from ..runner import summary_table
+    from ..closedloop.runner import summary_table
 
     if not duration_s > 0:
         raise InputError(f"duration must be a positive number of seconds, got {duration_s}")

@@ -9,9 +9,26 @@ from pathlib import Path
 
 import click
 
-from ..scenarios import SCENARIOS, RunOptions
+from ..closedloop.scenarios import SCENARIOS, RunOptions, check_creatable_dir
 
 __all__ = ["command"]
+
+
+class _PlotObserver:
+    """Plots a finished run into ``plot_dir`` (the report layer; attached by this command)."""
+
+    def __init__(self, plot_dir: Path) -> None:
+        check_creatable_dir("plot directory", plot_dir)
+        self.plot_dir = plot_dir
+
+    def start(self, *args: object) -> None:
+        return None
+
+    def finish(self, result: object) -> None:
+        if result is not None:
+            from ..report.plots import plot_run  # the report module needs matplotlib
+
+            plot_run(result, self.plot_dir)  # type: ignore[arg-type]
 
 
 @click.command(name="simulate")
@@ -49,20 +66,26 @@ def command(scenario: str, duration_s: float | None, seed: int, solver: str, for
     """Simulate scenario NAME and report how it went (final height, roll, pitch, ...). A run ends
     early when the robot falls (base below half its standing height, |roll| or |pitch| above
     0.8 rad, or a foot off the beam)."""
-    from ..runner import run_scenario, summary_table  # PyBullet and Pinocchio load only here
+    from ..closedloop.observers import QPLogObserver
+    from ..closedloop.runner import run_scenario, summary_table  # PyBullet and Pinocchio load only here
+    from ..closedloop.scenarios import check_options
 
     options = RunOptions(scenario=scenario, duration_s=duration_s, seed=seed, solver=solver,
                          formulation=formulation, horizon=horizon, thrust=not no_thrust,
-                         record_path=record_path, record_fps=record_fps, plot_dir=plot_dir,
-                         log_dir=log_dir, progress=progress, warm_start=warm_start,
-                         push_force_n=push_force_n, path_half_width_m=path_half_width_m)
-    result = run_scenario(options)
+                         record_path=record_path, record_fps=record_fps, progress=progress,
+                         warm_start=warm_start, push_force_n=push_force_n, path_half_width_m=path_half_width_m)
+    check_options(options)  # before any observer creates a directory
+    observers: list = []
+    if plot_dir is not None:
+        observers.append(_PlotObserver(plot_dir))
+    if log_dir is not None:
+        observers.append(QPLogObserver(log_dir))
+    result = run_scenario(options, observers=observers)
     if plot_dir is not None and SCENARIOS[scenario].pushes:
         # A push is judged against the same run with the thrusters switched the other way.
         from ..report.plots import plot_push_comparison
 
-        other = run_scenario(replace(options, thrust=not options.thrust, plot_dir=None, log_dir=None,
-                                     record_path=None))
+        other = run_scenario(replace(options, thrust=not options.thrust, record_path=None))
         pair = (result, other) if options.thrust else (other, result)
         plot_push_comparison(*pair, plot_dir)
         result.summary["baseline"] = {k: other.summary[k] for k in ("thrust_enabled", "survived", "t_fail_s")}

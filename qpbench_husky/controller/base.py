@@ -6,7 +6,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..sim.world import RobotState
+from ..state import RobotState
 
 __all__ = ["Controller"]
 

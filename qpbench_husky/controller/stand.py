@@ -23,7 +23,7 @@ import numpy as np
 
 from ..robot.kinematics import Kinematics
 from ..robot.params import DEFAULT_PARAMS, RobotParams
-from ..sim.world import RobotState
+from ..state import RobotState
 
 __all__ = ["StandController", "GRAVITY_M_S2"]
 

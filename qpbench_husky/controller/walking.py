@@ -23,8 +23,9 @@ import numpy as np
 
 from ..robot.kinematics import IKError, Kinematics
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
-from ..sim.world import RobotState
+from ..state import RobotState
 from .centroidal import CentroidalModel
+from .delay import InputDelay
 from .gait import TrotGait, bezier_control_points, bezier_swing_point, raibert_foot_target
 from .mpc_qp import MPCConfig, build_mpc_problem, decision_layout, nominal_inputs
 from .solve import shift_plan, solve_checked
@@ -110,6 +111,8 @@ class WalkingController:
         self._timing = {"kinematics": 0.0, "qp_build": 0.0, "solve": 0.0, "leg_control": 0.0, "hooks": 0.0}
         self._counts = {"mpc_steps": 0, "qp_failures": 0, "ik_failures": 0}
         self.mpc_trace: dict[str, list] = {"t_s": [], "u0": [], "contact": [], "status": []}
+        #: Emulated solve latency (None: answers apply at their tick); see controller/delay.py.
+        self.input_delay: InputDelay | None = None
 
     def _model_inertia(self, params: RobotParams) -> np.ndarray:
         """The MPC's body inertia (3, 3), at the nominal pose.
@@ -141,6 +144,11 @@ class WalkingController:
     def compute(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         replan = self._step % self.replan_every == 0
         plan_legs = self._step % self.leg_plan_every == 0
+        if self.input_delay is not None:
+            arrived = self.input_delay.due(self._step)
+            if arrived is not None:  # a delayed answer lands: the stance feed-forward needs it now
+                self._accept_plan(*arrived)
+                plan_legs = True
         if replan or plan_legs:
             self._update_kinematics(state)
         if replan:
@@ -218,15 +226,20 @@ class WalkingController:
         self._timing["qp_build"] += time.perf_counter() - t0
         outcome = solve_checked(problem, cfg.solver, initvals, cfg.solver_settings)
         self._timing["solve"] += outcome.solve_time_s
+        delay, verdict = self.input_delay, "now"
+        if delay is not None:
+            latency_s = delay.latency_of(self._mpc_step, outcome.solve_time_s)
         if outcome.status == "solved":
             plan = layout.inputs(outcome.solution.x)
-            self._plan = plan
-            self._plan_states = layout.states(outcome.solution.x) if cfg.formulation == "sparse" else None
-            self._plan_age = 0
-            self._u0 = plan[0]
+            states = layout.states(outcome.solution.x) if cfg.formulation == "sparse" else None
+            if delay is not None:
+                verdict = delay.submit(self._step, self._mpc_step, latency_s, (plan, states))
+            if verdict == "now":
+                self._accept_plan(plan, states)
         else:
             self._counts["qp_failures"] += 1
             outcome = SolveOutcome(outcome.solution, outcome.status, outcome.solve_time_s, True, outcome.error)
+        if outcome.status != "solved" or verdict == "dropped":
             self._plan_age += 1
             if self._plan is not None and self._plan_age < mpc.horizon:
                 self._u0 = self._plan[self._plan_age]
@@ -249,6 +262,11 @@ class WalkingController:
                 hook(problem, outcome, meta)
             self._timing["hooks"] += time.perf_counter() - t1
         self._mpc_step += 1
+
+    def _accept_plan(self, plan: np.ndarray, states: np.ndarray | None) -> None:
+        """Apply a solved plan: inputs (N, 16), states (N, 12) for the sparse formulation or None."""
+        self._plan, self._plan_states, self._plan_age = plan, states, 0
+        self._u0 = plan[0]
 
     def _foot_target(self, leg: int, state: RobotState, t_s: float, remaining_s: float) -> np.ndarray:
         """Raibert touchdown target for a swing leg (world frame)."""

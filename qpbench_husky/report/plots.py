@@ -18,7 +18,7 @@ from ..controller.mpc_qp import pyramid_friction_ratio  # noqa: E402
 from ..robot.params import LEG_NAMES  # noqa: E402
 
 if TYPE_CHECKING:
-    from ..runner import RunResult
+    from ..closedloop.runner import RunResult
 
 __all__ = ["plot_run", "plot_push_comparison"]
 

@@ -41,6 +41,7 @@ from pybullet_utils import bullet_client  # noqa: E402
 
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..robot.urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
+from ..state import RobotState  # re-exported: the state's home is qpbench_husky.state
 
 __all__ = ["Push", "WorldConfig", "RobotState", "World", "BEAM_WIDTH_M", "BEAM_HEIGHT_M"]
 
@@ -92,30 +93,6 @@ class WorldConfig:
     def ground_top_z_m(self) -> float:
         """Height of the surface the robot stands on at start."""
         return BEAM_HEIGHT_M if self.terrain == "beam" else 0.0
-
-
-@dataclass
-class RobotState:
-    """Measured robot state. Base quantities refer to the URDF root (not PyBullet's inertial frame).
-
-    Shapes: base_pos_m (3,), base_quat_xyzw (4,), base_lin_vel_m_s (3,) and base_ang_vel_rad_s (3,)
-    in the world frame; joint_q_rad and joint_qd_rad_s (12,) in package joint order;
-    foot_contact (4,) bool.
-    """
-
-    t_s: float
-    base_pos_m: np.ndarray
-    base_quat_xyzw: np.ndarray
-    base_lin_vel_m_s: np.ndarray
-    base_ang_vel_rad_s: np.ndarray
-    joint_q_rad: np.ndarray
-    joint_qd_rad_s: np.ndarray
-    foot_contact: np.ndarray
-
-    @property
-    def rpy_rad(self) -> np.ndarray:
-        """Roll, pitch, yaw (rad), shape (3,)."""
-        return np.array(pybullet.getEulerFromQuaternion(self.base_quat_xyzw))
 
 
 class _DirectClient(bullet_client.BulletClient):

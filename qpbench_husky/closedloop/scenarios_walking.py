@@ -1,4 +1,4 @@
-"""The paper's walking scenarios (section V), registered into :data:`~qpbench_husky.scenarios.SCENARIOS`.
+"""The paper's walking scenarios (section V), listed by :func:`walking_scenarios`. Layer: closedloop.
 
 - ``trot``: trot on flat ground at 0.25 m/s, feet under the hips.
 - ``beam``: trot along a 0.1 m x 0.1 m beam for 10 s, feet on the beam.
@@ -19,14 +19,15 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from .controller.base import Controller
-from .scenarios import RunOptions, ScenarioSpec, register_scenario
-from .sim.world import Push, WorldConfig
+from ..controller.base import Controller
+from ..sim.world import Push, WorldConfig
+from .spec import RunOptions, ScenarioSpec
 
 if TYPE_CHECKING:
-    from .controller.walking import WalkingConfig
+    from ..controller.walking import WalkingConfig
 
-__all__ = ["NARROW_PATH_HALF_WIDTH_M", "NARROW_FOOT_HALF_WIDTH_M", "PUSH_FORCE_N", "PUSH_START_S", "PUSH_DURATION_S", "walking_config"]
+__all__ = ["NARROW_PATH_HALF_WIDTH_M", "NARROW_FOOT_HALF_WIDTH_M", "PUSH_FORCE_N", "PUSH_START_S", "PUSH_DURATION_S", "walking_config",
+           "walking_scenarios"]
 
 NARROW_PATH_HALF_WIDTH_M = 0.03
 #: Nominal distance of each foot from the centre line on a narrow path (m).
@@ -39,17 +40,20 @@ PUSH_DURATION_S = 0.5
 def walking_config(options: RunOptions, world_config: WorldConfig, narrow: bool) -> "WalkingConfig":
     """The controller settings of a walking scenario for one run's options."""
     # Imported here so that listing scenarios does not load Pinocchio and the solvers.
-    from .controller.mpc_qp import MPCConfig
-    from .controller.walking import WalkingConfig
+    from ..controller.mpc_qp import MPCConfig
+    from ..controller.walking import WalkingConfig
 
     path = options.path_half_width_m if options.path_half_width_m is not None else (
         NARROW_PATH_HALF_WIDTH_M if narrow else None)
     feet = None if path is None else min(NARROW_FOOT_HALF_WIDTH_M, path)
     return WalkingConfig(
         mpc=MPCConfig(horizon=options.horizon, use_thrust=options.thrust,
-                      thrust_max_n=world_config.thrust_max_n),
+                      thrust_max_n=world_config.thrust_max_n, dt_s=options.period_ms / 1000.0),
+        # Leg plans at the MPC rate (the default's choice; see WalkingConfig.leg_plan_rate_hz).
+        leg_plan_rate_hz=1000.0 / options.period_ms,
         formulation=options.formulation,
         solver=options.solver,
+        solver_settings=dict(options.solver_settings),
         warm_start=options.warm_start,
         foot_half_width_m=feet,
         foot_y_limit_m=path,
@@ -60,23 +64,27 @@ def walking_config(options: RunOptions, world_config: WorldConfig, narrow: bool)
 
 def _factory(narrow: bool):
     def make(options: RunOptions, world_config: WorldConfig) -> Controller:
-        from .controller.walking import WalkingController
+        from ..controller.walking import WalkingController
 
         return WalkingController(walking_config(options, world_config, narrow), world_config.timestep_s,
                                  params=world_config.params)
     return make
 
 
-register_scenario(ScenarioSpec(
-    name="trot", description="trot on flat ground at 0.25 m/s (feet under the hips)",
-    terrain="flat", default_duration_s=5.0, pushes=(), make_controller=_factory(narrow=False)))
-register_scenario(ScenarioSpec(
-    name="beam", description="trot 10 s along a 0.1 m wide, 0.1 m tall beam, feet on the beam",
-    terrain="beam", default_duration_s=10.0, pushes=(), make_controller=_factory(narrow=True),
-    world_options={"initial_foot_half_width_m": NARROW_FOOT_HALF_WIDTH_M}))
-register_scenario(ScenarioSpec(
-    name="push", description="narrow-path trot, 40 N lateral push on the CoM from 1.0 s to 1.5 s",
-    terrain="flat", default_duration_s=5.0,
-    pushes=(Push((0.0, -PUSH_FORCE_N, 0.0), PUSH_START_S, PUSH_DURATION_S),),
-    make_controller=_factory(narrow=True),
-    world_options={"initial_foot_half_width_m": NARROW_FOOT_HALF_WIDTH_M}))
+def walking_scenarios() -> tuple[ScenarioSpec, ...]:
+    """The walking scenarios: trot, beam and push."""
+    return (
+        ScenarioSpec(
+            name="trot", description="trot on flat ground at 0.25 m/s (feet under the hips)",
+            terrain="flat", default_duration_s=5.0, pushes=(), make_controller=_factory(narrow=False)),
+        ScenarioSpec(
+            name="beam", description="trot 10 s along a 0.1 m wide, 0.1 m tall beam, feet on the beam",
+            terrain="beam", default_duration_s=10.0, pushes=(), make_controller=_factory(narrow=True),
+            world_options={"initial_foot_half_width_m": NARROW_FOOT_HALF_WIDTH_M}),
+        ScenarioSpec(
+            name="push", description="narrow-path trot, 40 N lateral push on the CoM from 1.0 s to 1.5 s",
+            terrain="flat", default_duration_s=5.0,
+            pushes=(Push((0.0, -PUSH_FORCE_N, 0.0), PUSH_START_S, PUSH_DURATION_S),),
+            make_controller=_factory(narrow=True),
+            world_options={"initial_foot_half_width_m": NARROW_FOOT_HALF_WIDTH_M}),
+    )

@@ -1,5 +1,9 @@
 """Run one scenario: build the world and the controller, step at the world's rate, judge, summarise.
 
+Layer: closedloop. The run loop imports neither ``log`` nor ``report``: a caller that wants the QPs
+logged or the run plotted passes observers (:class:`RunObserver`, e.g.
+:class:`~qpbench_husky.closedloop.observers.QPLogObserver`).
+
 Failure rule (checked on the measured state before every step, and on the final state):
 
 * the base origin is lower than ``0.5 x`` the nominal standing height above the surface the robot
@@ -21,19 +25,21 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from tqdm import tqdm
 
-from .controller.base import Controller
-from .controller.types import StepHook
-from .scenarios import RunOptions, ScenarioSpec, check_options
-from .sim.world import BEAM_HEIGHT_M, RobotState, World, WorldConfig
-from .threads import limit_threads
+from ..controller.base import Controller
+from ..controller.delay import InputDelay
+from ..controller.types import StepHook
+from ..sim.world import BEAM_HEIGHT_M, World, WorldConfig
+from ..state import RobotState, roll_pitch_yaw_rad
+from ..threads import limit_threads
+from .scenarios import check_options, parse_latency
+from .spec import RunOptions, ScenarioSpec, perturbation
 
-__all__ = ["RunResult", "run_scenario", "failure_reason", "summary_table", "roll_pitch_yaw_rad",
+__all__ = ["RunResult", "RunObserver", "run_scenario", "failure_reason", "summary_table", "roll_pitch_yaw_rad",
            "MIN_HEIGHT_FRACTION", "MAX_TILT_RAD", "FOOT_DROP_M", "TRACE_PERIOD_S", "STANCE_MIN_NORMAL_N"]
 
 _log = logging.getLogger(__name__)
@@ -50,17 +56,6 @@ TRACE_PERIOD_S = 0.01
 STANCE_MIN_NORMAL_N = 5.0
 
 
-def roll_pitch_yaw_rad(quat_xyzw: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad) of a unit quaternion (x, y, z, w), the same convention as
-    ``pybullet.getEulerFromQuaternion`` (R = Rz(yaw) Ry(pitch) Rx(roll)); scalar math, since the
-    run loop calls it every step."""
-    x, y, z, w = (float(v) for v in quat_xyzw)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 @dataclass(frozen=True)
 class RunResult:
     """``summary``: JSON-serialisable dict (the ``--json`` output). ``trace``: per-sample arrays,
@@ -68,6 +63,15 @@ class RunResult:
 
     summary: dict[str, Any]
     trace: dict[str, np.ndarray]
+
+
+class RunObserver(Protocol):
+    """Attaches to one run: :meth:`start` may return a step hook for the controller (called after
+    every MPC solve); :meth:`finish` gets the result, or None when the run raised."""
+
+    def start(self, options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig) -> StepHook | None: ...
+
+    def finish(self, result: RunResult | None) -> None: ...
 
 
 def failure_reason(state: RobotState, world: World,
@@ -133,7 +137,7 @@ def _max_mpc_friction_ratio(arrays: dict[str, np.ndarray]) -> float | None:
     u0, contact = arrays.get("controller/u0"), arrays.get("controller/contact")
     if u0 is None or contact is None or len(u0) == 0:
         return None
-    from .controller.mpc_qp import pyramid_friction_ratio
+    from ..controller.mpc_qp import pyramid_friction_ratio
 
     ratio = pyramid_friction_ratio(u0, contact)
     return None if np.all(np.isnan(ratio)) else float(np.nanmax(ratio))
@@ -153,14 +157,37 @@ def _controller_trace(controller: Controller) -> dict[str, np.ndarray]:
     return out
 
 
-def _open_log(options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig) -> StepHook | None:
-    if options.log_dir is None:
+def _input_delay(options: RunOptions, world_config: WorldConfig) -> InputDelay | None:
+    """The latency emulation of ``options`` (None when off)."""
+    mode, fixed_s = parse_latency(options.latency)
+    if mode == "off":
         return None
-    from .log.writer import logger_for_run  # only runs that log need pyarrow
+    slowdown = float(options.slowdown)
+    if mode == "measured":
+        def latency_s(index: int, solve_time_s: float) -> float:
+            return solve_time_s * slowdown
+    elif mode == "fixed":
+        def latency_s(index: int, solve_time_s: float) -> float:
+            return fixed_s  # type: ignore[return-value]
+    else:
+        recorded = tuple(options.recorded_latency_s or ())
 
-    meta = {"scenario": spec.name, "description": spec.description, "terrain": spec.terrain,
-            "world_config": world_config}
-    return logger_for_run(options, meta)
+        def latency_s(index: int, solve_time_s: float) -> float:
+            # Past the recording (a longer re-run): no latency rather than a guess.
+            return recorded[index] if index < len(recorded) else 0.0
+    return InputDelay(latency_s, world_config.timestep_s, options.period_ms / 1000.0, options.on_miss)
+
+
+def _perturb_start(world: World, options: RunOptions) -> None:
+    """Offset the base pose by the seed's perturbation (a few mm, a few mrad)."""
+    offsets = perturbation(options.seed)
+    state = world.state()
+    roll, pitch, yaw = (np.array(roll_pitch_yaw_rad(state.base_quat_xyzw)) + offsets.base_rpy_rad).tolist()
+    cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2),
+                              math.sin(pitch / 2), math.cos(yaw / 2), math.sin(yaw / 2))
+    quat = np.array([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy])
+    world.set_base_pose(state.base_pos_m + offsets.base_pos_m, quat)
 
 
 def _attach_hooks(controller: Controller, hooks: Sequence[StepHook], scenario: str) -> None:
@@ -253,18 +280,23 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
     return out
 
 
-def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResult:
+def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = (),
+                 observers: Sequence[RunObserver] = ()) -> RunResult:
     """Simulate ``options.scenario`` and return its summary and trace.
 
-    ``hooks`` are attached to the controller (if it has ``add_hook``); with ``options.log_dir``
-    set, an instance logger is attached too. Options are validated first (:func:`check_options`).
+    ``hooks`` are attached to the controller (if it has ``add_hook``), and so are the hooks the
+    ``observers`` return from ``start``; every observer's ``finish`` is called at the end (with None
+    if the run raised). Options are validated first (:func:`check_options`). With
+    ``options.perturb`` the seed offsets the start (:func:`~.spec.perturbation`); with a latency
+    other than "off" the controller's answers reach the robot late (:mod:`~qpbench_husky.controller.delay`).
 
     Summary keys: scenario, solver, formulation, horizon, seed, thrust_enabled, survived, t_end_s,
     t_fail_s (None if survived), fail_reason, final_height_m (base above the terrain top),
     final_roll_rad, final_pitch_rad, rms_lateral_m (RMS of base y over samples), rms_height_err_m
     (RMS of base z - terrain top - nominal height over samples), max_abs_roll_rad,
     max_abs_pitch_rad (over every step), peak_thrust_n (4, over every step), max_friction_ratio
-    (see :func:`_max_friction_ratio`, over samples), qp_failures, wall_s (wall time of the stepping
+    (see :func:`_max_friction_ratio`, over samples), qp_failures, deadline_misses and
+    dropped_answers (latency emulation; 0 without), wall_s (wall time of the stepping
     loop), sim_steps, real_time_factor (simulated / wall seconds), steps_per_s, and timing_s:
     physics (``World.state`` + ``World.step``), controller (``compute``), record (rendering frames
     in the loop, plus encoding the video after it, which is not part of wall_s), rest (the loop's
@@ -275,21 +307,36 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResu
     Trace (n samples, every 10 ms): t_s (n,), base_pos_m (n, 3) URDF root, rpy_rad (n, 3),
     thrust_n (n, 4) applied, contact_force_n (n, 4, 3) ground reaction per foot, world frame,
     foot_pos_m (n, 4, 3) foot-sphere centres; plus ``controller/<key>`` arrays from the
-    controller's ``trace`` when it has one.
+    controller's ``trace`` when it has one, and ``controller/latency_s`` (per MPC step) when the
+    latency is emulated.
     """
     spec = check_options(options)
     threads_limit = limit_threads()  # noqa: F841 -- keep alive for the whole run
     t_setup0 = time.perf_counter()
     world_config = spec.world_config(options)
     n_steps = int(round(spec.duration_s(options) / world_config.timestep_s))
-    logger = _open_log(options, spec, world_config)
     world = recorder = None
+    started: list[RunObserver] = []
+    result: RunResult | None = None
     try:
+        observer_hooks = []
+        for observer in observers:
+            hook = observer.start(options, spec, world_config)
+            started.append(observer)
+            if hook is not None:
+                observer_hooks.append(hook)
         world = World(world_config)
+        if options.perturb:
+            _perturb_start(world, options)
         controller = spec.make_controller(options, world_config)
-        _attach_hooks(controller, [*hooks, *([logger] if logger is not None else [])], spec.name)
+        delay = _input_delay(options, world_config)
+        if delay is not None:
+            if not hasattr(controller, "input_delay"):
+                raise ValueError(f"scenario {spec.name!r}: its controller solves no QP; latency cannot apply")
+            controller.input_delay = delay  # type: ignore[attr-defined]
+        _attach_hooks(controller, [*hooks, *observer_hooks], spec.name)
         if options.record_path is not None:
-            from .sim.record import Recorder  # imageio only when recording
+            from ..sim.record import Recorder  # imageio only when recording
 
             recorder = Recorder(world, options.record_path, fps=options.record_fps)
         controller.reset(world.state())
@@ -301,25 +348,24 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = ()) -> RunResu
             recorder.close()
             encode_s = time.perf_counter() - t0
             recorder = None
+        arrays = outcome.trace.arrays()
+        arrays.update(_controller_trace(controller))
+        if delay is not None:
+            arrays["controller/latency_s"] = np.asarray(delay.latencies_s, dtype=float)
+        stats = dict(getattr(controller, "stats", {}) or {})
+        summary = _summary(options, spec, world_config, outcome, arrays, stats, setup_s, encode_s)
+        summary["deadline_misses"] = 0 if delay is None else delay.deadline_misses
+        summary["dropped_answers"] = 0 if delay is None else delay.dropped
+        result = RunResult(summary=summary, trace=arrays)
     except BaseException:
         if recorder is not None:
             recorder.abort()
         raise
     finally:
-        if logger is not None:
-            logger.close()  # type: ignore[attr-defined]
         if world is not None:
             world.close()
-
-    arrays = outcome.trace.arrays()
-    arrays.update(_controller_trace(controller))
-    stats = dict(getattr(controller, "stats", {}) or {})
-    summary = _summary(options, spec, world_config, outcome, arrays, stats, setup_s, encode_s)
-    result = RunResult(summary=summary, trace=arrays)
-    if options.plot_dir is not None:
-        from .report.plots import plot_run  # the report module needs matplotlib
-
-        plot_run(result, Path(options.plot_dir))
+        for observer in started:
+            observer.finish(result)
     return result
 
 

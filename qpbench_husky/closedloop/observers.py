@@ -1,0 +1,43 @@
+"""Observers a caller attaches to a run (:class:`~.runner.RunObserver`). Layer: closedloop.
+
+:class:`QPLogObserver` logs every MPC QP of the run as one instance-log dataset (the ``log`` layer,
+imported only when a run logs). Plotting observers live with the report layer's callers (the CLI).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from ..controller.types import StepHook
+from ..sim.world import WorldConfig
+from .scenarios import check_creatable_dir
+from .spec import RunOptions, ScenarioSpec
+
+__all__ = ["QPLogObserver"]
+
+
+class QPLogObserver:
+    """Log the run's QPs to the dataset directory ``log_dir`` (checked here: it must be creatable).
+    ``extra_meta`` is added to the dataset's metadata (e.g. the closed-loop configuration)."""
+
+    def __init__(self, log_dir: str | Path, extra_meta: dict[str, Any] | None = None) -> None:
+        self.log_dir = Path(log_dir)
+        check_creatable_dir("log directory", self.log_dir)
+        self.extra_meta = dict(extra_meta or {})
+        self._logger: Any = None
+
+    def start(self, options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig) -> StepHook | None:
+        from ..log.format import to_jsonable
+        from ..log.writer import logger_for_run  # only runs that log need pyarrow
+
+        meta = {"scenario": spec.name, "description": spec.description, "terrain": spec.terrain,
+                "world_config": world_config, "run_options": to_jsonable(options), **self.extra_meta}
+        self._logger = logger_for_run(SimpleNamespace(log_dir=self.log_dir), meta)
+        return self._logger
+
+    def finish(self, result: Any) -> None:
+        if self._logger is not None:
+            self._logger.close()
+            self._logger = None
