@@ -90,7 +90,7 @@ _COLUMN_NAMES = frozenset(RESULTS_SCHEMA.names)
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
 
-def _file_metadata(path: Path) -> dict[bytes, bytes]:
+def _file_metadata(path: Path, kind: str = KIND) -> dict[bytes, bytes]:
     try:
         meta = pq.read_metadata(path)
     except (OSError, pa.ArrowException) as exc:
@@ -105,8 +105,8 @@ def _file_metadata(path: Path) -> dict[bytes, bytes]:
     if version != SCHEMA_VERSION:
         raise SchemaVersionError(f"{path}: results schema version {version} is not supported "
                                  f"(this code reads version {SCHEMA_VERSION})")
-    if kv.get(META_KIND_KEY, KIND.encode()) != KIND.encode():
-        raise DatasetError(f"{path}: not a replay results file ({kv[META_KIND_KEY]!r})")
+    if kv.get(META_KIND_KEY, KIND.encode()) != kind.encode():
+        raise DatasetError(f"{path}: not a {kind} file ({kv.get(META_KIND_KEY, KIND.encode())!r})")
     return kv
 
 
@@ -118,20 +118,21 @@ def _sessions_of(kv: Mapping[bytes, bytes]) -> list[dict[str, Any]]:
     return sessions if isinstance(sessions, list) else []
 
 
-def _read_table(path: Path) -> tuple[pa.Table, list[dict[str, Any]]]:
-    kv = _file_metadata(path)
+def _read_table(path: Path, schema: pa.Schema = RESULTS_SCHEMA,
+                kind: str = KIND) -> tuple[pa.Table, list[dict[str, Any]]]:
+    kv = _file_metadata(path, kind)
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as exc:
         raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
-    missing = [f.name for f in RESULTS_SCHEMA if f.name not in table.column_names]
+    missing = [f.name for f in schema if f.name not in table.column_names]
     if missing:
         raise DatasetError(f"{path}: results file lacks column {missing[0]!r}")
-    return table.select(RESULTS_SCHEMA.names).cast(RESULTS_SCHEMA), _sessions_of(kv)
+    return table.select(schema.names).cast(schema), _sessions_of(kv)
 
 
-def _write_atomic(table: pa.Table, path: Path, sessions: list[dict[str, Any]]) -> None:
-    meta = {META_VERSION_KEY: str(SCHEMA_VERSION).encode(), META_KIND_KEY: KIND.encode(),
+def _write_atomic(table: pa.Table, path: Path, sessions: list[dict[str, Any]], kind: str = KIND) -> None:
+    meta = {META_VERSION_KEY: str(SCHEMA_VERSION).encode(), META_KIND_KEY: kind.encode(),
             META_SESSIONS_KEY: json.dumps(sessions, default=str).encode()}
     table = table.replace_schema_metadata(meta)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -152,11 +153,11 @@ def _merge_sessions(*lists: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return list(seen.values())
 
 
-def _dedupe(table: pa.Table) -> pa.Table:
+def _dedupe(table: pa.Table, key_columns: tuple[str, ...] = KEY_COLUMNS) -> pa.Table:
     """Keep the last row of every cell key."""
     if table.num_rows == 0:
         return table
-    keys = list(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS)))
+    keys = list(zip(*(table.column(k).to_pylist() for k in key_columns)))
     last: dict[tuple[Any, ...], int] = {}
     for i, key in enumerate(keys):
         last[key] = i
@@ -166,7 +167,12 @@ def _dedupe(table: pa.Table) -> pa.Table:
 
 
 class ResultsStore:
-    """The results of one campaign at ``path`` (see the module docstring)."""
+    """The results of one campaign at ``path`` (see the module docstring). Subclasses for other
+    result kinds (e.g. the closed loop's) set :attr:`schema`, :attr:`kind` and :attr:`key_columns`."""
+
+    schema: pa.Schema = RESULTS_SCHEMA
+    kind: str = KIND
+    key_columns: tuple[str, ...] = KEY_COLUMNS
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -189,33 +195,33 @@ class ResultsStore:
         tables: list[pa.Table] = []
         sessions: list[list[dict[str, Any]]] = []
         for f in ([self.path] if self.path.exists() else []) + self._part_files():
-            table, sess = _read_table(f)
+            table, sess = _read_table(f, self.schema, self.kind)
             tables.append(table)
             sessions.append(sess)
         if not tables:
-            return RESULTS_SCHEMA.empty_table(), []
-        return _dedupe(pa.concat_tables(tables)), _merge_sessions(*sessions)
+            return self.schema.empty_table(), []
+        return _dedupe(pa.concat_tables(tables), self.key_columns), _merge_sessions(*sessions)
 
     def finished_keys(self) -> set[tuple[str, ...]]:
-        """Keys (:data:`KEY_COLUMNS`) of every cell already recorded."""
+        """Keys (:attr:`key_columns`) of every cell already recorded."""
         table, _ = self.load()
-        return set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
+        return set(zip(*(table.column(k).to_pylist() for k in self.key_columns))) if table.num_rows else set()
 
     def append(self, rows: Iterable[Mapping[str, Any]], session: Mapping[str, Any]) -> int:
         """Write ``rows`` as a new part file (atomically); returns the number of rows written."""
         clean = []
         for row in rows:
-            unknown = set(row) - _COLUMN_NAMES
+            unknown = set(row) - set(self.schema.names)
             if unknown:
                 raise ValueError(f"unknown results column(s) {sorted(unknown)}")
             clean.append(dict(row))
         if not clean:
             return 0
-        table = pa.Table.from_pylist(clean, schema=RESULTS_SCHEMA)
+        table = pa.Table.from_pylist(clean, schema=self.schema)
         self.parts_dir.mkdir(exist_ok=True)
         self._part_counter += 1
         name = f"part-{session['session_id']}-{self._part_counter:06d}.parquet"
-        _write_atomic(table, self.parts_dir / name, [dict(session)])
+        _write_atomic(table, self.parts_dir / name, [dict(session)], self.kind)
         return len(clean)
 
     def compact(self, session: Mapping[str, Any] | None = None) -> int:
@@ -224,7 +230,7 @@ class ResultsStore:
         if session is not None:
             sessions = _merge_sessions(sessions, [dict(session)])
         parts = self._part_files()
-        _write_atomic(table, self.path, sessions)
+        _write_atomic(table, self.path, sessions, self.kind)
         for p in parts:
             p.unlink(missing_ok=True)
         if self.parts_dir.is_dir():

@@ -173,6 +173,9 @@ class SolverWorker:
     """A restartable child process that runs solver calls. Not thread-safe: one per thread, used by the
     thread that created it (on Linux the child is killed when its creating thread exits)."""
 
+    #: The module the child runs (``python -m``); subclasses serving other requests change it.
+    child_module = "qpbench_husky.bench.worker"
+
     def __init__(self, timeout_s: float = 1.0) -> None:
         self.timeout_s = float(timeout_s)
         self._proc: subprocess.Popen[bytes] | None = None
@@ -184,7 +187,7 @@ class SolverWorker:
     def _start(self) -> None:
         self._stderr = tempfile.TemporaryFile(prefix="qpbench-worker-")
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "qpbench_husky.bench.worker"], stdin=subprocess.PIPE,
+            [sys.executable, "-m", self.child_module], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=self._stderr, env=child_environment(), close_fds=True)
         assert self._proc.stdout is not None
         try:

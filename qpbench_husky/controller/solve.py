@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import logging
 import time
 import warnings
@@ -65,7 +66,12 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
         with warnings.catch_warnings():
             # qpsolvers warns on every dense->sparse conversion; the formulations are chosen on purpose.
             warnings.simplefilter("ignore")
-            sol = qpsolvers.solve_problem(problem_in, solver, initvals=initvals, **(settings or {}))
+            if ":" in solver:  # "module:function" test solver: f(problem, initvals=None, **kwargs)
+                module_name, _, attr = solver.partition(":")
+                call = getattr(importlib.import_module(module_name), attr)
+                sol = call(problem_in, initvals=initvals, **(settings or {}))
+            else:
+                sol = qpsolvers.solve_problem(problem_in, solver, initvals=initvals, **(settings or {}))
     except Exception as exc:  # noqa: BLE001 - any solver error is an outcome, recorded with its text
         elapsed = time.perf_counter() - t0
         log.debug("solver %s raised %s", solver, exc)

@@ -1,0 +1,215 @@
+"""The closed-loop benchmark: a grid of configurations run (or resumed) into one results file.
+
+Layer: closedloop. :class:`Grid` is what the ``closed-loop`` command and a campaign's
+``[[closed_loop]]`` section describe; :func:`expand` turns it into :class:`~.experiment.RunConfig`
+rows; :func:`run_closed_loop` skips the rows already in the results file, runs the rest
+(:mod:`.execute`) and writes every row as it finishes (atomically; compacted at the end).
+
+Workers: with latency off or fixed, the default is one worker per core; configurations with
+measured latency run on one worker by default, because runs sharing cores would inflate each
+other's solve times and so their emulated latency. Each row records its backend and worker count.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+from .experiment import RunConfig
+from .results import KEY_COLUMNS, ClosedLoopStore
+from .scenarios import SCENARIOS, parse_latency
+
+__all__ = ["Grid", "expand", "run_closed_loop", "default_timeout_s", "resolve_solvers", "recorded_latencies"]
+
+log = logging.getLogger(__name__)
+
+#: A margin experiment runs at most this many simulations (bisection plus bracketing).
+_MARGIN_SIMULATIONS = 14
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A cross product of closed-loop configurations (see the module docstring)."""
+
+    solvers: tuple[str, ...]
+    profiles: tuple[str, ...] = ("default",)
+    formulations: tuple[str, ...] = ("dense",)
+    modes: tuple[str, ...] = ("cold",)
+    scenarios: tuple[str, ...] = ("beam",)
+    thrust: tuple[bool, ...] = (True,)
+    seeds: int = 1
+    push_force_n: float | None = None
+    latency: str = "off"
+    slowdown: float = 1.0
+    period_ms: float = 10.0
+    on_miss: str = "hold"
+    max_push: bool = False
+    max_slowdown: bool = False
+    duration_s: float | None = None
+    reference: bool = True
+    log_dir: str | None = None
+
+
+def resolve_solvers(names: str | Sequence[str]) -> tuple[str, ...]:
+    """"all" (every solver installed here) or names, each checked (``module:function`` test solvers pass)."""
+    from ..solvers import available_solvers, check_solver
+
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    if list(names) == ["all"]:
+        return tuple(info.name for info in available_solvers())
+    if not names:
+        raise InputError("no solver given")
+    return tuple(dict.fromkeys(n if ":" in n else check_solver(n) for n in names))
+
+
+def expand(grid: Grid) -> list[RunConfig]:
+    """Every configuration of ``grid``, checked (:class:`InputError` on the first bad one)."""
+    if not isinstance(grid.seeds, int) or grid.seeds < 1:
+        raise InputError(f"seeds must be an integer >= 1, got {grid.seeds}")
+    for scenario in grid.scenarios:
+        if scenario not in SCENARIOS:
+            raise InputError(f"unknown scenario {scenario!r} (known: {', '.join(sorted(SCENARIOS))})")
+    if not (isinstance(grid.slowdown, (int, float)) and math.isfinite(grid.slowdown) and grid.slowdown > 0):
+        raise InputError(f"slowdown must be a positive number, got {grid.slowdown}")
+    parse_latency(grid.latency)
+    configs: list[RunConfig] = []
+    common = dict(latency=grid.latency, slowdown=float(grid.slowdown), period_ms=float(grid.period_ms),
+                  on_miss=grid.on_miss, duration_s=grid.duration_s)
+    for solver in grid.solvers:
+        for profile in grid.profiles:
+            for formulation in grid.formulations:
+                for mode in grid.modes:
+                    base = dict(solver=solver, profile=profile, formulation=formulation, mode=mode)
+                    for seed in range(grid.seeds):
+                        for scenario in grid.scenarios:
+                            push = grid.push_force_n if SCENARIOS[scenario].pushes else None
+                            for thrust in grid.thrust:
+                                configs.append(RunConfig(**base, scenario=scenario, thrust=thrust, seed=seed,
+                                                         push_force_n=push, reference=grid.reference,
+                                                         log_dir=grid.log_dir, **common))
+                        if grid.max_push:
+                            for thrust in grid.thrust:
+                                configs.append(RunConfig(**base, experiment="max_push", scenario="push",
+                                                         thrust=thrust, seed=seed, reference=False, **common))
+                        if grid.max_slowdown:
+                            configs.append(RunConfig(**base, experiment="max_slowdown", scenario="beam",
+                                                     thrust=True, seed=seed, reference=False,
+                                                     **{**common, "latency": "measured", "slowdown": 1.0}))
+    for config in configs:
+        config.check()
+    return configs
+
+
+def default_timeout_s(config: RunConfig) -> float:
+    """Wall-time limit of one configuration (s): 60 s plus 30 s per simulated second, per simulation."""
+    duration = config.duration_s if config.duration_s is not None else SCENARIOS[config.scenario].default_duration_s
+    per_sim = 60.0 + 30.0 * duration
+    return per_sim * (1 if config.experiment == "run" else _MARGIN_SIMULATIONS)
+
+
+def recorded_latencies(path: str | Path, configs: Sequence[RunConfig]) -> list[RunConfig]:
+    """``--latency recorded:RESULTS``: each configuration gets the per-step latencies of the run of
+    the same configuration (any latency mode, slowdown and on-miss policy) in ``path``."""
+    from .results import read_closed_loop_results
+
+    df, _ = read_closed_loop_results(path)
+    df = df[(df["experiment"] == "run") & (df["status"] == "ok")]
+    same = ("solver", "profile", "formulation", "mode", "scenario", "thrust", "seed", "period_ms")
+    out = []
+    for config in configs:
+        match = df
+        for column in same:
+            match = match[match[column] == getattr(config, column)]
+        match = match[match["push_force_n"].isna()] if config.push_force_n is None else match[
+            match["push_force_n"] == config.push_force_n]
+        if match.empty:
+            raise InputError(f"--latency recorded:{path}: no recorded run of {config.solver} "
+                             f"{config.formulation} {config.scenario} seed {config.seed}")
+        latencies = tuple(float(v) for v in match.iloc[-1]["latency_s"])
+        out.append(RunConfig(**{**asdict(config), "recorded_latency_s": latencies}))
+    return out
+
+
+def run_closed_loop(configs: Sequence[RunConfig], out: str | Path, workers: int | None = None,
+                    scheduler: str | None = None, timeout_s: float | None = None, inline: bool = False,
+                    progress: bool = False, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run (or resume) ``configs`` into the results file ``out``; returns a summary dict."""
+    from ..envinfo import environment_metadata
+
+    started = time.monotonic()
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    if timeout_s is not None and not timeout_s > 0:
+        raise InputError(f"--timeout must be positive, got {timeout_s}")
+    store = ClosedLoopStore(out)
+    if scheduler:
+        from ..bench.dask_backend import check_scheduler
+
+        check_scheduler(scheduler)
+    finished = store.finished_keys()
+    todo = [c for c in configs if c.key() not in finished]
+    backend = "inline" if inline else ("dask" if scheduler else "process")
+    cores = os.cpu_count() or 1
+    session: dict[str, Any] = {
+        "session_id": uuid.uuid4().hex[:12], "started_unix_s": time.time(), "kind": "closed-loop",
+        "options": options or {}, "execution": {"backend": backend, "workers": workers, "scheduler": scheduler,
+                                                "cores": cores},
+        "environment": environment_metadata(),
+    }
+    log.info("%d configurations planned, %d already done", len(todo), len(configs) - len(todo))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", desc="closed-loop", leave=False)
+    counts = {"ok": 0, "crashed": 0, "timeout": 0}
+
+    def sink(row: dict[str, Any]) -> None:
+        store.append([row], session)
+        counts[row.get("status", "crashed")] = counts.get(row.get("status", "crashed"), 0) + 1
+        if bar is not None:
+            bar.update(1)
+
+    def limit(config: RunConfig) -> float:
+        return timeout_s * (1 if config.experiment == "run" else _MARGIN_SIMULATIONS) if timeout_s else \
+            default_timeout_s(config)
+
+    try:
+        if inline:
+            from .execute import run_inline
+
+            run_inline(todo, sink)
+        elif scheduler:
+            from .execute import run_dask
+
+            session["execution"]["dask_workers"] = run_dask(todo, scheduler, max(map(limit, todo), default=1.0), sink)
+        else:
+            from .execute import run_local
+
+            # Measured latency: runs sharing cores would slow each other's solves (see module docstring).
+            measured = [c for c in todo if parse_latency(c.latency)[0] == "measured"]
+            other = [c for c in todo if parse_latency(c.latency)[0] != "measured"]
+            for group, default_workers in ((other, cores), (measured, 1)):
+                if group:
+                    run_local(group, workers or default_workers, max(map(limit, group)), sink)
+    finally:
+        if bar is not None:
+            bar.close()
+        session["finished_unix_s"] = time.time()
+        store.compact(session)
+    return {"out": str(out), "planned": len(todo), "skipped": len(configs) - len(todo), **counts,
+            "wall_s": round(time.monotonic() - started, 3), "backend": backend}
+
+
+def key_of(row: dict[str, Any]) -> tuple[Any, ...]:
+    """The key of a results row (for tests and readers)."""
+    return tuple(row[k] for k in KEY_COLUMNS)
