@@ -12,15 +12,24 @@ Format (paths relative to the directory the command runs in)::
     scenario = "beam"                        # required; other keys are RunOptions fields:
     log = "out/beam-dense"                   #   required: the dataset directory
     duration_s = 10.0                        #   optional, and solver, formulation, horizon, seed, thrust, ...
-    [replay]                                 # required
+    [replay]                                 # required unless there are [[closed_loop]] sections
     datasets = ["problems/beam-dense"]       # optional: more datasets besides the simulate logs
     solvers = "all"                          # or a list of names
     settings = ["default"]
     modes = ["cold"]
     paths = ["qpsolvers"]
     out = "out/beam-replay.parquet"          # required
+    [[closed_loop]]                          # zero or more closed-loop benchmark grids
+    solvers = "all"                          # or a list; settings, formulations, modes, scenarios,
+    thrust = ["on", "off"]                   #   seeds, push_force_n, latency, slowdown, period_ms,
+    out = "out/closed_loop.parquet"          #   on_miss, max_push, max_slowdown, duration_s (see
+                                             #   qpbench_husky.closedloop.benchmark.Grid); out required
     [report]
-    out = "out/beam-replay.md"               # optional (default: the results path with .md)
+    out = "out/beam-replay.md"               # optional: a .md file (the replay report), or a directory:
+                                             #   DIR/report.md (replay) and DIR/closed_loop.md (tables)
+
+Without ``[report]`` the replay report goes beside the replay results (``.md``), and the
+closed-loop tables beside each ``[[closed_loop]]`` results file (``.md``).
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["SimulateStep", "Campaign", "load_campaign", "run_campaign", "DEMO"]
+__all__ = ["SimulateStep", "ClosedLoopSection", "Campaign", "load_campaign", "run_campaign", "DEMO"]
 
 log = logging.getLogger(__name__)
 
@@ -50,12 +59,26 @@ class SimulateStep:
     options: dict[str, Any] = field(default_factory=dict)
 
 
+#: Keys of a [[closed_loop]] section besides ``out`` (see the module docstring).
+_CLOSED_LOOP_KEYS = {"solvers", "settings", "formulations", "modes", "scenarios", "thrust", "seeds",
+                     "push_force_n", "latency", "slowdown", "period_ms", "on_miss", "max_push",
+                     "max_slowdown", "duration_s", "reference", "workers", "timeout_s"}
+
+
+@dataclass(frozen=True)
+class ClosedLoopSection:
+    """One [[closed_loop]] grid: its TOML values (checked by :func:`_closed_loop_grid`) and results path."""
+
+    out: Path
+    values: dict[str, Any] = field(default_factory=dict)
+
+
 @dataclass(frozen=True)
 class Campaign:
     """A campaign definition (see the module docstring for the TOML form)."""
 
     name: str
-    replay_out: Path
+    replay_out: Path | None
     simulate: tuple[SimulateStep, ...] = ()
     datasets: tuple[Path, ...] = ()
     solvers: tuple[str, ...] | str = "all"
@@ -64,6 +87,7 @@ class Campaign:
     paths: tuple[str, ...] = ("qpsolvers",)
     report_out: Path | None = None
     description: str = ""
+    closed_loop: tuple[ClosedLoopSection, ...] = ()
 
 
 def _strings(value: Any, key: str, source: str) -> tuple[str, ...]:
@@ -85,9 +109,22 @@ def load_campaign(path: Path) -> Campaign:
     src = str(path)
     if not isinstance(data.get("name"), str):
         raise InputError(f"{src}: a campaign needs a name")
+    closed = []
+    sections = data.get("closed_loop", [])
+    if not isinstance(sections, list):
+        raise InputError(f"{src}: closed_loop must be an array of tables ([[closed_loop]])")
+    for i, sec in enumerate(sections):
+        if not isinstance(sec, dict) or not isinstance(sec.get("out"), str):
+            raise InputError(f"{src}: [[closed_loop]] entry {i + 1} needs an out path")
+        unknown = set(sec) - _CLOSED_LOOP_KEYS - {"out"}
+        if unknown:
+            raise InputError(f"{src}: [[closed_loop]] entry {i + 1} has unknown keys {sorted(unknown)}")
+        closed.append(ClosedLoopSection(Path(sec["out"]), {k: v for k, v in sec.items() if k != "out"}))
     replay = data.get("replay")
-    if not isinstance(replay, dict) or not isinstance(replay.get("out"), str):
-        raise InputError(f"{src}: a campaign needs a [replay] table with an out path")
+    if replay is None and closed:
+        replay = {}
+    elif not isinstance(replay, dict) or not isinstance(replay.get("out"), str):
+        raise InputError(f"{src}: a campaign needs a [replay] table with an out path, or [[closed_loop]] sections")
     steps = []
     for i, sim in enumerate(data.get("simulate", [])):
         if not isinstance(sim, dict) or not isinstance(sim.get("scenario"), str) or not isinstance(sim.get("log"), str):
@@ -100,7 +137,8 @@ def load_campaign(path: Path) -> Campaign:
     report = data.get("report", {})
     solvers = replay.get("solvers", "all")
     return Campaign(
-        name=data["name"], description=str(data.get("description", "")), replay_out=Path(replay["out"]),
+        name=data["name"], description=str(data.get("description", "")),
+        replay_out=Path(replay["out"]) if "out" in replay else None, closed_loop=tuple(closed),
         simulate=tuple(steps), datasets=tuple(Path(d) for d in _strings(replay.get("datasets", []), "datasets", src)),
         solvers="all" if solvers == "all" else _strings(solvers, "solvers", src),
         settings=_strings(replay.get("settings", ["default"]), "settings", src),
@@ -118,14 +156,77 @@ def _log_is_complete(log_dir: Path) -> bool:
     return True
 
 
+def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[str, Any]]:
+    """The :class:`~qpbench_husky.closedloop.benchmark.Grid` of a section, and its run options."""
+    from .closedloop.benchmark import Grid, resolve_solvers
+
+    v = section.values
+
+    def strings(key: str, default: tuple[str, ...]) -> tuple[str, ...]:
+        return _strings(v[key], key, src) if key in v else default
+
+    thrust = []
+    for t in strings("thrust", ("on",)):
+        if t not in ("on", "off"):
+            raise InputError(f"{src}: [[closed_loop]] thrust must be \"on\" or \"off\", got {t!r}")
+        thrust.append(t == "on")
+    from .bench.profiles import parse_profiles
+
+    grid = Grid(solvers=resolve_solvers(v.get("solvers", "all") if v.get("solvers", "all") == "all"
+                                        else list(_strings(v["solvers"], "solvers", src))),
+                profiles=tuple(parse_profiles(",".join(strings("settings", ("default",))))),
+                formulations=strings("formulations", ("dense",)), modes=strings("modes", ("cold",)),
+                scenarios=strings("scenarios", ("beam",)), thrust=tuple(thrust), seeds=v.get("seeds", 1),
+                push_force_n=v.get("push_force_n"), latency=str(v.get("latency", "off")),
+                slowdown=v.get("slowdown", 1.0), period_ms=float(v.get("period_ms", 10.0)),
+                on_miss=str(v.get("on_miss", "hold")), max_push=bool(v.get("max_push", False)),
+                max_slowdown=bool(v.get("max_slowdown", False)), duration_s=v.get("duration_s"),
+                reference=bool(v.get("reference", True)))
+    return grid, {"workers": v.get("workers"), "timeout_s": v.get("timeout_s")}
+
+
+def _run_closed_loop_sections(campaign: Campaign, progress: bool) -> list[dict[str, Any]]:
+    """Run every [[closed_loop]] section (all checked first) and write its markdown tables."""
+    from .closedloop.benchmark import expand, run_closed_loop
+    from .closedloop.results import read_closed_loop_results
+    from .closedloop.tables import closed_loop_markdown
+
+    planned = []
+    for section in campaign.closed_loop:
+        grid, execution = _closed_loop_grid(section, campaign.name)
+        planned.append((section, expand(grid), execution))
+    summaries = []
+    for section, configs, execution in planned:
+        section.out.parent.mkdir(parents=True, exist_ok=True)
+        summaries.append(run_closed_loop(configs, section.out, progress=progress,
+                                         options={"campaign": campaign.name, **section.values}, **execution))
+    tables: dict[Path, list[Path]] = {}
+    for section in campaign.closed_loop:
+        target = (campaign.report_out / "closed_loop.md" if campaign.report_out is not None
+                  and campaign.report_out.suffix != ".md" else section.out.with_suffix(".md"))
+        tables.setdefault(target, [])
+        if section.out not in tables[target]:
+            tables[target].append(section.out)
+    import pandas as pd
+
+    for target, outs in tables.items():
+        df = pd.concat([read_closed_loop_results(o)[0] for o in outs], ignore_index=True)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(closed_loop_markdown(df, f"Closed-loop results: campaign {campaign.name}"))
+    for summary in summaries:
+        summary["tables"] = [str(t) for t, outs in tables.items() if Path(summary["out"]) in outs]
+    return summaries
+
+
 def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
-    """Run (or resume) every step; returns the simulation summaries and the report summary."""
+    """Run (or resume) every step; returns the simulation summaries, the report summary and the
+    closed-loop summaries."""
     from .bench.campaign import CampaignConfig
     from .bench.replay import replay
-    from .report.replay_report import write_replay_report
     from .closedloop.observers import QPLogObserver
     from .closedloop.runner import run_scenario
     from .closedloop.scenarios import RunOptions, check_options
+    from .report.replay_report import write_replay_report
     from .solvers import available_solvers, check_solver
 
     solvers = (tuple(info.name for info in available_solvers()) if campaign.solvers == "all"
@@ -134,6 +235,8 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
     for step in campaign.simulate:  # check every option before the first long run
         runs.append(RunOptions(step.scenario, progress=progress, **step.options))
         check_options(runs[-1])
+    for section in campaign.closed_loop:
+        _closed_loop_grid(section, campaign.name)
     simulations: list[dict[str, Any] | None] = []
     for step, options in zip(campaign.simulate, runs):
         if _log_is_complete(step.log):
@@ -144,14 +247,22 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
             raise InputError(f"{step.log} holds an incomplete log (a crashed run?); move it away and rerun")
         step.log.parent.mkdir(parents=True, exist_ok=True)
         simulations.append(run_scenario(options, observers=[QPLogObserver(step.log)]).summary)
-    config = CampaignConfig(solvers=solvers, profiles=campaign.settings, modes=campaign.modes, paths=campaign.paths)
-    datasets = [s.log for s in campaign.simulate] + list(campaign.datasets)
-    campaign.replay_out.parent.mkdir(parents=True, exist_ok=True)
-    replay(datasets, config, campaign.replay_out, progress=progress, options={"campaign": campaign.name})
-    report_md = campaign.report_out or campaign.replay_out.with_suffix(".md")
-    summary = write_replay_report(campaign.replay_out, report_md)
-    return {"campaign": campaign.name, "simulations": simulations, "report": str(report_md),
-            "picks": summary["picks"]}
+    result: dict[str, Any] = {"campaign": campaign.name, "simulations": simulations, "report": None, "picks": []}
+    if campaign.replay_out is not None:
+        config = CampaignConfig(solvers=solvers, profiles=campaign.settings, modes=campaign.modes,
+                                paths=campaign.paths)
+        datasets = [s.log for s in campaign.simulate] + list(campaign.datasets)
+        campaign.replay_out.parent.mkdir(parents=True, exist_ok=True)
+        replay(datasets, config, campaign.replay_out, progress=progress, options={"campaign": campaign.name})
+        report_md = campaign.report_out or campaign.replay_out.with_suffix(".md")
+        if report_md.suffix != ".md":
+            report_md = report_md / "report.md"
+            report_md.parent.mkdir(parents=True, exist_ok=True)
+        summary = write_replay_report(campaign.replay_out, report_md)
+        result.update(report=str(report_md), picks=summary["picks"])
+    if campaign.closed_loop:
+        result["closed_loop"] = _run_closed_loop_sections(campaign, progress)
+    return result
 
 
 #: ``qpbench-husky demo``: log a 10 s beam walk (quadprog in the loop), replay it across every

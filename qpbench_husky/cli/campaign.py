@@ -15,7 +15,8 @@ __all__ = ["command"]
 @click.option("--json", "as_json", is_flag=True, help="Print the simulation summaries and the picks as JSON.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars on stderr.")
 def command(definition: Path, as_json: bool, progress: bool) -> None:
-    """Run the campaign in DEFINITION: simulate-and-log runs, a replay across solvers, a report.
+    """Run the campaign in DEFINITION: simulate-and-log runs, a replay across solvers, closed-loop
+    benchmark grids, a report.
     Rerunning resumes (complete logs are reused, finished replay cells skipped)."""
     from ..campaign import load_campaign, run_campaign
     from .demo import print_picks
@@ -23,5 +24,12 @@ def command(definition: Path, as_json: bool, progress: bool) -> None:
     result = run_campaign(load_campaign(definition), progress=progress)
     if as_json:
         click.echo(json.dumps(result))
-    else:
+        return
+    if result["report"] is not None:
         print_picks(result["picks"], result["report"])
+    for summary in result.get("closed_loop", []):
+        click.echo(f"closed loop: {summary['planned']} run, {summary['skipped']} resumed; ok {summary['ok']}, "
+                   f"crashed {summary['crashed']}, timeout {summary['timeout']}; {summary['wall_s']:.1f} s -> "
+                   f"{summary['out']}")
+        for table in summary.get("tables", []):
+            click.echo(f"tables: {table}")

@@ -143,7 +143,7 @@ def run_dask(configs: Sequence[RunConfig], scheduler: str, timeout_s: float, sin
     from ..errors import InputError
 
     try:
-        client = Client(scheduler, timeout=10, set_as_default=False)
+        client = Client(scheduler, timeout=10)
     except (OSError, TimeoutError) as exc:
         raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     try:
