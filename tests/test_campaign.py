@@ -17,8 +17,12 @@ RUNNERS = Path(__file__).resolve().parent.parent / "runners"
 @pytest.mark.parametrize("path", sorted(RUNNERS.glob("*.toml")), ids=lambda p: p.name)
 def test_shipped_campaigns_parse(path: Path) -> None:
     campaign = load_campaign(path)
-    assert campaign.name and campaign.replay_out.suffix == ".parquet"
-    assert campaign.simulate or campaign.datasets
+    assert campaign.name
+    if campaign.replay_out is None:  # a closed-loop-only campaign
+        assert campaign.closed_loop and all(s.out.suffix == ".parquet" for s in campaign.closed_loop)
+    else:
+        assert campaign.replay_out.suffix == ".parquet"
+        assert campaign.simulate or campaign.datasets
 
 
 @pytest.mark.parametrize("text, message", [

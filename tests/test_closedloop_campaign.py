@@ -1,0 +1,72 @@
+"""Point 8: campaigns with [[closed_loop]] sections beside (or instead of) the replay."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from qpbench_husky.campaign import _closed_loop_grid, load_campaign, run_campaign
+from qpbench_husky.closedloop.benchmark import expand
+from qpbench_husky.closedloop.results import read_closed_loop_results
+from qpbench_husky.errors import InputError
+from qpbench_husky.solvers import available_solvers
+
+RUNNERS = Path(__file__).resolve().parent.parent / "runners"
+
+
+def test_the_shipped_closed_loop_campaign_covers_every_installed_solver() -> None:
+    campaign = load_campaign(RUNNERS / "closed_loop.toml")
+    assert campaign.replay_out is None and len(campaign.closed_loop) == 3
+    solvers = {info.name for info in available_solvers()}
+    configs = [c for s in campaign.closed_loop for c in expand(_closed_loop_grid(s, "t")[0])]
+    runs = [c for c in configs if c.experiment == "run"]
+    assert {c.solver for c in configs} == solvers
+    # solvers x {dense, sparse} x (beam + push with and without thrust) x 3 seeds
+    assert len(runs) == len(solvers) * 2 * 3 * 3
+    assert {(c.scenario, c.thrust, c.push_force_n) for c in runs} == {("beam", True, None), ("push", True, 15.0),
+                                                                      ("push", False, 15.0)}
+    slow = [c for c in configs if c.experiment == "max_slowdown"]
+    assert len(slow) == len(solvers) * 2 and all(c.latency == "measured" and c.scenario == "beam" for c in slow)
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return path
+
+
+def test_bad_closed_loop_sections_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="needs an out path"):
+        load_campaign(_write(tmp_path, 'name = "x"\n[[closed_loop]]\nsolvers = "all"\n'))
+    with pytest.raises(InputError, match="unknown keys"):
+        load_campaign(_write(tmp_path, 'name = "x"\n[[closed_loop]]\nout = "r.parquet"\nsolverz = "all"\n'))
+    with pytest.raises(InputError, match="needs a \\[replay\\] table"):
+        load_campaign(_write(tmp_path, 'name = "x"\n'))
+    campaign = load_campaign(_write(tmp_path, 'name = "x"\n[[closed_loop]]\nout = "r.parquet"\nseeds = 0\n'))
+    with pytest.raises(InputError, match="seeds must be"):
+        run_campaign(campaign)
+
+
+def test_a_campaign_runs_closed_loop_sections_and_writes_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    path = _write(tmp_path, '''name = "tiny"
+[[closed_loop]]
+solvers = ["quadprog"]
+scenarios = ["push"]
+thrust = ["on", "off"]
+push_force_n = 5.0
+duration_s = 0.3
+reference = false
+out = "out/cl.parquet"
+[report]
+out = "out/report"
+''')
+    result = run_campaign(load_campaign(path))
+    assert result["report"] is None and result["closed_loop"][0]["ok"] == 2
+    df, _ = read_closed_loop_results(tmp_path / "out" / "cl.parquet")
+    assert sorted(df["thrust"]) == [False, True] and set(df["push_force_n"]) == {5.0}
+    text = (tmp_path / "out" / "report" / "closed_loop.md").read_text()
+    assert "| quadprog | default | dense | cold | off | 1/1 | 1/1 |" in text
+    # rerunning resumes: nothing new to run
+    assert run_campaign(load_campaign(path))["closed_loop"][0]["planned"] == 0
