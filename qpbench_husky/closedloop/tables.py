@@ -49,7 +49,8 @@ def _survival(df: Any) -> str:
     runs["variant"] = runs.apply(_variant, axis=1)
     variants = sorted(runs["variant"].unique())
     header = ["solver", "profile", "form", "mode", "latency"] + [f"{v}: up" for v in variants] + [
-        "QP fails (mean)", "solve med / p99 ms", "du0 med / max N", "peak thrust N", "crashed/timeout"]
+        "QP fails (mean)", "solve med / p99 ms", "du0 med / max N", "peak thrust N (max over runs)",
+        "crashed/timeout"]
     rows = []
     for key, group in runs.groupby(_CONFIG + ["latency"], sort=True):
         line = [str(k) for k in key]
