@@ -18,7 +18,7 @@ from typing import Any
 from .campaign import CampaignConfig, Chunk, run_chunk
 from .worker import SolverWorker
 
-__all__ = ["run_local", "RowSink"]
+__all__ = ["run_local", "run_threads", "RowSink"]
 
 log = logging.getLogger(__name__)
 
@@ -28,37 +28,26 @@ RowSink = Callable[[list[dict[str, Any]]], None]
 _DONE = object()
 
 
-def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, sink: RowSink,
-              execution: Mapping[str, Any]) -> None:
-    """Run ``chunks`` on ``n_workers`` local worker processes, handing rows to ``sink`` as they come."""
-    todo: queue.Queue[Chunk] = queue.Queue()
-    for chunk in chunks:
-        todo.put(chunk)
+def run_threads(n_threads: int, drive: Callable[[Callable[[Any], None], threading.Event], None],
+                sink: Callable[[Any], None], name: str = "worker") -> None:
+    """Run ``drive(put, stop)`` on ``n_threads`` threads; every item a thread ``put``\ s is handed to
+    ``sink`` on the calling thread as it comes. An exception in a thread is re-raised here; then
+    ``stop`` is set and the threads are given 30 s to finish (each closes its own worker process)."""
     results: queue.Queue[Any] = queue.Queue(maxsize=256)
     stop = threading.Event()
 
-    def drive() -> None:
+    def run() -> None:
         try:
-            with SolverWorker(timeout_s=config.timeout_s) as worker:
-                while not stop.is_set():
-                    try:
-                        chunk = todo.get_nowait()
-                    except queue.Empty:
-                        break
-                    for rows in run_chunk(chunk, config, worker, execution):
-                        results.put(rows)
-                        if stop.is_set():
-                            break
+            drive(results.put, stop)
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread, which re-raises it
             results.put(exc)
         finally:
             results.put(_DONE)
 
-    n_threads = max(1, min(n_workers, len(chunks)))
-    threads = [threading.Thread(target=drive, name=f"replay-worker-{i}", daemon=True) for i in range(n_threads)]
+    threads = [threading.Thread(target=run, name=f"{name}-{i}", daemon=True) for i in range(max(1, n_threads))]
     for t in threads:
         t.start()
-    running = n_threads
+    running = len(threads)
     try:
         while running:
             item = results.get()
@@ -79,3 +68,25 @@ def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, s
                 pass
         for t in threads:
             t.join(timeout=1.0)
+
+
+def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, sink: RowSink,
+              execution: Mapping[str, Any]) -> None:
+    """Run ``chunks`` on ``n_workers`` local worker processes, handing rows to ``sink`` as they come."""
+    todo: queue.Queue[Chunk] = queue.Queue()
+    for chunk in chunks:
+        todo.put(chunk)
+
+    def drive(put: Callable[[Any], None], stop: threading.Event) -> None:
+        with SolverWorker(timeout_s=config.timeout_s) as worker:
+            while not stop.is_set():
+                try:
+                    chunk = todo.get_nowait()
+                except queue.Empty:
+                    break
+                for rows in run_chunk(chunk, config, worker, execution):
+                    put(rows)
+                    if stop.is_set():
+                        break
+
+    run_threads(min(n_workers, len(chunks)), drive, sink, "replay-worker")

@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from ..bench.execute import run_threads
 from ..bench.worker import SolverWorker, _Deadline, _recv_deadline, _send
 from .experiment import RunConfig, key_columns, run_config
 
@@ -30,7 +31,6 @@ log = logging.getLogger(__name__)
 
 #: Called with each finished row, on the thread that called the runner.
 RowSink = Callable[[dict[str, Any]], None]
-_DONE = object()
 
 
 def failure_row(config: RunConfig, status: str, error: str, wall_s: float) -> dict[str, Any]:
@@ -82,43 +82,20 @@ def run_local(configs: Sequence[RunConfig], n_workers: int, timeout_s: float, si
     todo: queue.Queue[RunConfig] = queue.Queue()
     for config in configs:
         todo.put(config)
-    results: queue.Queue[Any] = queue.Queue()
-    stop = threading.Event()
     n_threads = max(1, min(n_workers, len(configs)))
 
-    def drive() -> None:
-        try:
-            with RunWorker() as worker:
-                while not stop.is_set():
-                    try:
-                        config = todo.get_nowait()
-                    except queue.Empty:
-                        break
-                    row = worker.run(config, timeout_s)
-                    row.update(backend="process", n_workers=n_threads)
-                    results.put(row)
-        except BaseException as exc:  # noqa: BLE001 - handed to the main thread, which re-raises it
-            results.put(exc)
-        finally:
-            results.put(_DONE)
+    def drive(put: Callable[[Any], None], stop: threading.Event) -> None:
+        with RunWorker() as worker:
+            while not stop.is_set():
+                try:
+                    config = todo.get_nowait()
+                except queue.Empty:
+                    break
+                row = worker.run(config, timeout_s)
+                row.update(backend="process", n_workers=n_threads)
+                put(row)
 
-    threads = [threading.Thread(target=drive, name=f"closed-loop-{i}", daemon=True) for i in range(n_threads)]
-    for t in threads:
-        t.start()
-    running = n_threads
-    try:
-        while running:
-            item = results.get()
-            if item is _DONE:
-                running -= 1
-            elif isinstance(item, BaseException):
-                raise item
-            else:
-                sink(item)
-    finally:
-        stop.set()
-        for t in threads:
-            t.join(timeout=30.0)
+    run_threads(n_threads, drive, sink, "closed-loop")
 
 
 _DASK_WORKERS: dict[int, RunWorker] = {}
