@@ -14,7 +14,7 @@ import pytest
 from qpbench_husky.log.reader import open_dataset
 from qpbench_husky.log.validate import validate_problem
 
-pytest.importorskip("qpbench_husky.scenarios_walking")
+pytest.importorskip("qpbench_husky.closedloop.scenarios_walking")
 
 
 @pytest.mark.slow

@@ -155,6 +155,16 @@ def run_closed_loop(configs: Sequence[RunConfig], out: str | Path, workers: int 
         from ..bench.dask_backend import check_scheduler
 
         check_scheduler(scheduler)
+    with store.exclusive():  # a second process on the same file waits, then finds these rows done
+        return _run_planned(store, configs, workers, scheduler, timeout_s, inline, progress, options, started)
+
+
+def _run_planned(store: ClosedLoopStore, configs: Sequence[RunConfig], workers: int | None, scheduler: str | None,
+                 timeout_s: float | None, inline: bool, progress: bool, options: dict[str, Any] | None,
+                 started: float) -> dict[str, Any]:
+    from ..envinfo import environment_metadata
+
+    out = store.path
     finished = store.finished_keys()
     todo = [c for c in configs if c.key() not in finished]
     backend = "inline" if inline else ("dask" if scheduler else "process")

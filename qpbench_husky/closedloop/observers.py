@@ -30,7 +30,7 @@ class QPLogObserver:
 
     def start(self, options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig) -> StepHook | None:
         from ..log.format import to_jsonable
-        from ..log.writer import logger_for_run  # only runs that log need pyarrow
+        from ..log.run_logger import logger_for_run  # only runs that log need pyarrow
 
         meta = {"scenario": spec.name, "description": spec.description, "terrain": spec.terrain,
                 "world_config": world_config, "run_options": to_jsonable(options), **self.extra_meta}

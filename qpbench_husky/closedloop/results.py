@@ -15,7 +15,7 @@ import pyarrow as pa
 from ..bench.results import ResultsStore
 from ..errors import DatasetError
 
-__all__ = ["CLOSED_LOOP_SCHEMA", "KEY_COLUMNS", "KIND", "ClosedLoopStore", "read_closed_loop_results"]
+__all__ = ["CLOSED_LOOP_SCHEMA", "KEY_COLUMNS", "KIND", "SCHEMA_VERSION", "ClosedLoopStore", "read_closed_loop_results"]
 
 KIND = "closed-loop-results"
 KEY_COLUMNS: tuple[str, ...] = ("experiment", "solver", "profile", "formulation", "mode", "scenario", "thrust",
@@ -46,17 +46,22 @@ CLOSED_LOOP_SCHEMA = pa.schema([
 ])
 
 
-class ClosedLoopStore(ResultsStore):
-    """The closed-loop results at ``path`` (a ``.parquet`` file plus its ``.parts`` directory)."""
+#: Version of :data:`CLOSED_LOOP_SCHEMA` (files of another version are refused).
+SCHEMA_VERSION = 1
 
-    schema = CLOSED_LOOP_SCHEMA
-    kind = KIND
-    key_columns = KEY_COLUMNS
+
+class ClosedLoopStore(ResultsStore):
+    """The closed-loop results at ``path`` (a ``.parquet`` file plus its ``.parts`` directory);
+    ``writable`` False opens for reading only."""
+
+    def __init__(self, path: str | Path, writable: bool = True) -> None:
+        super().__init__(path, schema=CLOSED_LOOP_SCHEMA, kind=KIND, key_columns=KEY_COLUMNS,
+                         schema_version=SCHEMA_VERSION, writable=writable)
 
 
 def read_closed_loop_results(path: str | Path) -> tuple[Any, list[dict[str, Any]]]:
     """Closed-loop results as a pandas DataFrame (main file plus any parts) and the sessions."""
-    store = ClosedLoopStore(path)
+    store = ClosedLoopStore(path, writable=False)
     if not Path(path).exists() and not store._part_files():
         raise DatasetError(f"{path}: no such results file")
     table, sessions = store.load()
