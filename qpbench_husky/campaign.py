@@ -30,6 +30,8 @@ Format (paths relative to the directory the command runs in)::
 
 Without ``[report]`` the replay report goes beside the replay results (``.md``), and the
 closed-loop tables beside each ``[[closed_loop]]`` results file (``.md``).
+
+Layer: campaign.
 """
 
 from __future__ import annotations

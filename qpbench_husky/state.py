@@ -4,6 +4,7 @@ it). Layer: below ``sim`` and ``controller``; pure numpy, so the controller neve
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,10 +12,24 @@ import numpy as np
 __all__ = ["RobotState", "roll_pitch_yaw_rad"]
 
 
-def roll_pitch_yaw_rad(quat_xyzw: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad) of a unit quaternion (x, y, z, w), the same convention as
-    ``pybullet.getEulerFromQuaternion`` (R = Rz(yaw) Ry(pitch) Rx(roll)); scalar math, since the
-    run loop calls it every step."""
+def roll_pitch_yaw_rad(quat_xyzw: Iterable[float]) -> tuple[float, float, float]:
+    """Roll, pitch, yaw of a unit quaternion.
+
+    Parameters
+    ----------
+    quat_xyzw : iterable of 4 floats (e.g. an array of shape (4,))
+        Unit quaternion (x, y, z, w), PyBullet's order.
+
+    Returns
+    -------
+    tuple of 3 floats
+        (roll, pitch, yaw) in rad, the convention of ``pybullet.getEulerFromQuaternion``
+        (R = Rz(yaw) Ry(pitch) Rx(roll)).
+
+    Notes
+    -----
+    Scalar math, not numpy: the run loop calls it every simulator step.
+    """
     x, y, z, w = (float(v) for v in quat_xyzw)
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))

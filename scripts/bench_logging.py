@@ -20,18 +20,17 @@ import statistics
 import sys
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from qpbench_husky.threads import pin_threads_env
 
 pin_threads_env()
 
-from qpbench_husky.log.reader import open_dataset  # noqa: E402
-from qpbench_husky.log.writer import InstanceLogger  # noqa: E402
 from qpbench_husky.closedloop.observers import QPLogObserver  # noqa: E402
 from qpbench_husky.closedloop.runner import run_scenario  # noqa: E402
 from qpbench_husky.closedloop.scenarios import RunOptions  # noqa: E402
+from qpbench_husky.log.reader import open_dataset  # noqa: E402
+from qpbench_husky.log.writer import InstanceLogger  # noqa: E402
 
 
 def main() -> None:

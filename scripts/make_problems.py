@@ -24,11 +24,11 @@ from qpbench_husky.threads import pin_threads_env
 
 pin_threads_env()
 
-from qpbench_husky.log.compact import compact_dataset  # noqa: E402
-from qpbench_husky.log.validate import validate_dataset  # noqa: E402
 from qpbench_husky.closedloop.observers import QPLogObserver  # noqa: E402
 from qpbench_husky.closedloop.runner import run_scenario  # noqa: E402
 from qpbench_husky.closedloop.scenarios import FORMULATIONS, SCENARIOS, RunOptions  # noqa: E402
+from qpbench_husky.log.compact import compact_dataset  # noqa: E402
+from qpbench_husky.log.validate import validate_dataset  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 #: scenario -> simulated seconds (None: the scenario's default). Beam: the paper's 10 s walk.

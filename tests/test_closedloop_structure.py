@@ -53,7 +53,8 @@ def test_every_closedloop_module_imports_alone() -> None:
 def test_nothing_below_closedloop_imports_it() -> None:
     for layer in ("robot", "sim", "controller", "log", "bench"):
         for path in (PACKAGE / layer).rglob("*.py"):
-            assert "closedloop" not in path.read_text(), path
+            imports = [ln for ln in path.read_text().splitlines() if ln.strip().startswith(("import ", "from "))]
+            assert not [ln for ln in imports if "closedloop" in ln], path
 
 
 def test_the_registry_is_built_explicitly() -> None:

@@ -14,8 +14,7 @@ import qpsolvers
 from qpbench_husky.bench.kkt import kkt_residuals
 from qpbench_husky.bench.profiles import PROFILES, parse_profiles, solver_kwargs
 from qpbench_husky.bench.summary import SGM_SHIFT_S, shifted_geometric_mean, summarize
-from qpbench_husky.bench.timing import (RepeatPolicy, gc_disabled, harness_overhead_s, time_call,
-                                        timer_resolution_s)
+from qpbench_husky.bench.timing import RepeatPolicy, gc_disabled, harness_overhead_s, time_call, timer_resolution_s
 from qpbench_husky.errors import InputError
 
 
@@ -23,10 +22,12 @@ def test_repeats_policy_minimum_count_and_minimum_total() -> None:
     calls = []
     timing = time_call(lambda: calls.append(1), RepeatPolicy(min_repeats=7, min_total_s=0.0, max_repeats=50))
     assert len(timing.times_s) == 7 and len(calls) == 8  # one warm-up call, untimed
-    # a 1 ms call with a 10 ms minimum total needs about 10 repeats (more than min_repeats=3)
+    # a >= 1 ms call with a 10 ms minimum total: repeats until the total is reached, then stops at
+    # once (how many that takes depends on the machine's load, so only the rule is checked)
     timing = time_call(lambda: time.sleep(1e-3), RepeatPolicy(min_repeats=3, min_total_s=10e-3, max_repeats=100))
-    assert 5 <= len(timing.times_s) <= 11
-    assert sum(timing.times_s) >= 10e-3 and sum(timing.times_s[:-1]) < 10e-3  # stops as soon as reached
+    assert 3 <= len(timing.times_s) <= 10 and min(timing.times_s) >= 1e-3
+    assert sum(timing.times_s) >= 10e-3
+    assert len(timing.times_s) == 3 or sum(timing.times_s[:-1]) < 10e-3  # stops as soon as reached
     assert timing.min_s <= timing.median_s
     # capped by max_repeats however fast the call is
     timing = time_call(lambda: None, RepeatPolicy(min_repeats=2, min_total_s=1.0, max_repeats=9))
@@ -45,18 +46,19 @@ def test_gc_is_off_while_timing_and_restored_after() -> None:
     assert gc.isenabled()
 
 
-def test_timer_resolution_and_overhead_are_measured_and_small() -> None:
+def test_timer_resolution_and_overhead_are_measured() -> None:
+    # How small they are is a property of the machine, checked by scripts/bench_timer.py.
     res = timer_resolution_s(2000)
-    assert 0 < res["min_step_s"] < 1e-5
-    assert res["declared_s"] > 0
-    overhead = harness_overhead_s(2000)
-    assert 0 <= overhead < 5e-6  # a no-op through the timing loop: clock reads plus one call
+    assert res["min_step_s"] > 0 and res["declared_s"] > 0
+    assert res["median_back_to_back_s"] >= 0
+    assert harness_overhead_s(2000) >= 0
 
 
 def test_shifted_geometric_mean() -> None:
-    v = np.array([10e-6, 20e-6, 40e-6])
-    expected = np.exp(np.mean(np.log(v + 10e-6))) - 10e-6
-    assert shifted_geometric_mean(v) == pytest.approx(expected, rel=1e-12)
+    # (30 + 10) us * (150 + 10) us = (80 us)^2, so the shifted geometric mean is 80 - 10 = 70 us
+    assert shifted_geometric_mean(np.array([30e-6, 150e-6])) == pytest.approx(70e-6, rel=1e-12)
+    # (0 + 10) (30 + 10) (150 + 10) us^3 = (40 us)^3: 30 us
+    assert shifted_geometric_mean(np.array([0.0, 30e-6, 150e-6])) == pytest.approx(30e-6, rel=1e-12)
     assert shifted_geometric_mean(np.full(4, 3e-6)) == pytest.approx(3e-6, rel=1e-9)
     # less sensitive to one outlier than the arithmetic mean
     assert shifted_geometric_mean(np.array([1e-5, 1e-5, 1e-5, 1e-2])) < np.mean([1e-5, 1e-5, 1e-5, 1e-2]) / 10

@@ -12,13 +12,18 @@ import pybullet
 import pytest
 
 from qpbench_husky.closedloop import runner, scenarios
+from qpbench_husky.closedloop.observers import QPLogObserver
+from qpbench_husky.closedloop.runner import failure_reason, roll_pitch_yaw_rad, run_scenario
+from qpbench_husky.closedloop.scenarios import (
+    SCENARIOS,
+    RunOptions,
+    check_creatable_dir,
+    check_options,
+    register_scenario,
+)
 from qpbench_husky.controller.stand import GRAVITY_M_S2, StandController
 from qpbench_husky.errors import InputError
 from qpbench_husky.robot.params import DEFAULT_PARAMS
-from qpbench_husky.closedloop.runner import failure_reason, roll_pitch_yaw_rad, run_scenario
-from qpbench_husky.closedloop.observers import QPLogObserver
-from qpbench_husky.closedloop.scenarios import (SCENARIOS, RunOptions, check_creatable_dir, check_options,
-                                                register_scenario)
 from qpbench_husky.sim.world import BEAM_HEIGHT_M, Push, World, WorldConfig
 from qpbench_husky.state import RobotState
 

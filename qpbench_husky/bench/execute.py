@@ -4,6 +4,8 @@ With ``n_workers == 1`` (the default, and the right choice for timing) one threa
 process. With more, each thread drives its own worker process; the threads only wait on pipes, so
 the GIL is not the bottleneck, but the solver processes compete for cores and caches: use it for
 accuracy-only replays (``timing=False``); results record how they were run either way.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ _DONE = object()
 
 def run_threads(n_threads: int, drive: Callable[[Callable[[Any], None], threading.Event], None],
                 sink: Callable[[Any], None], name: str = "worker") -> None:
-    """Run ``drive(put, stop)`` on ``n_threads`` threads; every item a thread ``put``\ s is handed to
+    """Run ``drive(put, stop)`` on ``n_threads`` threads; every item a thread puts is handed to
     ``sink`` on the calling thread as it comes. An exception in a thread is re-raised here; then
     ``stop`` is set and the threads are given 30 s to finish (each closes its own worker process)."""
     results: queue.Queue[Any] = queue.Queue(maxsize=256)

@@ -2,6 +2,8 @@
 
 This is the library behind ``qpbench-husky replay``; it logs, never prints (progress goes to a tqdm
 bar on stderr when asked).
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError, OutputError
+from ..outcomes import ANSWERED_OUTCOMES
 from ..threads import THREAD_ENV_VARS
 from .campaign import CampaignConfig, Chunk, all_cells, plan_chunks
 from .execute import run_local
@@ -89,15 +92,19 @@ class _Writer:
         self.last_flush = time.monotonic()
 
 
-def _check_solvers(solvers: Sequence[str], paths: Sequence[str]) -> None:
-    import qpsolvers
+def _check_config(config: CampaignConfig) -> None:
+    """Solver names, modes and paths of ``config``, checked before any cell runs (InputError)."""
+    from ..solvers import check_solver
+    from ..vocabulary import MODES, PATHS, check_choice
+    from .worker_child import SOLVE_PATHS
 
+    solvers, paths = config.solvers, config.paths
+    check_choice("modes", "mode", config.modes, MODES)
     for name in solvers:
-        if ":" in name:
-            continue  # "module:function" test solvers are resolved in the worker
-        if name not in qpsolvers.available_solvers:
-            raise InputError(f"--solvers: {name!r} is not installed "
-                             f"(installed: {', '.join(qpsolvers.available_solvers)})")
+        check_solver(name, allow_test_solvers=True)
+    for path in check_choice("paths", "path", paths, PATHS):
+        if path not in SOLVE_PATHS:
+            raise InputError(f"--paths: path {path!r} is not available here (available: {', '.join(SOLVE_PATHS)})")
 
 
 def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
@@ -107,7 +114,7 @@ def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
         return out
     keys = zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))
     for key, outcome, x in zip(keys, table.column("outcome").to_pylist(), table.column("x").to_pylist()):
-        if key[4] == "warm" and x is not None and outcome in ("solved", "inaccurate"):
+        if key[4] == "warm" and x is not None and outcome in ANSWERED_OUTCOMES:
             out[key] = np.asarray(x, dtype=float)
     return out
 
@@ -137,18 +144,46 @@ def _load_all(datasets: Sequence[str | Path], limit: int | None) -> tuple[list[S
 def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int = 1,
            scheduler: str | None = None, progress: bool = False, limit: int | None = None,
            options: dict[str, Any] | None = None) -> ReplayReport:
-    """Run (or resume) the campaign that writes ``out``.
+    """Run (or resume) the replay campaign that writes ``out``.
 
     Cells already in ``out`` are skipped; new rows are written incrementally (see
-    :mod:`~qpbench_husky.bench.results`) and compacted at the end. ``options`` is stored in the
-    session record verbatim (the CLI passes its arguments). ``limit`` keeps the first instances of
-    each dataset only. Unreadable datasets are skipped, the others replayed and saved, and then a
-    :class:`~qpbench_husky.errors.DatasetError` names the unreadable ones.
+    :mod:`~qpbench_husky.bench.results`) and compacted at the end.
+
+    Parameters
+    ----------
+    datasets : sequence of str or Path
+        Instance logs (``problems/`` datasets) or directories of qpsolvers ``.npz`` problems.
+    config : CampaignConfig
+        Solvers, profiles, modes, paths, timing policy and per-call timeout.
+    out : str or Path
+        The results Parquet file (created or resumed).
+    n_workers : int
+        Worker processes on this machine (each runs solvers in its own child process).
+    scheduler : str or None
+        Address of a dask scheduler to run chunks on instead of local workers.
+    progress : bool
+        Show a progress bar on stderr.
+    limit : int or None
+        Keep only the first ``limit`` instances of each dataset.
+    options : dict or None
+        Stored verbatim in the session record (the CLI passes its arguments).
+
+    Returns
+    -------
+    ReplayReport
+        Counts of cells run and skipped, wall time, and the per-group summary.
+
+    Raises
+    ------
+    InputError
+        For a bad solver name, path, worker count or limit, before any cell runs.
+    DatasetError
+        After the readable datasets were replayed and saved, naming the unreadable ones.
     """
     started = time.monotonic()
     if n_workers < 1:
         raise InputError(f"--workers must be >= 1, got {n_workers}")
-    _check_solvers(config.solvers, config.paths)
+    _check_config(config)
     if scheduler:
         from .dask_backend import check_scheduler
 

@@ -3,6 +3,8 @@
 Every instance is validated on the way (as ``validate`` does); an invalid or undecodable one refuses
 the export (exit 2) unless ``--allow-invalid`` is given. Either way the export is all or nothing: no
 partial file is left in DIR.
+
+Layer: cli.
 """
 
 from __future__ import annotations

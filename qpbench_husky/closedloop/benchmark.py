@@ -143,7 +143,6 @@ def run_closed_loop(configs: Sequence[RunConfig], out: str | Path, workers: int 
                     scheduler: str | None = None, timeout_s: float | None = None, inline: bool = False,
                     progress: bool = False, options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run (or resume) ``configs`` into the results file ``out``; returns a summary dict."""
-    from ..envinfo import environment_metadata
 
     started = time.monotonic()
     if workers is not None and workers < 1:

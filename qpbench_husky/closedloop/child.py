@@ -1,7 +1,7 @@
 """The child process that runs closed-loop configurations, so a solver segfault in the MPC loop or a
 run that never ends becomes a ``crashed`` / ``timeout`` row, not the end of the campaign.
 
-Layer: closedloop. Same protocol as the replay's worker (:mod:`qpbench_husky.bench.worker`):
+Layer: closedloop. Same protocol as the replay's worker (:mod:`qpbench_husky.bench.protocol`):
 length-prefixed pickles over the child's stdin/stdout; the child's own stdout goes to stderr (PyBullet
 and some solvers print from C). Request: a :class:`~.experiment.RunConfig`; reply: ``("row", dict)``
 or ``("error", text)`` for a Python exception.
@@ -18,7 +18,8 @@ __all__: list[str] = []
 
 
 def _child_main() -> None:
-    from ..bench.worker import _die_with_parent, _recv_blocking, _send
+    from ..bench.protocol import recv_blocking, send_message
+    from ..bench.worker_child import _die_with_parent
 
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
@@ -37,10 +38,10 @@ def _child_main() -> None:
     _limits = limit_threads()  # noqa: F841 - keep the limit alive for the whole process
     from .experiment import run_config  # imports PyBullet, Pinocchio and the solvers once
 
-    _send(proto_out, ("ready", os.getpid()))
+    send_message(proto_out, ("ready", os.getpid()))
     while True:
         try:
-            config = _recv_blocking(proto_in)
+            config = recv_blocking(proto_in)
         except EOFError:
             return
         if config is None:
@@ -50,7 +51,7 @@ def _child_main() -> None:
         except Exception as exc:  # noqa: BLE001 - reported to the parent, which records the run as crashed
             tail = traceback.format_exc().strip().splitlines()[-1]
             reply = ("error", f"{type(exc).__name__}: {exc}"[:300] if str(exc) else tail)
-        _send(proto_out, reply)
+        send_message(proto_out, reply)
 
 
 if __name__ == "__main__":

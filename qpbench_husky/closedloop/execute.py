@@ -22,7 +22,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..bench.execute import run_threads
-from ..bench.worker import SolverWorker, _Deadline, _recv_deadline, _send
+from ..bench.protocol import DeadlineExpired, recv_deadline, send_message
+from ..bench.worker import SolverWorker
 from .experiment import RunConfig, key_columns, run_config
 
 __all__ = ["RunWorker", "RowSink", "run_local", "run_dask", "run_inline", "failure_row"]
@@ -50,17 +51,19 @@ class RunWorker(SolverWorker):
         self._mark_stderr()
         started = time.monotonic()
         try:
-            _send(proc.stdin, config)
-            kind, payload = _recv_deadline(proc.stdout.fileno(), started + timeout_s)  # type: ignore[misc]
-        except _Deadline:
+            send_message(proc.stdin, config)
+            reply = recv_deadline(proc.stdout.fileno(), started + timeout_s)
+        except DeadlineExpired:
             failure = self._failure(started, timed_out=True)
             return failure_row(config, "timeout", f"no result within {timeout_s:g} s; run killed", failure.elapsed_s)
         except (EOFError, BrokenPipeError, OSError):
             failure = self._failure(started, timed_out=False)
             return failure_row(config, "crashed", failure.error, failure.elapsed_s)
+        assert isinstance(reply, tuple) and len(reply) == 2, f"unexpected reply {type(reply).__name__}"
+        kind, payload = reply
         if kind == "error":
             return failure_row(config, "crashed", str(payload), time.monotonic() - started)
-        row = dict(payload)  # type: ignore[call-overload]
+        row: dict[str, Any] = dict(payload)
         row["worker_pid"] = proc.pid
         return row
 
@@ -85,7 +88,8 @@ def run_local(configs: Sequence[RunConfig], n_workers: int, timeout_s: float, si
     n_threads = max(1, min(n_workers, len(configs)))
 
     def drive(put: Callable[[Any], None], stop: threading.Event) -> None:
-        with RunWorker() as worker:
+        worker = RunWorker()
+        with worker:
             while not stop.is_set():
                 try:
                     config = todo.get_nowait()

@@ -333,7 +333,7 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = (),
         if delay is not None:
             if not hasattr(controller, "input_delay"):
                 raise ValueError(f"scenario {spec.name!r}: its controller solves no QP; latency cannot apply")
-            controller.input_delay = delay  # type: ignore[attr-defined]
+            controller.input_delay = delay
         _attach_hooks(controller, [*hooks, *observer_hooks], spec.name)
         if options.record_path is not None:
             from ..sim.record import Recorder  # imageio only when recording

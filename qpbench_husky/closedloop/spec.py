@@ -13,11 +13,11 @@ import numpy as np
 
 from ..controller.base import Controller
 from ..sim.world import Push, WorldConfig
+from ..vocabulary import FORMULATIONS
 
 __all__ = ["RunOptions", "ScenarioSpec", "ControllerFactory", "Perturbation", "perturbation",
            "FORMULATIONS", "LATENCY_MODES", "PERTURB_POS_M", "PERTURB_ANGLE_RAD", "PERTURB_PUSH_S"]
 
-FORMULATIONS: tuple[str, ...] = ("dense", "sparse")
 #: Latency emulation modes (``fixed:MS`` carries its value); see :mod:`qpbench_husky.controller.delay`.
 LATENCY_MODES: tuple[str, ...] = ("off", "measured", "fixed", "recorded")
 #: Seeded start perturbation: uniform in +-PERTURB_POS_M per base axis (m), +-PERTURB_ANGLE_RAD

@@ -79,7 +79,7 @@ def _margins(df: Any) -> str:
     header = ["solver", "profile", "form", "mode", "max push N, thrust", "max push N, no thrust", "max slowdown", "seeds"]
     rows = []
     for key in keys:
-        def pick(frame: Any) -> Any:
+        def pick(frame: Any, key: tuple[Any, ...] = key) -> Any:
             mask = True
             for col, val in zip(_CONFIG, key):
                 mask = mask & (frame[col] == val)

@@ -28,8 +28,8 @@ import pyarrow.parquet as pq
 import qpsolvers
 import scipy.sparse as spa
 
-from ..errors import DatasetError, InputError, OutputError
 from ..atomic import atomic_write, atomic_write_text, check_writable_dir
+from ..errors import DatasetError, InputError, OutputError
 from .format import MATRIX_NAMES
 from .reader import Instance
 from .writer import InstanceLogger

@@ -24,9 +24,19 @@ import qpsolvers
 
 from ..errors import DatasetError, InputError, SchemaVersionError
 from .decode import batch_columns, decode_meta, decode_problem
-from .format import (CHECKSUM_KEY, CHUNK_PREFIX, DATASET_META_FILE, FILTER_COLUMNS, FORMAT_NAME,
-                     INSTANCE_SCHEMA, MANIFEST_FILE, PARQUET_METADATA_KEY, SCHEMA_VERSION, chunk_checksum,
-                     read_json_file)
+from .format import (
+    CHECKSUM_KEY,
+    CHUNK_PREFIX,
+    DATASET_META_FILE,
+    FILTER_COLUMNS,
+    FORMAT_NAME,
+    INSTANCE_SCHEMA,
+    MANIFEST_FILE,
+    PARQUET_METADATA_KEY,
+    SCHEMA_VERSION,
+    chunk_checksum,
+    read_json_file,
+)
 
 __all__ = ["Instance", "Dataset", "open_dataset", "parse_contact_mask", "ContactMaskLike", "RowDecodeError",
            "ChunkChecksumError"]

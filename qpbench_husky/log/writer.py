@@ -7,6 +7,8 @@ SIGKILL at any moment leaves every earlier chunk intact and loses at most the ch
 (fewer than ``chunk_instances`` instances, < 1 s of sim time by default).
 The dataset-level metadata is written (atomically) when the logger opens; ``close()`` adds a
 manifest, whose absence tells a reader the run did not end cleanly.
+
+Layer: log.
 """
 
 from __future__ import annotations
@@ -26,13 +28,22 @@ import pyarrow.parquet as pq
 import qpsolvers
 import scipy.sparse as spa
 
+from ..atomic import atomic_write, atomic_write_text
 from ..controller.types import SolveOutcome, StepMeta
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError, QpbenchError
-from ..atomic import atomic_write, atomic_write_text
 from .encode import RowBuffer
-from .format import (CHECKSUM_KEY, DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
-                     SCHEMA_VERSION, chunk_checksum, chunk_file_name, to_jsonable)
+from .format import (
+    CHECKSUM_KEY,
+    DATASET_META_FILE,
+    FORMAT_NAME,
+    MANIFEST_FILE,
+    PARQUET_METADATA_KEY,
+    SCHEMA_VERSION,
+    chunk_checksum,
+    chunk_file_name,
+    to_jsonable,
+)
 
 __all__ = ["InstanceLogger", "prepare_log_directory", "DEFAULT_CHUNK_INSTANCES"]
 

@@ -4,6 +4,8 @@ All positions are in metres in the world frame unless a name says ``_base``; Jac
 leg (foot position with respect to that leg's abad, pitch and knee angles, world-aligned axes), since
 the base-velocity columns are not needed by the controller. Joint vectors use the package order
 :data:`~qpbench_husky.robot.urdf.JOINT_NAMES`; Pinocchio's own order is mapped by joint name.
+
+Layer: robot.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ..errors import QpbenchError
 from .params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from .urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
 
@@ -22,7 +25,7 @@ __all__ = ["Kinematics", "IKError"]
 _EYE3 = np.eye(3)
 
 
-class IKError(RuntimeError):
+class IKError(QpbenchError):
     """Raised when leg inverse kinematics does not converge to the requested tolerance."""
 
 

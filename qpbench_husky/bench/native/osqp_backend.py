@@ -9,6 +9,8 @@ because OSQP would otherwise start from the previous instance's solution. The st
 OSQP adapted during earlier solves (and the factorisation that goes with it) is kept, as in an
 embedded loop, so a cold solve after an update can take a different number of iterations than a
 solve on a freshly set-up solver.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from typing import Any
 import numpy as np
 import osqp
 
-from .base import MatrixChanges, NativeBackend, QPData, RawResult, csc_value_updates
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, QPData, csc_value_updates
 from .layout import StackedCSC
 
 __all__ = ["OSQPBackend"]
@@ -32,13 +35,9 @@ class OSQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "warm_start(x, y): ADMM restarts from the given primal and dual iterates"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0}
-
     def _layout_vectors(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
-        lower = [np.full(data.m_in, -np.inf)] if data.m_in else []
-        upper = [data.h] if data.m_in else []
+        lower: list[Any] = [np.full(data.m_in, -np.inf)] if data.m_in else []
+        upper: list[Any] = [data.h] if data.m_in else []
         if data.m_eq:
             lower.append(data.b)
             upper.append(data.b)
@@ -83,7 +82,7 @@ class OSQPBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         m = data.m_in + data.m_eq + (data.n if data.has_box else 0)
@@ -109,5 +108,5 @@ class OSQPBackend(NativeBackend):
             y = y_all[data.m_in:data.m_in + data.m_eq].copy()
             z_box = y_all[data.m_in + data.m_eq:].copy() if data.has_box else None
         x = None if res.x is None else np.asarray(res.x, dtype=float).copy()
-        return RawResult(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
+        return self._answer(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
                          iterations=int(res.info.iter), solve_time_s=solve_s, warm_started=warm)

@@ -6,6 +6,8 @@ dense solver, scipy-sparse ones the sparse solver (matrices refreshed in place w
 unchanged), as qpsolvers chooses; only the matrices that changed are passed to ``update``. No warm
 start: PIQP is an interior-point method and its API takes no initial guess, so a "warm" solve is the
 same call as a cold one.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from typing import Any
 import numpy as np
 import piqp
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
 from .layout import StackedCSC
 
 __all__ = ["PIQPBackend"]
@@ -28,11 +31,6 @@ class PIQPBackend(NativeBackend):
     name = "piqp"
     supports_warm_start = False
     warm_start_note = "none: interior-point method, the API takes no initial guess (initvals ignored)"
-
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0, "eps_duality_gap_abs": eps_abs,
-                "eps_duality_gap_rel": 0.0, "check_duality_gap": True}
 
     def _matrix(self, which: str, data: QPData) -> Any:
         """P, A or G in PIQP's format: Fortran-ordered dense, or CSC with the setup's pattern."""
@@ -78,7 +76,7 @@ class PIQPBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         start = time.perf_counter()
@@ -86,7 +84,7 @@ class PIQPBackend(NativeBackend):
         solve_s = time.perf_counter() - start
         res = self._solver.result
         z_box = np.array(res.z_bu, dtype=float) - np.array(res.z_bl, dtype=float) if data.has_box else None
-        return RawResult(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+        return self._answer(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
                          z=np.array(res.z_u, dtype=float), z_box=z_box, found=status == piqp.PIQP_SOLVED,
                          status=str(status).rsplit(".", 1)[-1], iterations=int(res.info.iter),
                          solve_time_s=solve_s, warm_started=False)

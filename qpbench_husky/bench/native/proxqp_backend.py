@@ -8,6 +8,8 @@ matrices that changed are passed to ``update``. Updates keep the preconditioner 
 (``update_preconditioner=False``, the embedded choice). Warm start: ``initial_guess=WARM_START`` and
 ``solve(x, y, z)``; a cold solve uses ProxQP's default guess (equality-constrained initial guess), as
 ``qpsolvers`` does.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from typing import Any
 import numpy as np
 from proxsuite import proxqp
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
 from .layout import StackedCSC
 
 __all__ = ["ProxQPBackend"]
@@ -31,14 +34,9 @@ class ProxQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "initial_guess=WARM_START with solve(x, y, z): iterates start from the guess"
 
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0, "eps_duality_gap_abs": eps_abs,
-                "eps_duality_gap_rel": 0.0, "check_duality_gap": True}
-
     def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
-        lower = [np.full(data.m_in, -np.inf)] if data.m_in else []
-        upper = [data.h] if data.m_in else []
+        lower: list[Any] = [np.full(data.m_in, -np.inf)] if data.m_in else []
+        upper: list[Any] = [data.h] if data.m_in else []
         if data.has_box:
             lower.append(data.lb_or_inf())
             upper.append(data.ub_or_inf())
@@ -72,7 +70,7 @@ class ProxQPBackend(NativeBackend):
 
     def _C(self, data: QPData) -> Any:
         if not self._sparse:
-            parts = ([data.dense(data.G)] if data.m_in else []) + ([np.eye(data.n)] if data.has_box else [])
+            parts: list[Any] = ([data.dense(data.G)] if data.m_in else []) + ([np.eye(data.n)] if data.has_box else [])
             return np.vstack(parts) if parts else np.zeros((0, data.n))
         values = self._C_layout.data(self._C_blocks(data))
         if values is None:
@@ -109,7 +107,7 @@ class ProxQPBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         warm = x0 is not None
@@ -128,7 +126,7 @@ class ProxQPBackend(NativeBackend):
         solve_s = time.perf_counter() - start
         res = self._qp.results
         z_all = np.array(res.z, dtype=float)
-        return RawResult(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+        return self._answer(x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
                          z=z_all[:data.m_in], z_box=z_all[data.m_in:] if data.has_box else None,
                          found=res.info.status == proxqp.QPSolverOutput.PROXQP_SOLVED,
                          status=str(res.info.status).rsplit(".", 1)[-1], iterations=int(res.info.iter),
