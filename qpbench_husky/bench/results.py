@@ -79,6 +79,9 @@ RESULTS_SCHEMA = pa.schema([
     ("timed", _BOOL), ("repeats", _I64), ("runtime_min_s", _F64), ("runtime_median_s", _F64),
     ("first_call_s", _F64), ("build_time_s", _F64), ("solve_time_s", _F64), ("setup_time_s", _F64),
     ("native_setup", _BOOL), ("native_update_kind", _STR),
+    # adaptive repeats: the median's 95 % confidence half-width reached, relative; for a solver whose
+    # settings are the same under several profiles, the profile whose timed run this row shares
+    ("runtime_ci_rel", _F64), ("timing_shared_with", _STR),
     # accuracy (our KKT check on the symmetrised problem)
     ("primal_residual", _F64), ("dual_residual", _F64), ("duality_gap", _F64),
     ("dual_infeasibility", _F64), ("primal_residual_scaled", _F64), ("dual_residual_scaled", _F64),
@@ -97,6 +100,9 @@ RESULTS_SCHEMA = pa.schema([
 #: How long an append or a compaction waits for another process's (seconds): compacting a large
 #: results file takes a few seconds; much longer means a process is stuck holding the lock.
 LOCK_TIMEOUT_S = 600.0
+#: Nullable columns added after schema version 1 was first written: files without them are read
+#: with the column null.
+_LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with"})
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
 
@@ -205,8 +211,11 @@ class ResultsStore:
         except (OSError, pa.ArrowException) as exc:
             raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
         missing = [f.name for f in self.schema if f.name not in table.column_names]
-        if missing:
-            raise DatasetError(f"{path}: results file lacks column {missing[0]!r}")
+        required = [name for name in missing if name not in _LATER_COLUMNS]
+        if required:
+            raise DatasetError(f"{path}: results file lacks column {required[0]!r}")
+        for name in missing:
+            table = table.append_column(name, pa.nulls(table.num_rows, self.schema.field(name).type))
         return table.select(self.schema.names).cast(self.schema), _sessions_of(kv)
 
     def _write_table(self, table: pa.Table, path: Path, sessions: list[dict[str, Any]]) -> None:

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..robot.kinematics import IKError, Kinematics
+from ..robot.kinematics import IKError, Kinematics, solve_small
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..state import RobotState
 from .centroidal import CentroidalModel
@@ -35,6 +35,9 @@ from .solve import shift_plan, solve_checked
 from .types import SolveOutcome, StepHook, StepMeta
 
 __all__ = ["WalkingConfig", "WalkingController"]
+
+#: Regularisation of the swing-rate solve J^-1 v (a constant: built once, not per leg and step).
+_JAC_REG = 1e-6 * np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -111,6 +114,14 @@ class WalkingController:
         self._qd_des = np.zeros(12)
         self._kp = np.zeros(12)
         self._kd = np.zeros(12)
+        # Per-leg constants of the swing-foot target: nominal hip position in the base frame (3,)
+        # with the narrow-path lateral offset applied.
+        self._hip_base = []
+        for leg in range(4):
+            hip = params.hip_position_m(leg)
+            if config.foot_half_width_m is not None:
+                hip[1] = LEG_SIGN_Y[leg] * config.foot_half_width_m
+            self._hip_base.append(hip)
         self._timing = {"kinematics": 0.0, "qp_build": 0.0, "solve": 0.0, "leg_control": 0.0, "hooks": 0.0}
         self._counts = {"mpc_steps": 0, "qp_failures": 0, "ik_failures": 0}
         self.mpc_trace: dict[str, list] = {"t_s": [], "u0": [], "contact": [], "status": []}
@@ -204,21 +215,35 @@ class WalkingController:
         return x0, origin
 
     def _reference(self, x0: np.ndarray, t_s: float) -> np.ndarray:
+        """x_ref (N, 12): the commanded forward speed (ramped from the gait start), its integral
+        from x0's position, the path's y and the standing height. Scalar math over the N steps
+        (N = 5: cheaper than numpy calls), in the same operation order as the vector form
+        t = t_s + dt k, v = v_des clip((t - t_0) / T, 0, 1), x = x0 + cumsum(v) dt."""
         cfg = self.config
         n, dt = cfg.mpc.horizon, cfg.mpc.dt_s
         height = cfg.terrain_top_z_m + self.params.stand_height_m
         if cfg.lever_arm_origin == "com":
             height += self._com_drop_m
         x_ref = np.zeros((n, 12))
-        gait = cfg.gait
-        t = t_s + dt * np.arange(1, n + 1)
-        ramp = (np.clip((t - gait.start_s) / cfg.speed_ramp_s, 0.0, 1.0) if cfg.speed_ramp_s > 0
-                else (t >= gait.start_s).astype(float))
-        v = cfg.v_des_m_s * np.where(t < gait.start_s, 0.0, ramp)
-        x_ref[:, 3] = x0[3] + np.cumsum(v) * dt
+        start, ramp_s, v_des = cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s
+        x_start = float(x0[3])
+        xs, vs = [], []
+        cum = 0.0
+        for k in range(1, n + 1):
+            t = t_s + dt * k
+            if t < start:
+                v = v_des * 0.0
+            elif ramp_s > 0:
+                v = v_des * min(max((t - start) / ramp_s, 0.0), 1.0)
+            else:
+                v = v_des * 1.0
+            cum = v if k == 1 else cum + v
+            xs.append(x_start + cum * dt)
+            vs.append(v)
+        x_ref[:, 3] = xs
         x_ref[:, 4] = cfg.path_y_m
         x_ref[:, 5] = height
-        x_ref[:, 9] = v
+        x_ref[:, 9] = vs
         return x_ref
 
     def _replan(self, state: RobotState) -> None:
@@ -280,23 +305,23 @@ class WalkingController:
         self._plan, self._plan_states, self._plan_age = plan, states, 0
         self._u0 = plan[0]
 
-    def _foot_target(self, leg: int, state: RobotState, t_s: float, remaining_s: float) -> np.ndarray:
-        """Raibert touchdown target for a swing leg (world frame)."""
+    def _foot_target(self, leg: int, state: RobotState, t_s: float, remaining_s: float,
+                     rot: np.ndarray | None = None) -> np.ndarray:
+        """Raibert touchdown target for a swing leg (world frame). ``rot`` is the base rotation
+        (3, 3) when the caller has it already."""
         cfg = self.config
-        rot = self.kin.base_rotation()
-        hip_base = self.params.hip_position_m(leg)
-        if cfg.foot_half_width_m is not None:
-            hip_base = hip_base.copy()
-            hip_base[1] = LEG_SIGN_Y[leg] * cfg.foot_half_width_m
+        if rot is None:
+            rot = self.kin.base_rotation()
         v = state.base_lin_vel_m_s.copy()
         v[2] = 0.0
         # Where the nominal foot position will be at touchdown, projected onto the ground.
-        hip_world = state.base_pos_m + rot @ hip_base + v * remaining_s
+        hip_world = state.base_pos_m + rot @ self._hip_base[leg] + v * remaining_s
         ground = np.array([hip_world[0], hip_world[1], cfg.terrain_top_z_m + self.params.foot_radius_m])
         target = raibert_foot_target(ground, v, np.array([self._v_des(t_s), 0.0, 0.0]),
                                      cfg.gait.stance_duration_s, cfg.raibert_gain)
         if cfg.foot_y_limit_m is not None:
-            target[1] = np.clip(target[1], cfg.path_y_m - cfg.foot_y_limit_m, cfg.path_y_m + cfg.foot_y_limit_m)
+            # min/max on floats: np.clip's value at a fraction of its cost on a scalar.
+            target[1] = min(max(float(target[1]), cfg.path_y_m - cfg.foot_y_limit_m), cfg.path_y_m + cfg.foot_y_limit_m)
         return target
 
     def _plan_legs(self, state: RobotState) -> None:
@@ -305,13 +330,13 @@ class WalkingController:
         cfg = self.config
         t_s = state.t_s
         self._leg_plan_t_s = t_s
-        stance = cfg.gait.in_stance(t_s)
-        progress = cfg.gait.swing_progress(t_s)
+        stance, progress = cfg.gait.stance_and_swing_progress(t_s)
         jac = self.kin.foot_jacobians()
         # The legs are 2.6 kg of the 6.6 kg: without compensating their own weight, -J^T f
         # over-extends the stance legs (prototype finding 4).
         tau_gravity = self.kin.joint_gravity_torques()
-        feet = None
+        feet = rot = None
+        swing_duration_s = cfg.gait.swing_duration_s
         for leg in range(4):
             sl = slice(3 * leg, 3 * leg + 3)
             if stance[leg]:
@@ -324,18 +349,19 @@ class WalkingController:
                 continue
             if feet is None:
                 feet = self.kin.foot_positions()
+                rot = self.kin.base_rotation()
             if self._was_stance[leg]:
                 self._swing_start[leg] = feet[leg]
                 self._was_stance[leg] = False
-            remaining = (1.0 - progress[leg]) * cfg.gait.swing_duration_s
-            target = self._foot_target(leg, state, t_s, remaining)
+            remaining = (1.0 - progress[leg]) * swing_duration_s
+            target = self._foot_target(leg, state, t_s, remaining, rot)
             ctrl = bezier_control_points(self._swing_start[leg], target, cfg.swing_height_m)
             pos, dpos_ds = bezier_swing_point(ctrl, float(progress[leg]))
             try:
                 self._q_des[sl] = self.kin.leg_ik(leg, pos, self._q_des[sl], tol_m=1e-4, max_iter=5)
             except IKError:
                 self._counts["ik_failures"] += 1  # keep the last reachable joint target
-            self._qd_des[sl] = np.linalg.solve(jac[leg] + 1e-6 * np.eye(3), dpos_ds / cfg.gait.swing_duration_s)
+            self._qd_des[sl] = solve_small(jac[leg] + _JAC_REG, dpos_ds / swing_duration_s)
             self._tau_ff[sl] = tau_gravity[sl]
             self._kp[sl] = cfg.swing_kp
             self._kd[sl] = cfg.swing_kd
