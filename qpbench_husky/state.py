@@ -1,5 +1,5 @@
 """The measured robot state, shared by the simulator (which fills it) and the controllers (which read
-it). Layer: below ``sim`` and ``controller``; pure numpy, so the controller never needs PyBullet."""
+it). Layer: base (below ``sim`` and ``controller``; pure numpy, so the controller never needs PyBullet)."""
 
 from __future__ import annotations
 

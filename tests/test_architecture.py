@@ -214,8 +214,8 @@ def test_a_native_backend_that_does_not_import_is_an_error(monkeypatch: pytest.M
         registry._load_backends()
 
 
-#: Modules being moved into closedloop/ by parallel work; their docstrings get the layer there.
-MOVING_MODULES = frozenset({"qpbench_husky.runner", "qpbench_husky.scenarios", "qpbench_husky.scenarios_walking"})
+#: Modules whose docstring check is deferred (none: the run loop has moved into closedloop/).
+MOVING_MODULES: frozenset[str] = frozenset()
 
 
 def test_every_module_docstring_names_its_layer() -> None:

@@ -1,4 +1,7 @@
-"""``qpbench-husky closed-loop``: every chosen solver configuration in the MPC loop, one row per run."""
+"""``qpbench-husky closed-loop``: every chosen solver configuration in the MPC loop, one row per run.
+
+Layer: cli.
+"""
 
 from __future__ import annotations
 
