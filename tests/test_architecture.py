@@ -24,19 +24,14 @@ ROOT = Path(qpbench_husky.__file__).resolve().parent
 LAYERS: tuple[str, ...] = ("base", "robot", "sim", "controller", "log", "bench", "closedloop", "report",
                            "campaign", "cli")
 BASE_MODULES = frozenset({"errors", "threads", "envinfo", "solvers", "outcomes", "vocabulary", "answer", "tables",
-                          "atomic"})
+                          "atomic", "state"})
 #: Top-level modules of the run loop, layer closedloop (they move into closedloop/).
 CLOSEDLOOP_MODULES = frozenset({"runner", "scenarios", "scenarios_walking"})
 
 #: Cycles and layer breaks that remain in modules other work streams are changing (each entry is
 #: removed when its fix lands; a listed problem that is gone shows as XPASS).
-KNOWN_CYCLES: tuple[frozenset[str], ...] = (
-    frozenset({"qpbench_husky.scenarios", "qpbench_husky.scenarios_walking"}),
-    frozenset({"qpbench_husky.report.plots", "qpbench_husky.runner"}),
-)
-KNOWN_LAYER_BREAKS: tuple[tuple[str, str], ...] = (
-    ("qpbench_husky.runner", "qpbench_husky.report.plots"),
-)
+KNOWN_CYCLES: tuple[frozenset[str], ...] = ()
+KNOWN_LAYER_BREAKS: tuple[tuple[str, str], ...] = ()
 
 
 def all_modules() -> list[str]:
@@ -219,8 +214,8 @@ def test_a_native_backend_that_does_not_import_is_an_error(monkeypatch: pytest.M
         registry._load_backends()
 
 
-#: Modules being moved into closedloop/ by parallel work; their docstrings get the layer there.
-MOVING_MODULES = frozenset({"qpbench_husky.runner", "qpbench_husky.scenarios", "qpbench_husky.scenarios_walking"})
+#: Modules whose docstring check is deferred (none: the run loop has moved into closedloop/).
+MOVING_MODULES: frozenset[str] = frozenset()
 
 
 def test_every_module_docstring_names_its_layer() -> None:

@@ -22,7 +22,7 @@ from typing import Any
 from .campaign import AccuracyLane, CampaignConfig, Chunk, run_chunk
 from .worker import SolverWorker
 
-__all__ = ["run_local", "RowSink"]
+__all__ = ["run_local", "run_threads", "RowSink"]
 
 log = logging.getLogger(__name__)
 
@@ -32,44 +32,26 @@ RowSink = Callable[[list[dict[str, Any]]], None]
 _DONE = object()
 
 
-def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, sink: RowSink,
-              execution: Mapping[str, Any]) -> None:
-    """Run ``chunks`` on ``n_workers`` local worker processes, handing rows to ``sink`` as they come."""
-    todo: queue.Queue[Chunk] = queue.Queue()
-    for chunk in chunks:
-        todo.put(chunk)
+def run_threads(n_threads: int, drive: Callable[[Callable[[Any], None], threading.Event], None],
+                sink: Callable[[Any], None], name: str = "worker") -> None:
+    """Run ``drive(put, stop)`` on ``n_threads`` threads; every item a thread puts is handed to
+    ``sink`` on the calling thread as it comes. An exception in a thread is re-raised here; then
+    ``stop`` is set and the threads are given 30 s to finish (each closes its own worker process)."""
     results: queue.Queue[Any] = queue.Queue(maxsize=256)
     stop = threading.Event()
 
-    # One timing worker: reference solves and KKT checks go to an accuracy lane on the second core.
-    # Several workers (accuracy-only replays) keep everything in their own thread, as before.
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    lane_wanted = n_workers == 1 and cores >= 2
-
-    def drive() -> None:
+    def run() -> None:
         try:
-            with contextlib.ExitStack() as stack:
-                lane = stack.enter_context(AccuracyLane(config.timeout_s)) if lane_wanted else None
-                worker = stack.enter_context(SolverWorker(timeout_s=config.timeout_s))
-                while not stop.is_set():
-                    try:
-                        chunk = todo.get_nowait()
-                    except queue.Empty:
-                        break
-                    for rows in run_chunk(chunk, config, worker, execution, lane):
-                        results.put(rows)
-                        if stop.is_set():
-                            break
+            drive(results.put, stop)
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread, which re-raises it
             results.put(exc)
         finally:
             results.put(_DONE)
 
-    n_threads = max(1, min(n_workers, len(chunks)))
-    threads = [threading.Thread(target=drive, name=f"replay-worker-{i}", daemon=True) for i in range(n_threads)]
+    threads = [threading.Thread(target=run, name=f"{name}-{i}", daemon=True) for i in range(max(1, n_threads))]
     for t in threads:
         t.start()
-    running = n_threads
+    running = len(threads)
     try:
         while running:
             item = results.get()
@@ -90,3 +72,32 @@ def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, s
                 pass
         for t in threads:
             t.join(timeout=1.0)
+
+
+def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, sink: RowSink,
+              execution: Mapping[str, Any]) -> None:
+    """Run ``chunks`` on ``n_workers`` local worker processes, handing rows to ``sink`` as they come."""
+    todo: queue.Queue[Chunk] = queue.Queue()
+    for chunk in chunks:
+        todo.put(chunk)
+
+    # One timing worker: reference solves and KKT checks go to an accuracy lane on the second core.
+    # Several workers (accuracy-only replays) keep everything in their own thread, as before.
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    lane_wanted = n_workers == 1 and cores >= 2
+
+    def drive(put: Callable[[Any], None], stop: threading.Event) -> None:
+        with contextlib.ExitStack() as stack:
+            lane = stack.enter_context(AccuracyLane(config.timeout_s)) if lane_wanted else None
+            worker = stack.enter_context(SolverWorker(timeout_s=config.timeout_s))
+            while not stop.is_set():
+                try:
+                    chunk = todo.get_nowait()
+                except queue.Empty:
+                    break
+                for rows in run_chunk(chunk, config, worker, execution, lane):
+                    put(rows)
+                    if stop.is_set():
+                        break
+
+    run_threads(min(n_workers, len(chunks)), drive, sink, "replay-worker")

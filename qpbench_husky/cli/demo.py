@@ -51,20 +51,12 @@ def print_picks(picks: dict, report: str) -> None:
 def command(out_dir: Path, quick: bool, duration_s: float | None, as_json: bool, progress: bool) -> None:
     """Simulate the scenarios with quadprog logging their QPs, replay them across all solvers, run the
     solvers in the closed loop, write report.md and report.html, and print the solver pick."""
-    import dataclasses
-
-    from ..campaign import Campaign, demo_campaign, run_campaign
+    from ..campaign import demo_campaign, run_campaign
     from .pick import format_verdicts
 
     if duration_s is not None and not duration_s > 0:
         raise InputError(f"duration must be a positive number of seconds, got {duration_s}")
     campaign = demo_campaign(out_dir, quick=quick, duration_s=duration_s)
-    # ---- closed-loop part: conditional on the campaign runner's [[closed_loop]] support ----------
-    # Campaigns without a closed_loop field parse the demo's [[closed_loop]] sections but cannot run
-    # them; the report then shows the replay only. Remove this check once closed-loop campaigns exist.
-    if "closed_loop" not in {f.name for f in dataclasses.fields(Campaign)}:
-        click.echo("demo: this build runs no closed-loop campaign sections; the report covers the replay", err=True)
-    # -----------------------------------------------------------------------------------------------
     click.echo(f"demo: scenarios logged with quadprog -> replay across all solvers -> closed loop -> report, "
                f"in {out_dir}", err=True)
     result = run_campaign(campaign, progress=progress)

@@ -13,7 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..sim.world import RobotState
+from ..state import RobotState
 from .types import StepHook
 
 __all__ = ["Controller"]

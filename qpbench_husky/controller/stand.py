@@ -26,7 +26,7 @@ import numpy as np
 
 from ..robot.kinematics import Kinematics
 from ..robot.params import DEFAULT_PARAMS, RobotParams
-from ..sim.world import RobotState
+from ..state import RobotState
 from .types import StepHook
 
 __all__ = ["StandController", "GRAVITY_M_S2"]
