@@ -14,7 +14,7 @@ __all__ = ["environment_metadata", "git_commit", "package_versions", "TRACKED_PA
 #: Distributions whose versions matter to a result.
 TRACKED_PACKAGES: tuple[str, ...] = (
     "qpbench-husky", "numpy", "scipy", "qpsolvers", "quadprog", "osqp", "proxsuite", "clarabel", "piqp",
-    "daqp", "cvxpy", "highspy", "scs", "pybullet", "pin", "pandas", "pyarrow")
+    "daqp", "cvxpy", "highspy", "scs", "ecos", "cvxopt", "kvxopt", "qpalm", "pybullet", "pin", "pandas", "pyarrow")
 
 
 def package_versions(names: tuple[str, ...] = TRACKED_PACKAGES) -> dict[str, str | None]:

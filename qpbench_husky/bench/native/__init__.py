@@ -7,8 +7,8 @@ options=None)``, ``update(problem) -> "vectors" | "matrices" | "resetup" | "reje
 :mod:`qpbench_husky.bench.native.base` for the meaning of the timing fields. Results are claims:
 check them with :func:`qpbench_husky.bench.kkt.kkt_residuals`.
 
-Warm start per backend (``WARM_START_NOTES``): OSQP (x, y iterates), ProxQP (x, y, z iterates) and
-DAQP (working set) take a guess; PIQP and Clarabel (interior point) and quadprog take none.
+Warm start per backend (``WARM_START_NOTES``): OSQP (x, y iterates), ProxQP (x, y, z iterates),
+QPALM (x, y) and DAQP (working set) take a guess; PIQP and Clarabel (interior point) and quadprog take none.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ _LOG = logging.getLogger(__name__)
 #: module -> backend class name, one per solver.
 _MODULES: dict[str, str] = {
     "clarabel_backend": "ClarabelBackend", "daqp_backend": "DAQPBackend", "osqp_backend": "OSQPBackend",
-    "piqp_backend": "PIQPBackend", "proxqp_backend": "ProxQPBackend", "quadprog_backend": "QuadprogBackend"}
+    "piqp_backend": "PIQPBackend", "proxqp_backend": "ProxQPBackend", "qpalm_backend": "QPALMBackend",
+    "quadprog_backend": "QuadprogBackend"}
 
 
 def _load_backends() -> dict[str, type[NativeBackend]]:
