@@ -16,7 +16,8 @@ import qpsolvers.solvers
 
 from .errors import InputError
 
-__all__ = ["SolverInfo", "available_solvers", "solver_info", "check_solver", "SOLVER_MODULES"]
+__all__ = ["SolverInfo", "available_solvers", "solver_info", "check_solver", "SOLVER_MODULES",
+           "not_installed_solvers"]
 
 #: qpsolvers solver name -> the top-level module its backend imports, where the two differ.
 #: (Every other solver imports a module of its own name.)
@@ -72,6 +73,13 @@ def _supported_by_qpsolvers(name: str) -> bool:
     # qpsolvers.solvers defines ``<name>_solve_qp`` for every solver it supports (None when the
     # backend failed to import).
     return hasattr(qpsolvers.solvers, f"{name}_solve_qp")
+
+
+def not_installed_solvers() -> tuple[str, ...]:
+    """Names of the solvers qpsolvers has an interface for but cannot call here (backend not
+    installed), sorted."""
+    known = (name[:-len("_solve_qp")] for name in dir(qpsolvers.solvers) if name.endswith("_solve_qp"))
+    return tuple(sorted(name for name in known if name not in qpsolvers.available_solvers))
 
 
 @cache

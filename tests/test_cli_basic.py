@@ -54,7 +54,8 @@ def test_solvers_lists_every_qpsolvers_solver_with_version_and_format(capsys: py
     with pytest.raises(SystemExit) as code:
         cli_main.main(["solvers", "--json"])
     assert code.value.code == 0
-    listed = json.loads(capsys.readouterr().out)
+    everything = json.loads(capsys.readouterr().out)
+    listed = [s for s in everything if s["installed"]]  # known-but-absent ones: test_solver_coverage.py
     assert [s["name"] for s in listed] == sorted(qpsolvers.available_solvers)
     by_name = {s["name"]: s for s in listed}
     assert by_name["quadprog"]["version"] == importlib.metadata.version("quadprog")
@@ -69,7 +70,7 @@ def test_solvers_lists_every_qpsolvers_solver_with_version_and_format(capsys: py
         cli_main.main(["solvers"])
     table = capsys.readouterr().out.splitlines()
     assert table[0].split() == ["solver", "package", "version", "matrices"]
-    assert len(table) == 1 + len(listed)
+    assert len(table) == 1 + len(everything)
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .profiles import PROFILES, solver_kwargs
+from .profiles import PROFILES, not_applicable_reason, solver_kwargs
 from .sources import ReplayInstance
 from .timing import RepeatPolicy
 from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
@@ -115,10 +115,12 @@ def cell_order(dataset: str, instance_id: str, seed: int, n: int) -> np.ndarray:
 
 
 def all_cells(config: CampaignConfig) -> list[CellSpec]:
-    """Every cell kind of one instance, in a fixed order (the random order is drawn over it)."""
+    """Every cell kind of one instance, in a fixed order (the random order is drawn over it). A profile
+    that does not apply to a solver (``profiles.NOT_APPLICABLE``) has no cells."""
     return [CellSpec(s, p, m, a) for s in config.solvers for p in config.profiles for m in config.modes
             for a in config.paths
-            if a != "native" or config.native_solvers is None or s in config.native_solvers]
+            if (a != "native" or config.native_solvers is None or s in config.native_solvers)
+            and not_applicable_reason(s, p) is None]
 
 
 def _run_sort_key(inst: ReplayInstance) -> tuple[int, int]:

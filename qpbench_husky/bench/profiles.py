@@ -15,7 +15,8 @@ from typing import Any
 
 from ..errors import InputError
 
-__all__ = ["Profile", "PROFILES", "PROFILE_NAMES", "solver_kwargs", "parse_profiles"]
+__all__ = ["Profile", "PROFILES", "PROFILE_NAMES", "NOT_APPLICABLE", "not_applicable_reason", "solver_kwargs",
+           "parse_profiles"]
 
 
 @dataclass(frozen=True)
@@ -44,16 +45,21 @@ PROFILE_NAMES: tuple[str, ...] = tuple(PROFILES)
 
 # Solver parameter names that carry an absolute / relative tolerance. Each solver defines its stopping
 # criterion differently; these are the parameters closest to "primal residual, dual residual and
-# duality gap below eps" (the same choice as qpbenchmark, so results stay comparable).
+# duality gap below eps" (qpbenchmark's choice, so results stay comparable, with one exception:
+# CVXOPT/KVXOPT). QPALM, like OSQP, has no duality-gap criterion; its answers are validated on the gap
+# all the same.
+# CVXOPT/KVXOPT: qpbenchmark 2.x sets only ``feastol`` (primal and dual residuals), which leaves the
+# gap at CVXOPT's defaults (abstol 1e-7, reltol 1e-6), so that no answer can pass mid or high accuracy.
+# The meaning of the profile (gap below eps_abs, eps_rel = 0) is ``abstol`` = eps_abs, ``reltol`` = 0:
+# with them CVXOPT met primal, dual and gap <= 1e-9 on every beam instance tried (20 dense, 20 sparse).
 _ABS_PARAMS: dict[str, tuple[str, ...]] = {
     "clarabel": ("tol_feas", "tol_gap_abs"),
-    "cvxopt": ("feastol",),
+    "cvxopt": ("feastol", "abstol"),
     "daqp": ("primal_tol", "dual_tol"),
-    "ecos": ("feastol",),
     "gurobi": ("FeasibilityTol", "OptimalityTol"),
     "highs": ("primal_feasibility_tolerance", "dual_feasibility_tolerance"),
     "hpipm": ("tol_stat", "tol_eq", "tol_ineq", "tol_dual_gap"),
-    "kvxopt": ("feastol",),
+    "kvxopt": ("feastol", "abstol"),
     "osqp": ("eps_abs",),
     "piqp": ("eps_abs", "eps_duality_gap_abs"),
     "proxqp": ("eps_abs", "eps_duality_gap_abs"),
@@ -62,14 +68,31 @@ _ABS_PARAMS: dict[str, tuple[str, ...]] = {
 }
 _REL_PARAMS: dict[str, tuple[str, ...]] = {
     "clarabel": ("tol_gap_rel",),
+    "cvxopt": ("reltol",),
+    "kvxopt": ("reltol",),
     "osqp": ("eps_rel",),
     "piqp": ("eps_rel", "eps_duality_gap_rel"),
     "proxqp": ("eps_rel", "eps_duality_gap_rel"),
     "qpalm": ("eps_rel",),
     "scs": ("eps_rel",),
 }
+#: Solvers no tolerance setting of which means a profile's eps -> why. Such a (solver, profile) pair
+#: "does not apply": the profiles with an eps (every one but ``default``) are not run for the solver,
+#: no result cell exists for them, and reports list the pair as not applicable with this reason.
+NOT_APPLICABLE: dict[str, str] = {
+    "ecos": ("ECOS cannot be asked for eps_rel = 0 (its reltol must be positive, and it stops at a relative "
+             "gap of reltol whatever eps_abs is) and its feastol/abstol bound the second-order-cone program "
+             "qpsolvers makes of the QP, not the QP's residuals (feastol = abstol = 1e-6 still left QP "
+             "duality gaps of 6e-5 on beam-dense)"),
+}
 # Solvers that only test the duality gap when asked to.
 _GAP_CHECK_FLAG: dict[str, str] = {"piqp": "check_duality_gap", "proxqp": "check_duality_gap"}
+
+
+def not_applicable_reason(solver: str, profile: str | Profile) -> str | None:
+    """Why ``profile`` does not apply to ``solver`` (see :data:`NOT_APPLICABLE`), None if it does."""
+    prof = PROFILES[profile] if isinstance(profile, str) else profile
+    return NOT_APPLICABLE.get(solver) if prof.eps_abs is not None else None
 
 
 def solver_kwargs(solver: str, profile: str | Profile) -> dict[str, Any]:
@@ -77,9 +100,12 @@ def solver_kwargs(solver: str, profile: str | Profile) -> dict[str, Any]:
 
     Solvers without a known tolerance parameter (quadprog: exact active set; ``module:function``
     test solvers) get no tolerance keywords; their answer is still validated at the profile's
-    tolerance.
+    tolerance. A profile that does not apply to the solver raises :class:`InputError`.
     """
     prof = PROFILES[profile] if isinstance(profile, str) else profile
+    reason = not_applicable_reason(solver, prof)
+    if reason is not None:
+        raise InputError(f"profile {prof.name!r} does not apply to {solver}: {reason}")
     kwargs: dict[str, Any] = {}
     if prof.eps_abs is not None:
         kwargs.update({name: prof.eps_abs for name in _ABS_PARAMS.get(solver, ())})

@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from ..bench.profiles import PROFILES, not_applicable_reason  # noqa: E402
 from ..bench.results import read_results  # noqa: E402
 from ..bench.summary import summarize  # noqa: E402
 
@@ -107,6 +108,7 @@ def replay_report(results_path: Path, figure_path: Path | None = None) -> tuple[
                   f"qpsolvers {pk.get('qpsolvers')}, commit {env.get('git_commit')}.", ""]
     picks: dict[str, Any] = {}
     rows: list[dict[str, Any]] = []
+    not_applicable: list[dict[str, str]] = []
     # The formulation is the controller designer's choice, made before the solver's: one section each.
     formulation = df["formulation"].fillna("unknown") if "formulation" in df else pd.Series("unknown", index=df.index)
     for form in sorted(formulation.unique()):
@@ -118,6 +120,13 @@ def replay_report(results_path: Path, figure_path: Path | None = None) -> tuple[
         for profile in sorted({r["profile"] for r in sub_rows}):
             prof_rows = [r for r in sub_rows if r["profile"] == profile]
             lines += [f"## {form} formulation, profile `{profile}` ({n_inst} instances)", ""] + _table(prof_rows) + [""]
+            # A profile that does not apply to a solver has no cells: say so rather than leave a gap.
+            for solver in sorted({r["solver"] for r in sub_rows}):
+                reason = not_applicable_reason(solver, profile) if profile in PROFILES else None
+                if reason is not None:
+                    not_applicable.append({"formulation": form, "solver": solver, "profile": profile,
+                                           "reason": reason})
+                    lines += [f"Profile `{profile}` does not apply to {solver} (not run): {reason}.", ""]
             for mode in sorted({r["mode"] for r in prof_rows}):
                 best = pick_solver(prof_rows, profile, mode)
                 key = f"{profile}/{mode}" if form in ("dense", "unknown") and len(set(formulation)) == 1 else \
@@ -137,7 +146,8 @@ def replay_report(results_path: Path, figure_path: Path | None = None) -> tuple[
               "profile's tolerance passed and the cost matches the reference; du0 is the error of the first "
               f"MPC input against the reference solution. Pick: every instance solved, max du0 <= {MAX_DU0_N} N, "
               "then the lowest p99.", ""]
-    return "\n".join(lines), {"results": str(results_path), "picks": picks, "solvers": rows}
+    return "\n".join(lines), {"results": str(results_path), "picks": picks, "solvers": rows,
+                               "not_applicable": not_applicable}
 
 
 def write_replay_report(results_path: Path, out_md: Path) -> dict[str, Any]:
