@@ -16,7 +16,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as spa
 
-__all__ = ["BlockPattern", "StackedCSC", "Matrix"]
+from .base import QPData
+
+__all__ = ["BlockPattern", "StackedCSC", "Matrix", "two_sided_blocks", "two_sided_bounds", "two_sided_dual_guess",
+           "split_two_sided_duals"]
 
 Matrix = np.ndarray | spa.spmatrix | spa.sparray
 
@@ -158,3 +161,59 @@ class StackedCSC:
         else:
             self._template.data[:] = data
         return self._template
+
+
+# -- Two-sided constraint rows l <= [G; A; I] x <= u (OSQP, QPALM) ---------------------------------
+def two_sided_blocks(data: QPData) -> list[Any]:
+    """The blocks of the stacked constraint matrix ``[G; A; I]`` (only those the problem has), in the
+    form :class:`StackedCSC` takes."""
+    blocks: list[Any] = []
+    if data.m_in:
+        blocks.append(data.G)
+    if data.m_eq:
+        blocks.append(data.A)
+    if data.has_box:
+        blocks.append(("select", np.arange(data.n)))
+    return blocks
+
+
+def two_sided_bounds(data: QPData) -> tuple[np.ndarray, np.ndarray]:
+    """``(l, u)`` of the rows ``[G; A; I]``: ``l = [-inf; b; lb]``, ``u = [h; b; ub]``, each (m,)."""
+    lower: list[np.ndarray] = []
+    upper: list[np.ndarray] = []
+    if data.m_in:
+        assert data.h is not None
+        lower.append(np.full(data.m_in, -np.inf))
+        upper.append(data.h)
+    if data.m_eq:
+        assert data.b is not None
+        lower.append(data.b)
+        upper.append(data.b)
+    if data.has_box:
+        lower.append(data.lb_or_inf())
+        upper.append(data.ub_or_inf())
+    if not lower:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(lower), np.concatenate(upper)
+
+
+def two_sided_dual_guess(data: QPData, y: np.ndarray | None, z: np.ndarray | None,
+                         z_box: np.ndarray | None) -> np.ndarray:
+    """One multiplier vector (m,) for the rows ``[G; A; I]`` from qpsolvers-convention guesses (zeros
+    where a guess is absent)."""
+    out = np.zeros(data.m_in + data.m_eq + (data.n if data.has_box else 0))
+    offset = 0
+    for guess, size in ((z, data.m_in), (y, data.m_eq), (z_box, data.n if data.has_box else 0)):
+        if guess is not None and size:
+            out[offset:offset + size] = guess
+        offset += size
+    return out
+
+
+def split_two_sided_duals(data: QPData, y_all: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(y, z, z_box)`` (copies) of the multiplier vector of the rows ``[G; A; I]``; the solvers using
+    this layout share qpsolvers' sign convention (positive on an active upper side)."""
+    z = y_all[:data.m_in].copy()
+    y = y_all[data.m_in:data.m_in + data.m_eq].copy()
+    z_box = y_all[data.m_in + data.m_eq:].copy() if data.has_box else None
+    return y, z, z_box

@@ -1,15 +1,14 @@
 """QPALM through its stateful API: ``qpalm.Solver(data, settings)`` once, then per step ``update_q``,
 ``update_bounds`` and, when matrix values change, ``update_Q_A`` (layer: bench).
 
-QPALM's Python API allows the embedded loop: the solver object is built once (data copy, scaling and
-the symbolic and numeric LDL' factorisation of its KKT system), vectors are overwritten in place, and
-new values of Q and A are accepted as long as their sparsity pattern is unchanged (``update_Q_A`` takes
+QPALM's Python API allows the embedded loop: the solver object is built once (data copy and QPALM's
+setup), vectors are overwritten in place, and new values of Q and A are accepted as long as their sparsity pattern is unchanged (``update_Q_A`` takes
 the CSC ``data`` vectors; QPALM then refactors). A changed pattern or dimension needs a new solver.
 
-Layout, as qpsolvers builds it: constraint rows ``[A; G; I]`` with ``bmin = [b; -inf; lb]`` and
-``bmax = [b; h; ub]``; QPALM's single multiplier vector splits into ``y``, ``z``, ``z_box`` in that
-order, in qpsolvers' sign convention. Q is passed as the upper triangle of ``(P + P')/2`` (QPALM reads
-the upper triangle).
+Layout, as for OSQP (:func:`~.layout.two_sided_blocks`): constraint rows ``[G; A; I]`` with
+``bmin = [-inf; b; lb]`` and ``bmax = [h; b; ub]``; QPALM's single multiplier vector splits into ``z``,
+``y``, ``z_box`` in that order, in qpsolvers' sign convention. Q is passed as the upper triangle of
+``(P + P')/2`` (QPALM reads the upper triangle).
 
 Warm start: ``warm_start(x, y)`` sets the primal and dual starting point of the next solve. A solve
 without a guess starts from zero (QPALM's cold start), never from the previous instance's answer.
@@ -27,7 +26,8 @@ import numpy as np
 import qpalm
 
 from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
-from .layout import StackedCSC
+from .layout import (StackedCSC, split_two_sided_duals, two_sided_blocks, two_sided_bounds,
+                     two_sided_dual_guess)
 
 __all__ = ["QPALMBackend"]
 
@@ -43,43 +43,15 @@ class QPALMBackend(NativeBackend):
     def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
         return {"eps_abs": eps_abs, "eps_rel": 0.0}
 
-    def _blocks(self, data: QPData) -> list[Any]:
-        blocks: list[Any] = []
-        if data.m_eq:
-            blocks.append(data.A)
-        if data.m_in:
-            blocks.append(data.G)
-        if data.has_box:
-            blocks.append(("select", np.arange(data.n)))
-        return blocks
-
-    def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
-        lower: list[np.ndarray] = []
-        upper: list[np.ndarray] = []
-        if data.m_eq:
-            assert data.b is not None
-            lower.append(data.b)
-            upper.append(data.b)
-        if data.m_in:
-            assert data.h is not None
-            lower.append(np.full(data.m_in, -np.inf))
-            upper.append(data.h)
-        if data.has_box:
-            lower.append(data.lb_or_inf())
-            upper.append(data.ub_or_inf())
-        if not lower:
-            return np.zeros(0), np.zeros(0)
-        return np.concatenate(lower), np.concatenate(upper)
-
     def _setup(self, data: QPData) -> float:
         self._Q_layout = StackedCSC([data.P], data.n, symmetric="upper")
-        blocks = self._blocks(data)
+        blocks = two_sided_blocks(data)
         self._A_layout = StackedCSC(blocks, data.n)
         Qx, Ax = self._Q_layout.data([data.P]), self._A_layout.data(blocks)
         assert Qx is not None and Ax is not None  # built from these very matrices
         self._Qx, self._Ax = Qx, Ax
         self._m = self._A_layout.n_rows
-        bmin, bmax = self._bounds(data)
+        bmin, bmax = two_sided_bounds(data)
         settings = qpalm.Settings()
         settings.verbose = False
         for key, value in self.options.items():
@@ -96,7 +68,7 @@ class QPALMBackend(NativeBackend):
         return time.perf_counter() - start
 
     def _update(self, data: QPData, changes: MatrixChanges) -> tuple[str, float]:
-        bmin, bmax = self._bounds(data)
+        bmin, bmax = two_sided_bounds(data)
         Qx, Ax = self._Qx, self._Ax
         if changes.P:
             values = self._Q_layout.data([data.P])
@@ -104,7 +76,7 @@ class QPALMBackend(NativeBackend):
                 raise NeedsResetup("sparsity pattern of P changed")
             Qx = values
         if changes.G or changes.A:
-            values = self._A_layout.data(self._blocks(data))
+            values = self._A_layout.data(two_sided_blocks(data))
             if values is None:
                 raise NeedsResetup("sparsity pattern of G or A changed")
             Ax = values
@@ -125,13 +97,8 @@ class QPALMBackend(NativeBackend):
         assert data is not None
         warm = x0 is not None
         x_start = np.zeros(data.n) if x0 is None else np.asarray(x0, dtype=float)
-        y_start = np.zeros(self._m)
-        if warm:
-            offset = 0
-            for guess, size in ((y0, data.m_eq), (z0, data.m_in), (z_box0, data.n if data.has_box else 0)):
-                if guess is not None and size:
-                    y_start[offset:offset + size] = guess
-                offset += size
+        guess = (y0, z0, z_box0) if warm else (None, None, None)
+        y_start = two_sided_dual_guess(data, *guess)
         start = time.perf_counter()
         # Always set the starting point: zeros is QPALM's own cold start, and it keeps a guess given to
         # an earlier solve from carrying over.
@@ -140,10 +107,7 @@ class QPALMBackend(NativeBackend):
         solve_s = time.perf_counter() - start
         info = self._solver.info
         sol = self._solver.solution
-        y_all = np.array(sol.y, dtype=float)
-        y = y_all[:data.m_eq].copy()
-        z = y_all[data.m_eq:data.m_eq + data.m_in].copy()
-        z_box = y_all[data.m_eq + data.m_in:].copy() if data.has_box else None
+        y, z, z_box = split_two_sided_duals(data, np.array(sol.y, dtype=float))
         return RawResult(x=np.array(sol.x, dtype=float), y=y, z=z, z_box=z_box,
                          found=info.status_val == qpalm.Info.SOLVED, status=str(info.status),
                          iterations=int(info.iter), solve_time_s=solve_s, warm_started=warm)
