@@ -103,7 +103,7 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
     judged by our own KKT check, never by the solver's flag. Results go to one Parquet file.
     """
     from ..bench.campaign import CampaignConfig
-    from ..bench.profiles import parse_profiles
+    from ..bench.profiles import not_applicable_reason, parse_profiles
     from ..bench.replay import replay
     from ..bench.timing import RepeatPolicy
 
@@ -133,3 +133,8 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
     click.echo(f"timer resolution {timer['min_step_s'] * 1e9:.0f} ns, harness overhead "
                f"{timer['harness_overhead_s'] * 1e9:.0f} ns per timed call; sgm shift 10 us")
     click.echo(_table(report.summary))
+    for solver in config.solvers:  # pairs left out of the results on purpose, with the reason
+        for profile in config.profiles:
+            reason = not_applicable_reason(solver, profile)
+            if reason is not None:
+                click.echo(f"profile {profile!r} does not apply to {solver} (not run): {reason}")
