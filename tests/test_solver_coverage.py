@@ -182,3 +182,18 @@ def test_solvers_json_lists_new_solvers_and_marks_known_but_absent_ones(capsys: 
     for absent in ("qpswift", "qpoases", "hpipm"):
         assert by_name[absent]["installed"] is False and by_name[absent]["version"] is None
     assert not set(qpsolvers.available_solvers) & {n for n, s in by_name.items() if not s["installed"]}
+
+
+def test_replay_cli_names_the_pairs_it_leaves_out(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "r.parquet"
+    with pytest.raises(SystemExit) as code:
+        cli_main.main(["replay", str(PROBLEMS / "beam-dense"), "--solvers", "ecos,qpalm", "--settings",
+                       "default,high_accuracy", "--limit", "1", "--no-timing", "--no-reference", "--no-progress",
+                       "--out", str(out)])
+    assert code.value.code == 0
+    printed = capsys.readouterr().out
+    assert "profile 'high_accuracy' does not apply to ecos (not run)" in printed
+    assert "does not apply to qpalm" not in printed and "profile 'default' does not apply" not in printed
+    df, _ = read_results(out)
+    assert sorted(zip(df["solver"], df["profile"])) == [("ecos", "default"), ("qpalm", "default"),
+                                                        ("qpalm", "high_accuracy")]
