@@ -12,7 +12,7 @@ import pytest
 import qpsolvers
 
 from qpbench_husky.bench.kkt import kkt_residuals
-from qpbench_husky.bench.profiles import PROFILES, parse_profiles, solver_kwargs
+from qpbench_husky.bench.profiles import PROFILES, not_applicable_reason, parse_profiles, solver_kwargs
 from qpbench_husky.bench.summary import SGM_SHIFT_S, shifted_geometric_mean, summarize
 from qpbench_husky.bench.timing import (RepeatPolicy, gc_disabled, harness_overhead_s, time_call,
                                         timer_resolution_s)
@@ -112,6 +112,10 @@ def _box_qp() -> tuple[qpsolvers.Problem, np.ndarray]:
 @pytest.mark.parametrize("profile", ["low_accuracy", "high_accuracy"])
 def test_every_installed_solver_accepts_its_profile_settings(solver: str, profile: str) -> None:
     problem, x_star = _box_qp()
+    if not_applicable_reason(solver, profile) is not None:  # never run (ECOS): test_solver_coverage.py
+        with pytest.raises(InputError, match="does not apply"):
+            solver_kwargs(solver, profile)
+        return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sol = qpsolvers.solve_problem(problem, solver, **solver_kwargs(solver, profile))
