@@ -1,6 +1,6 @@
 """Atomic file replacement: a reader sees the old file or the whole new one, never a part.
 
-Layer: utility below every other layer (like :mod:`~qpbench_husky.errors`), so that the simulation's
+Layer: base, below every other layer (like :mod:`~qpbench_husky.errors`), so that the simulation's
 video recorder, the instance log, the results store and the reports all write files the same way.
 """
 
@@ -40,7 +40,7 @@ def fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def atomic_write(path: Path, write: Callable[[Path], None], *, fsync: bool = True) -> None:
+def atomic_write(path: Path, write: Callable[[Path], object], *, fsync: bool = True) -> None:
     """Call ``write(tmp_path)`` on a hidden temporary file next to ``path``, then rename it over
     ``path``. The temporary name starts with '.', which pyarrow/pandas directory readers skip,
     so a writer killed mid-write leaves nothing that reads as data. On error the temporary file

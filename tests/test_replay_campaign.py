@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import qpsolvers
-from replay_support import FOREIGN_DIR, box_qp, env_with_fakes, fake, run_cli, write_npz_run
 
 from qpbench_husky.bench.campaign import CampaignConfig
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.results import KEY_COLUMNS, read_results
 from qpbench_husky.bench.timing import RepeatPolicy
+from replay_support import FOREIGN_DIR, box_qp, env_with_fakes, fake, run_cli, write_npz_run
 
 FAST = RepeatPolicy(min_repeats=3, min_total_s=0.0, max_repeats=3)
 C_VECTORS = [np.array([0.5, 2.0, -1.0]), np.array([3.0, 0.2, 0.9]), np.array([-0.4, 1.5, 1.5])]
@@ -194,7 +194,9 @@ def test_resume_after_sigkill_of_the_replay_process(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--solvers", "nosuch"], "'nosuch' is not installed"),
+    (["--solvers", "nosuch"], "unknown solver 'nosuch'"),
+    (["--solvers", "no_such_module:solve"], "cannot import module 'no_such_module'"),
+    (["--solvers", "replay_fake_solvers:no_such_function"], "has no function 'no_such_function'"),
     (["--settings", "fast"], "unknown profile 'fast'"),
     (["--modes", "lukewarm"], "unknown mode 'lukewarm'"),
     (["--paths", "cuda"], "unknown path 'cuda'"),

@@ -8,6 +8,7 @@ import json
 import click
 
 from ..solvers import available_solvers, not_installed_solvers
+from ..tables import text_table
 
 __all__ = ["command"]
 
@@ -28,9 +29,7 @@ def command(as_json: bool) -> None:
                      "matrix_format": None, "installed": False} for name in missing]
         click.echo(json.dumps(entries))
         return
-    rows = [("solver", "package", "version", "matrices")]
-    rows += [(i.name, i.distribution or "?", i.version or "?", i.matrix_format) for i in infos]
-    rows += [(name, "-", "-", "not installed") for name in missing]
-    widths = [max(len(row[c]) for row in rows) for c in range(4)]
-    for row in rows:
-        click.echo("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+    rows = [{"solver": i.name, "package": i.distribution or "?", "version": i.version or "?",
+             "matrices": i.matrix_format} for i in infos]
+    rows += [{"solver": name, "package": "-", "version": "-", "matrices": "not installed"} for name in missing]
+    click.echo(text_table(rows))

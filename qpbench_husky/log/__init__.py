@@ -15,6 +15,8 @@ Layer: log (above the controller, below the benchmarks).
 - :mod:`.synthetic`: random QPs of the MPC's shapes, for tests and timing.
 
 Submodules are imported on demand, so that importing the package does not load pyarrow.
+
+Layer: log.
 """
 
 __all__: list[str] = []

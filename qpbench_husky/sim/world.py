@@ -7,6 +7,8 @@ so several can live in one process. PyBullet clears external forces after every 
 Two PyBullet conventions are corrected here so that callers see the URDF's conventions:
 the base pose PyBullet reports is that of the base's *inertial* frame (not the URDF root), and its
 joint indices differ from our joint order (mapped by name).
+
+Layer: sim.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from pybullet_utils import bullet_client  # noqa: E402
 
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..robot.urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
+from .attitude import roll_pitch_yaw_rad
 
 __all__ = ["Push", "WorldConfig", "RobotState", "World", "BEAM_WIDTH_M", "BEAM_HEIGHT_M"]
 
@@ -115,7 +118,7 @@ class RobotState:
     @property
     def rpy_rad(self) -> np.ndarray:
         """Roll, pitch, yaw (rad), shape (3,)."""
-        return np.array(pybullet.getEulerFromQuaternion(self.base_quat_xyzw))
+        return np.array(roll_pitch_yaw_rad(self.base_quat_xyzw))
 
 
 class _DirectClient(bullet_client.BulletClient):
@@ -345,7 +348,7 @@ class World:
             except pybullet.error:
                 pass  # already disconnected
 
-    def __enter__(self) -> "World":
+    def __enter__(self) -> World:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -9,6 +9,8 @@ because OSQP would otherwise start from the previous instance's solution. The st
 OSQP adapted during earlier solves (and the factorisation that goes with it) is kept, as in an
 embedded loop, so a cold solve after an update can take a different number of iterations than a
 solve on a freshly set-up solver.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -19,9 +21,9 @@ from typing import Any
 import numpy as np
 import osqp
 
-from .base import MatrixChanges, NativeBackend, QPData, RawResult, csc_value_updates
-from .layout import (StackedCSC, split_two_sided_duals, two_sided_blocks, two_sided_bounds,
-                     two_sided_dual_guess)
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, QPData, csc_value_updates
+from .layout import StackedCSC, split_two_sided_duals, two_sided_blocks, two_sided_bounds, two_sided_dual_guess
 
 __all__ = ["OSQPBackend"]
 
@@ -32,10 +34,6 @@ class OSQPBackend(NativeBackend):
     name = "osqp"
     supports_warm_start = True
     warm_start_note = "warm_start(x, y): ADMM restarts from the given primal and dual iterates"
-
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0}
 
     def _setup(self, data: QPData) -> float:
         self._P_layout = StackedCSC([data.P], data.n, symmetric="upper")
@@ -61,7 +59,7 @@ class OSQPBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), time.perf_counter() - start
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         warm = x0 is not None
@@ -76,5 +74,5 @@ class OSQPBackend(NativeBackend):
         y_all = None if res.y is None else np.asarray(res.y, dtype=float)
         y, z, z_box = (None, None, None) if y_all is None else split_two_sided_duals(data, y_all)
         x = None if res.x is None else np.asarray(res.x, dtype=float).copy()
-        return RawResult(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
+        return self._answer(x=x, y=y, z=z, z_box=z_box, found=bool(found), status=str(res.info.status),
                          iterations=int(res.info.iter), solve_time_s=solve_s, warm_started=warm)

@@ -20,14 +20,13 @@ one on which QPALM is actually warm-started.
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 import qpalm
 
-from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData, RawResult
-from .layout import (StackedCSC, split_two_sided_duals, two_sided_blocks, two_sided_bounds,
-                     two_sided_dual_guess)
+from ...answer import Answer
+from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
+from .layout import StackedCSC, split_two_sided_duals, two_sided_blocks, two_sided_bounds, two_sided_dual_guess
 
 __all__ = ["QPALMBackend"]
 
@@ -38,10 +37,6 @@ class QPALMBackend(NativeBackend):
     name = "qpalm"
     supports_warm_start = True
     warm_start_note = "warm_start(x, y): the next solve starts from the given primal and dual point"
-
-    @classmethod
-    def tolerance_options(cls, eps_abs: float) -> dict[str, Any]:
-        return {"eps_abs": eps_abs, "eps_rel": 0.0}
 
     def _setup(self, data: QPData) -> float:
         self._Q_layout = StackedCSC([data.P], data.n, symmetric="upper")
@@ -92,7 +87,7 @@ class QPALMBackend(NativeBackend):
         return ("matrices" if changes.any else "vectors"), elapsed
 
     def _solve(self, x0: np.ndarray | None, y0: np.ndarray | None, z0: np.ndarray | None,
-               z_box0: np.ndarray | None) -> RawResult:
+               z_box0: np.ndarray | None) -> Answer:
         data = self.data
         assert data is not None
         warm = x0 is not None
@@ -108,6 +103,6 @@ class QPALMBackend(NativeBackend):
         info = self._solver.info
         sol = self._solver.solution
         y, z, z_box = split_two_sided_duals(data, np.array(sol.y, dtype=float))
-        return RawResult(x=np.array(sol.x, dtype=float), y=y, z=z, z_box=z_box,
-                         found=info.status_val == qpalm.Info.SOLVED, status=str(info.status),
-                         iterations=int(info.iter), solve_time_s=solve_s, warm_started=warm)
+        return self._answer(x=np.array(sol.x, dtype=float), y=y, z=z, z_box=z_box,
+                            found=info.status_val == qpalm.Info.SOLVED, status=str(info.status),
+                            iterations=int(info.iter), solve_time_s=solve_s, warm_started=warm)
