@@ -16,6 +16,7 @@ import pytest
 import qpsolvers
 
 from qpbench_husky.bench.campaign import CampaignConfig
+from qpbench_husky.bench.profiles import PROFILES
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.results import KEY_COLUMNS, read_results
 from qpbench_husky.bench.timing import RepeatPolicy
@@ -329,3 +330,50 @@ def test_infeasible_problem_is_reported_infeasible_not_solved(tmp_path: Path) ->
     assert rows.loc["proxqp", "outcome"] == "infeasible-reported"
     assert rows.loc["quadprog", "outcome"] in ("failed", "infeasible-reported")
     assert set(df["reference_status"]) == {"infeasible"}
+
+
+def test_profile_independent_solver_is_timed_once_and_rows_say_so(box_run: Path, tmp_path: Path) -> None:
+    """quadprog takes no tolerance parameter: one timed run per instance serves all four profiles,
+    each row classified at its own tolerance; osqp's settings differ by profile, so every row is its
+    own measurement. Adaptive repeats record the confidence interval reached."""
+    config = CampaignConfig(solvers=("quadprog", "osqp"), profiles=("default", "low_accuracy", "mid_accuracy",
+                                                                      "high_accuracy"),
+                            policy=RepeatPolicy(min_repeats=5, max_repeats=50, ci_rel=0.02, max_total_s=1.0),
+                            reference=False)
+    replay([box_run], config, tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert len(df) == 3 * 2 * 4
+    for instance_id, rows in df[df.solver == "quadprog"].groupby("instance_id"):
+        own = rows[rows.timing_shared_with.isna()]
+        assert len(own) == 1, instance_id
+        shared = rows[rows.timing_shared_with.notna()]
+        assert set(shared.timing_shared_with) == set(own.profile)
+        assert (shared.runtime_median_s == own.runtime_median_s.iloc[0]).all()
+        assert sorted(rows.tolerance) == sorted(PROFILES[p].tolerance for p in rows.profile)
+        assert set(rows.outcome) == {"solved"}
+    assert df[df.solver == "osqp"].timing_shared_with.isna().all()
+    timed = df[df.timing_shared_with.isna()]
+    assert (timed.repeats >= 5).all() and (timed.repeats <= 50).all()
+    assert ((timed.runtime_ci_rel <= 0.02) | (timed.repeats == 50)).all()
+
+
+def test_accuracy_lane_gives_the_rows_of_the_inline_path(box_run: Path) -> None:
+    """References solved on the second worker and answers checked on the lane's thread: the same
+    outcomes, residuals, references and solutions as doing it all in line, in the same order."""
+    from qpbench_husky.bench.campaign import AccuracyLane, plan_chunks, run_chunk
+    from qpbench_husky.bench.sources import load_source
+    from qpbench_husky.bench.worker import SolverWorker
+
+    config = CampaignConfig(solvers=("quadprog", "daqp"), profiles=("default", "high_accuracy"), policy=FAST,
+                            modes=("cold", "warm"))
+    source = load_source(box_run)
+    chunks = plan_chunks([(source.label, source.instances)], config, set(), {})
+    columns = ("instance_id", "solver", "profile", "mode", "outcome", "primal_residual", "reference_cost",
+               "cost_error", "warm_start", "timing_shared_with")
+    with SolverWorker(timeout_s=1.0) as worker:
+        inline = [[tuple(r.get(c) for c in columns) + (tuple(r["x"]),) for r in rows]
+                  for chunk in chunks for rows in run_chunk(chunk, config, worker, {})]
+        with AccuracyLane(1.0) as lane:
+            laned = [[tuple(r.get(c) for c in columns) + (tuple(r["x"]),) for r in rows]
+                     for chunk in chunks for rows in run_chunk(chunk, config, worker, {}, lane)]
+    assert len(inline) == len(C_VECTORS) and laned == inline
