@@ -36,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "validate": "validate",
     "replay": "replay",
     "report": "report",
+    "pick": "pick",
 }
 
 
