@@ -16,7 +16,8 @@ __all__ = ["NATIVE_BACKENDS", "WARM_START_NOTES", "native_backend"]
 #: module -> backend class name, one per solver.
 _MODULES: dict[str, str] = {
     "clarabel_backend": "ClarabelBackend", "daqp_backend": "DAQPBackend", "osqp_backend": "OSQPBackend",
-    "piqp_backend": "PIQPBackend", "proxqp_backend": "ProxQPBackend", "quadprog_backend": "QuadprogBackend"}
+    "piqp_backend": "PIQPBackend", "proxqp_backend": "ProxQPBackend", "qpalm_backend": "QPALMBackend",
+    "quadprog_backend": "QuadprogBackend"}
 
 
 def _load_backends() -> dict[str, type[NativeBackend]]:
