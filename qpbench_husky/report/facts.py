@@ -61,6 +61,16 @@ SOLVER_FACTS: dict[str, SolverFacts] = {f.solver: f for f in (
          "warm_start": _QPS.format("clarabel") + " ('not used by Clarabel')",
          "matrices": _QPS_MAT}),
     SolverFacts(
+        "cvxopt", "GPL-3.0-or-later", "copyleft", "Python on C matrix and BLAS/LAPACK routines", False, True,
+        True, "dense+sparse",
+        {"license": "pypi.org/project/cvxopt: GPL-3.0-or-later (LICENSE in the distribution)",
+         "language": "cvxopt.org: 'a free software package for convex optimization based on the Python "
+                     "programming language'; cvxopt/coneprog.py (coneqp) is Python",
+         "codegen": "cvxopt.org documentation: no code generation",
+         "dynamic_memory_after_setup": "cvxopt/coneprog.py: coneqp has no setup step and creates new "
+                                       "matrix objects in every iteration",
+         "warm_start": _QPS.format("cvxopt"), "matrices": _QPS_MAT}),
+    SolverFacts(
         "daqp", "MIT", "permissive", "C", True, False, True, "dense",
         {"license": "github.com/darnstrom/daqp LICENSE",
          "language": "github.com/darnstrom/daqp README: 'written in C and is library free'",
@@ -69,12 +79,30 @@ SOLVER_FACTS: dict[str, SolverFacts] = {f.solver: f for f in (
                                        "allocated once, solves use it in place",
          "warm_start": _QPS.format("daqp"), "matrices": _QPS_MAT}),
     SolverFacts(
+        "ecos", "GPL-3.0", "copyleft", "C (ANSI C, library-free)", False, None, False, "dense",
+        {"license": "pypi.org/project/ecos: license GPLv3 (github.com/embotech/ecos COPYING)",
+         "language": "github.com/embotech/ecos README: 'ECOS is written in low footprint, single-threaded, "
+                     "library-free ANSI-C'",
+         "codegen": "github.com/embotech/ecos: no code generator of its own (CVXPYgen can target it)",
+         "dynamic_memory_after_setup": "not stated in the ECOS documentation (ECOS_setup allocates the "
+                                       "workspace; the README does not say ECOS_solve is allocation free)",
+         "warm_start": _QPS.format("ecos") + " ('not used by ECOS')", "matrices": _QPS_MAT}),
+    SolverFacts(
         "highs", "MIT", "permissive", "C++", False, None, True, "sparse",
         {"license": "github.com/ERGO-Code/HiGHS LICENSE.txt",
          "language": "github.com/ERGO-Code/HiGHS (C++11)",
          "codegen": "HiGHS documentation: no code generation",
          "dynamic_memory_after_setup": "not stated in the HiGHS documentation",
          "warm_start": _QPS.format("highs"), "matrices": _QPS_MAT}),
+    SolverFacts(
+        "kvxopt", "GPL-3.0-or-later", "copyleft", "Python on C matrix and BLAS/LAPACK routines (a CVXOPT fork)",
+        False, True, True, "dense+sparse",
+        {"license": "pypi.org/project/kvxopt: License-Expression GPL-3.0-or-later",
+         "language": "github.com/sanurielf/kvxopt README: a fork of CVXOPT; coneqp is CVXOPT's Python code",
+         "codegen": "github.com/sanurielf/kvxopt: no code generation",
+         "dynamic_memory_after_setup": "kvxopt/coneprog.py (as CVXOPT): no setup step, new matrix objects "
+                                       "in every iteration",
+         "warm_start": _QPS.format("kvxopt"), "matrices": _QPS_MAT}),
     SolverFacts(
         "osqp", "Apache-2.0", "permissive", "C", True, False, True, "sparse",
         {"license": "osqp.org: 'Its license is Apache 2.0'",
@@ -98,6 +126,17 @@ SOLVER_FACTS: dict[str, SolverFacts] = {f.solver: f for f in (
          "codegen": "proxsuite documentation: no code generation",
          "dynamic_memory_after_setup": "not stated in the proxsuite documentation",
          "warm_start": _QPS.format("proxqp"), "matrices": _QPS_MAT}),
+    SolverFacts(
+        "qpalm", "LGPL-3.0-or-later", "copyleft", "C (with the LADEL sparse LDL library)", False, None, True,
+        "sparse",
+        {"license": "pypi.org/project/qpalm: License-Expression LGPL-3.0-or-later (weak copyleft: static "
+                    "linking into closed firmware needs relinkable objects)",
+         "language": "github.com/kul-optec/QPALM README: QPALM and LADEL are written in C",
+         "codegen": "github.com/kul-optec/QPALM: no code generation",
+         "dynamic_memory_after_setup": "not stated in the QPALM documentation",
+         "warm_start": _QPS.format("qpalm") + " (qpsolvers forwards it as a setting QPALM ignores; the "
+                                              "native path warm-starts through Solver.warm_start)",
+         "matrices": _QPS_MAT}),
     SolverFacts(
         "quadprog", "GPL-2.0-or-later", "copyleft", "C (from Turlach's Fortran), Cython wrapper", False, True,
         False, "dense",
