@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .paths import EXTRA_PATH_COLUMNS, EXTRA_PATHS
 from .profiles import PROFILES, solver_kwargs
 from .sources import ReplayInstance
 from .timing import RepeatPolicy
@@ -37,7 +38,7 @@ __all__ = ["MODES", "PATHS", "CampaignConfig", "CellSpec", "InstanceTask", "Chun
 log = logging.getLogger(__name__)
 
 MODES: tuple[str, ...] = ("cold", "warm")
-PATHS: tuple[str, ...] = ("qpsolvers", "native")
+PATHS: tuple[str, ...] = ("qpsolvers", "native", *EXTRA_PATHS)
 #: Outcomes after which the solver's x is carried to the next step as a warm start (a controller
 #: would use any answer its solver returned).
 _WARM_SOURCE_OUTCOMES = frozenset({"solved", "inaccurate"})
@@ -60,6 +61,8 @@ class CampaignConfig:
     chunk_size: int = 50
     #: Solvers that have a native backend (None = all): native cells exist for these only.
     native_solvers: tuple[str, ...] | None = None
+    #: (path, solvers) for registered extra paths (bench/paths.py): their cells exist for these only.
+    path_solvers: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
     @property
     def reference_timeout_s(self) -> float:
@@ -116,9 +119,11 @@ def cell_order(dataset: str, instance_id: str, seed: int, n: int) -> np.ndarray:
 
 def all_cells(config: CampaignConfig) -> list[CellSpec]:
     """Every cell kind of one instance, in a fixed order (the random order is drawn over it)."""
+    limited = dict(config.path_solvers)
     return [CellSpec(s, p, m, a) for s in config.solvers for p in config.profiles for m in config.modes
             for a in config.paths
-            if a != "native" or config.native_solvers is None or s in config.native_solvers]
+            if (a != "native" or config.native_solvers is None or s in config.native_solvers)
+            and (a not in limited or s in limited[a])]
 
 
 def _run_sort_key(inst: ReplayInstance) -> tuple[int, int]:
@@ -251,6 +256,7 @@ def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
         "build_time_s": reply.build_time_s, "solve_time_s": reply.solve_time_s,
         "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
         "native_update_kind": reply.extras.get("update_kind"), "worker_pid": reply.worker_pid,
+        **{k: reply.extras[k] for k in EXTRA_PATH_COLUMNS if k in reply.extras},
     }
 
 
@@ -334,7 +340,8 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
                 initvals=initvals, kwargs=solver_kwargs(cell.solver, cell.profile), timing=config.timing,
                 policy=config.policy,
                 # native solver objects live per run and cell kind, so cold and warm never share state
-                chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}"))
+                chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}",
+                meta=inst.meta))
             columns, x_next = _result_columns(task, cell, reply, reference, config.timing)
             rows.append({**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
                          "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance,

@@ -84,12 +84,45 @@ class _Writer:
 def _check_solvers(solvers: Sequence[str], paths: Sequence[str]) -> None:
     import qpsolvers
 
+    from .paths import EXTRA_PATHS, path_module
+
+    extra = {name for path in paths if path in EXTRA_PATHS
+             for name in path_module(path).supported_solvers(path, solvers)}
     for name in solvers:
-        if ":" in name:
+        if ":" in name or name in extra:
             continue  # "module:function" test solvers are resolved in the worker
         if name not in qpsolvers.available_solvers:
             raise InputError(f"--solvers: {name!r} is not installed "
                              f"(installed: {', '.join(qpsolvers.available_solvers)})")
+
+
+def _prepare_extra_paths(config: CampaignConfig, loaded: Sequence[tuple[str, Sequence[Any]]]) -> CampaignConfig:
+    """Limit the cells of registered extra paths to the solvers they support, and let each path
+    prepare (e.g. build its C code) for the formulations present, before any worker starts."""
+    from .paths import EXTRA_PATHS, path_module
+
+    limited = []
+    shapes = sorted({(str(inst.meta.get("formulation")), int(inst.meta.get("horizon") or 0))
+                     for _, insts in loaded for inst in insts})
+    for path in config.paths:
+        if path not in EXTRA_PATHS:
+            continue
+        module = path_module(path)
+        supported = tuple(module.supported_solvers(path, config.solvers))
+        limited.append((path, supported))
+        if supported:
+            module.prepare(path, config, shapes)
+        missing = sorted(set(config.solvers) - set(supported))
+        if missing:
+            log.info("no %s path for %s: no %s cells for them", path, ", ".join(missing), path)
+    if limited:
+        # Solvers known only to an extra path (e.g. qoco's C build) get no qpsolvers/native cells.
+        import qpsolvers
+
+        plain = tuple(s for s in config.solvers if ":" in s or s in qpsolvers.available_solvers)
+        if len(plain) < len(config.solvers):
+            limited += [(p, plain) for p in ("qpsolvers", "native") if p in config.paths]
+    return dataclasses.replace(config, path_solvers=tuple(limited)) if limited else config
 
 
 def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
@@ -148,6 +181,7 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
         missing = sorted(set(config.solvers) - set(config.native_solvers or ()))
         if missing:
             log.info("no native backend for %s: no native cells for them", ", ".join(missing))
+    config = _prepare_extra_paths(config, loaded)
     table, _ = store.load()
     finished = set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
     stored_x = _stored_warm_solutions(table) if "warm" in config.modes else {}

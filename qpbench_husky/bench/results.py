@@ -85,7 +85,13 @@ RESULTS_SCHEMA = pa.schema([
     ("order_in_instance", _I64), ("seed", _I64), ("finished_unix_s", _F64),
     # solution, for later analysis and for warm starts of a resumed sequence
     ("x", pa.list_(_F64)),
+    # C paths (codegen, codegen-float32): solve time measured inside C, footprint of the compiled
+    # solver (bytes of code and of static data, ``size``), heap use after setup (allocation shim)
+    ("c_solve_time_s", _F64), ("code_size_bytes", _I64), ("data_size_bytes", _I64),
+    ("allocates_after_setup", _BOOL),
 ])
+#: Columns added after files of this schema version were first written: null when a file lacks them.
+_LATER_COLUMNS = frozenset({"c_solve_time_s", "code_size_bytes", "data_size_bytes", "allocates_after_setup"})
 _COLUMN_NAMES = frozenset(RESULTS_SCHEMA.names)
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
@@ -124,6 +130,9 @@ def _read_table(path: Path) -> tuple[pa.Table, list[dict[str, Any]]]:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as exc:
         raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
+    for f in RESULTS_SCHEMA:
+        if f.name in _LATER_COLUMNS and f.name not in table.column_names:
+            table = table.append_column(f, pa.nulls(table.num_rows, type=f.type))
     missing = [f.name for f in RESULTS_SCHEMA if f.name not in table.column_names]
     if missing:
         raise DatasetError(f"{path}: results file lacks column {missing[0]!r}")

@@ -37,6 +37,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any, BinaryIO
 
+from .paths import EXTRA_PATHS, path_handler
+
 __all__ = ["SolveRequest", "SolveReply", "WorkerFailure", "ReferenceRequest", "SolverWorker",
            "resolve_solver", "child_environment"]
 
@@ -66,6 +68,8 @@ class SolveRequest:
     timing: bool
     policy: Any
     chain: str | None = None
+    #: The instance's meta (contact schedule, x0, ...): the cvxpy and C paths need the layout.
+    meta: Any = None
 
 
 @dataclass(frozen=True)
@@ -304,6 +308,14 @@ class SolverWorker:
         try:
             while True:
                 msg = _recv_deadline(fd, deadline)
+                if isinstance(msg, tuple) and msg and msg[0] == "setup-started":
+                    # A path with a slow one-time setup (CVXPY canonicalisation) announces it with its
+                    # own bound; the evaluated call then gets timeout_s again from "setup-done".
+                    deadline = time.monotonic() + float(msg[1])
+                    continue
+                if isinstance(msg, tuple) and msg and msg[0] == "setup-done":
+                    deadline = time.monotonic() + self.timeout_s
+                    continue
                 if isinstance(msg, tuple) and msg and msg[0] == "first-call-done":
                     # Each further call (warm-up, repeats, one overrun) gets timeout_s too.
                     n_calls = request.policy.warmup + request.policy.min_repeats + 1
@@ -510,6 +522,8 @@ def _child_main() -> None:
             continue
         if req.path == "native":
             reply = _solve_native(req, chains, send)
+        elif req.path in EXTRA_PATHS:
+            reply = path_handler(req.path)(req, chains, send)
         else:
             reply = _solve_qpsolvers(req, send)
         reply.worker_pid = os.getpid()

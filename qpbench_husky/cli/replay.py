@@ -9,12 +9,13 @@ from typing import Any
 
 import click
 
+from ..bench.paths import EXTRA_PATHS
 from ..errors import InputError
 
 __all__ = ["command"]
 
 _MODE_ALIASES = {"cold": "cold", "warm": "warm", "sequence": "warm"}
-_PATHS = ("qpsolvers", "native")
+_PATHS = ("qpsolvers", "native", *EXTRA_PATHS)
 
 
 def _split(text: str) -> list[str]:
@@ -54,13 +55,13 @@ def _us(value: float | None) -> str:
 
 
 def _table(summary: list[dict[str, Any]]) -> str:
-    head = (f"{'solver':<22} {'profile':<13} {'mode':<4} {'path':<9} {'solved':>9} "
+    head = (f"{'solver':<22} {'profile':<13} {'mode':<4} {'path':<15} {'solved':>9} "
             f"{'median us':>10} {'p90':>9} {'p99':>9} {'max':>9} {'sgm':>9}")
     lines = [head, "-" * len(head)]
     for s in summary:
         n_valid = s["n_cells"] - s["outcomes"]["invalid-input"]
         rt = s["runtime_s"]
-        lines.append(f"{s['solver']:<22} {s['profile']:<13} {s['mode']:<4} {s['path']:<9} "
+        lines.append(f"{s['solver']:<22} {s['profile']:<13} {s['mode']:<4} {s['path']:<15} "
                      f"{s['outcomes']['solved']:>4}/{n_valid:<4} {_us(rt['median']):>10} {_us(rt['p90']):>9} "
                      f"{_us(rt['p99']):>9} {_us(rt['max']):>9} {_us(rt['shifted_geometric_mean']):>9}")
     return "\n".join(lines)
@@ -75,7 +76,9 @@ def _table(summary: list[dict[str, Any]]) -> str:
 @click.option("--modes", default="cold", help="cold, warm (= sequence: step order, initvals = previous "
                                               "solution shifted), or both comma-separated.")
 @click.option("--paths", default="qpsolvers",
-              help="qpsolvers (solve_problem per call), native (set up once, update per step), or both.")
+              help="Comma-separated: qpsolvers (solve_problem per call), native (set up once, update per "
+                   "step), cvxpy (the MPC written in CVXPY, sparse instances), codegen / codegen-float32 "
+                   "(generated C: osqp, qoco), or all.")
 @click.option("--out", "out", required=True, type=click.Path(path_type=Path),
               help="Results Parquet file; rerunning the same command resumes it.")
 @click.option("--timeout", "timeout_s", default=1.0, type=float, help="Per-instance solver timeout, seconds.")
