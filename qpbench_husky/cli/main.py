@@ -24,6 +24,7 @@ __all__ = ["cli", "main", "run_command", "COMMANDS"]
 #: command name -> module under qpbench_husky.cli defining a click command called ``command``.
 COMMANDS: dict[str, str] = {
     "campaign": "campaign",
+    "codegen": "codegen",
     "demo": "demo",
     "simulate": "simulate",
     "solvers": "solvers",

@@ -25,14 +25,17 @@ from ..controller.mpc_qp import DecisionLayout
 from .fixed import _maps, fixed_structure
 from .project import CProject
 
-__all__ = ["CResult", "CSolver", "osqp_c_status_solved"]
+__all__ = ["CResult", "CSolver", "FLOAT32_MIN_TOLERANCE"]
 
 _DP = ctypes.POINTER(ctypes.c_double)
 _IP = ctypes.POINTER(ctypes.c_int)
 #: Solver defaults the "default" profile keeps: (eps_abs, eps_rel, max_iter).
 _DEFAULTS = {"osqp": (1e-3, 1e-3, 4000), "qoco": (1e-7, 1e-7, 200)}
-#: Status values meaning "solved" (OSQP: OSQP_SOLVED; QOCO: QOCO_SOLVED).
-osqp_c_status_solved = 1
+#: Status values that return a solution (solved, solved inaccurate, for both solvers): our KKT
+#: check then decides whether it is accurate.
+_FOUND = (1, 2)
+#: Tightest tolerance asked of a float32 build.
+FLOAT32_MIN_TOLERANCE = 1e-5
 _STATUS_TEXT = {"osqp": {1: "solved", 2: "solved inaccurate", 3: "primal infeasible", 4: "dual infeasible",
                          7: "maximum iterations reached", -4: "non convex", 5: "primal infeasible inaccurate",
                          6: "dual infeasible inaccurate"},
@@ -79,6 +82,11 @@ class CSolver:
         eps = PROFILE_EPS_ABS.get(profile, None)
         d_abs, d_rel, d_iter = _DEFAULTS[self.solver]
         self.eps_abs, self.eps_rel = (d_abs, d_rel) if eps is None else (eps, 0.0)
+        if project.precision == "float32":
+            # Tolerances below single precision's resolution cannot be met (QOCO's default 1e-7 ends
+            # in "numerical error"): float32 builds stop at 1e-5 at the tightest.
+            self.eps_abs = max(self.eps_abs, FLOAT32_MIN_TOLERANCE)
+            self.eps_rel = max(self.eps_rel, FLOAT32_MIN_TOLERANCE) if self.eps_rel else 0.0
         self.max_iter = d_iter if eps is None else 10 * d_iter
         self._slots: dict[int, tuple[int, Any]] = {}  # id(layout) -> (slot, qoco patterns)
         self._layouts: list[DecisionLayout] = []       # keeps layouts alive (ids stay unique)
@@ -143,7 +151,7 @@ class CSolver:
         if rc:
             raise RuntimeError(f"qpb_update failed with code {rc}")
         x, y_eq, z_in, z_box = fs.solution_back(layout, z, y)
-        return CResult(found=status == osqp_c_status_solved and bool(np.all(np.isfinite(x))), x=x, y=y_eq, z=z_in,
+        return CResult(found=status in _FOUND and bool(np.all(np.isfinite(x))), x=x, y=y_eq, z=z_in,
                        z_box=z_box, status=_STATUS_TEXT["osqp"].get(status, f"status {status}"),
                        iterations=iters.value, c_solve_s=solve_s.value, call_s=call_s, allocations=allocations,
                        setup=setup)
@@ -213,7 +221,7 @@ class CSolver:
         z_box = np.zeros(n)
         z_box[up] += z[n_g:n_g + up.size]
         z_box[lo] -= z[n_g + up.size:]
-        return CResult(found=status == 1 and bool(np.all(np.isfinite(x))), x=x, y=y[:p] if p else None,
+        return CResult(found=status in _FOUND and bool(np.all(np.isfinite(x))), x=x, y=y[:p] if p else None,
                        z=z[:n_g] if n_g else None, z_box=z_box,
                        status=_STATUS_TEXT["qoco"].get(status, f"status {status}"), iterations=iters.value,
                        c_solve_s=solve_s.value, call_s=call_s, allocations=allocations, setup=setup)
