@@ -136,3 +136,27 @@ def test_cli_codegen_unwritable_folder(tmp_path: Path) -> None:
     proc = run_cli("codegen", "--solver", "osqp", "--out", str(blocker / "sub"))
     assert proc.returncode == 2
     assert "not writable" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("formulation", ["dense", "sparse"])
+def test_layout_read_back_from_the_qp(formulation: str) -> None:
+    from qpbench_husky.codegen.inloop import layout_of_problem
+
+    for inst in _instances(formulation, n=6, every=17):
+        true = layout_from_meta(inst.meta)
+        read = layout_of_problem(inst.problem, formulation, true.horizon)
+        assert read.n_var == true.n_var
+        assert [s.stop - s.start for s in read.step_slices] == [s.stop - s.start for s in true.step_slices]
+        assert [ids.size for ids in read.stance_ids] == [ids.size for ids in true.stance_ids]
+
+
+@pytest.mark.slow
+def test_closed_loop_with_float32_c_solver_in_the_loop(codegen_cache: Path) -> None:
+    from qpbench_husky.codegen.inloop import register_c_solver
+    from qpbench_husky.runner import run_scenario
+    from qpbench_husky.scenarios import RunOptions
+
+    name = register_c_solver("osqp", "float32", "dense")
+    result = run_scenario(RunOptions(scenario="beam", duration_s=2.0, solver=name, formulation="dense"))
+    assert result.summary["survived"], result.summary["fail_reason"]
+    assert result.summary["solver"] == "c-osqp-float32"

@@ -18,6 +18,7 @@ Answers go through the same KKT check as every other path.
 from __future__ import annotations
 
 import statistics
+import sys
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -75,7 +76,13 @@ def _median(values: Sequence[float]) -> float | None:
 
 
 def _solve_cvxpy(req: SolveRequest, layout: Any, chains: dict[str, Any], send: Callable[[object], None]) -> SolveReply:
+    first_use = "qpbench_husky.controller.cvxpy_qp" not in sys.modules
+    if first_use:  # importing CVXPY takes seconds: part of the path's setup, not of the timed call
+        send(("setup-started", CVXPY_SETUP_BUDGET_S))
     from ..controller.cvxpy_qp import CvxpyMPC, model_data_from_sparse_problem
+
+    if first_use:
+        send(("setup-done",))
 
     try:
         data = model_data_from_sparse_problem(req.problem, layout, req.meta["x0"], req.meta["x_ref"])
