@@ -49,7 +49,8 @@ _ABS_PARAMS: dict[str, tuple[str, ...]] = {
     "clarabel": ("tol_feas", "tol_gap_abs"),
     "cvxopt": ("feastol",),
     "daqp": ("primal_tol", "dual_tol"),
-    "ecos": ("feastol",),
+    # ECOS stops on its gap tolerances too, and its relative one must be positive: all three get eps_abs.
+    "ecos": ("feastol", "abstol", "reltol"),
     "gurobi": ("FeasibilityTol", "OptimalityTol"),
     "highs": ("primal_feasibility_tolerance", "dual_feasibility_tolerance"),
     "hpipm": ("tol_stat", "tol_eq", "tol_ineq", "tol_dual_gap"),

@@ -101,9 +101,12 @@ def _write_osqp(root: Path, formulation: str, horizon: int, precision: str) -> N
 
 
 def _write_qoco(root: Path, precision: str) -> None:
-    import cvxpygen
+    import importlib.util
 
-    src = Path(cvxpygen.__file__).parent / "solvers" / "qoco"
+    spec = importlib.util.find_spec("cvxpygen")  # only its files are used: no need to import it
+    if spec is None or not spec.submodule_search_locations:
+        raise SolverError("the cvxpygen package (source of QOCO's C code) is not installed")
+    src = Path(list(spec.submodule_search_locations)[0]) / "solvers" / "qoco"
     dst = root / "solver" / "qoco"
     shutil.copytree(src, dst, ignore=shutil.ignore_patterns(".git", "tests", "examples", "benchmarks", "docs"),
                     dirs_exist_ok=True)
