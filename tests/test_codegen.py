@@ -160,3 +160,22 @@ def test_closed_loop_with_float32_c_solver_in_the_loop(codegen_cache: Path) -> N
     result = run_scenario(RunOptions(scenario="beam", duration_s=2.0, solver=name, formulation="dense"))
     assert result.summary["survived"], result.summary["fail_reason"]
     assert result.summary["solver"] == "c-osqp-float32"
+
+
+def test_results_written_before_the_c_columns_still_read(tmp_path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from qpbench_husky.bench.results import META_KIND_KEY, META_VERSION_KEY, RESULTS_SCHEMA, read_results
+
+    later = ("c_solve_time_s", "code_size_bytes", "data_size_bytes", "allocates_after_setup")
+    old = pa.schema([f for f in RESULTS_SCHEMA if f.name not in later])
+    row = {name: None for name in old.names} | {"dataset": "d", "instance_id": "i", "solver": "osqp",
+                                                 "profile": "default", "mode": "cold", "path": "qpsolvers"}
+    table = pa.Table.from_pylist([row], schema=old).replace_schema_metadata(
+        {META_VERSION_KEY: b"1", META_KIND_KEY: b"replay-results"})
+    path = tmp_path / "old.parquet"
+    pq.write_table(table, path)
+    df, _ = read_results(path)
+    assert len(df) == 1 and all(name in df for name in later)
+    assert df["c_solve_time_s"].isna().all()

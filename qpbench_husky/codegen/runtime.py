@@ -88,8 +88,7 @@ class CSolver:
             self.eps_abs = max(self.eps_abs, FLOAT32_MIN_TOLERANCE)
             self.eps_rel = max(self.eps_rel, FLOAT32_MIN_TOLERANCE) if self.eps_rel else 0.0
         self.max_iter = d_iter if eps is None else 10 * d_iter
-        self._slots: dict[int, tuple[int, Any]] = {}  # id(layout) -> (slot, qoco patterns)
-        self._layouts: list[DecisionLayout] = []       # keeps layouts alive (ids stay unique)
+        self._slots: dict[int, tuple[int, Any]] = {}  # schedule key -> (slot, qoco patterns)
         self._ready = False
         if self.solver == "osqp":
             n, m, pn, cn = (ctypes.c_int() for _ in range(4))
@@ -188,7 +187,8 @@ class CSolver:
         d = self._qoco_data(problem)
         P, A, G = d["P"], d["A"], d["G"]
         n, m, p = P.shape[0], G.shape[0], A.shape[0]
-        key = id(layout)
+        # One slot per contact schedule (the layout's input index says which inputs exist).
+        key = hash((layout.formulation, layout.input_index.tobytes()))
         setup = key not in self._slots
         if setup:
             slot = len(self._slots)
@@ -203,7 +203,6 @@ class CSolver:
             if rc:
                 raise RuntimeError(f"qpb_qoco_setup failed with code {rc}")
             self._slots[key] = (slot, pats)
-            self._layouts.append(layout)
         slot, pats = self._slots[key]
         for mat, (ind, ptr) in zip((P, A, G), pats):
             if not (np.array_equal(mat.indices, ind) and np.array_equal(mat.indptr, ptr)):

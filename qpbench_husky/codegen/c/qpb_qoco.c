@@ -44,8 +44,13 @@ int qpb_qoco_setup(int slot, int n, int m, int p,
                    int a_nnz, const double* a_x, const int* a_i, const int* a_p, const double* b,
                    int g_nnz, const double* g_x, const int* g_i, const int* g_p, const double* h,
                    double eps_abs, double eps_rel, int max_iter) {
-  if (slot < 0 || slot >= QPB_SLOTS || qpb_slots[slot].solver) return -1;
+  if (slot < 0 || slot >= QPB_SLOTS) return -1;
   qpb_slot* s = &qpb_slots[slot];
+  if (s->solver) {  /* a slot set up again (new caller state): release the old solver first */
+    qoco_cleanup(s->solver);
+    free(s->px); free(s->c); free(s->ax); free(s->b); free(s->gx); free(s->h);
+    s->solver = NULL;
+  }
   QOCOCscMatrix* P = (QOCOCscMatrix*)malloc(sizeof(QOCOCscMatrix));
   QOCOCscMatrix* A = p ? (QOCOCscMatrix*)malloc(sizeof(QOCOCscMatrix)) : NULL;
   QOCOCscMatrix* G = (QOCOCscMatrix*)malloc(sizeof(QOCOCscMatrix));
