@@ -45,12 +45,13 @@ import qpsolvers  # noqa: E402
 import scipy.sparse as spa  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from qpbench_husky.bench.classify import PROFILE_TOLERANCE  # noqa: E402
 from qpbench_husky.bench.kkt import kkt_residuals  # noqa: E402
 from qpbench_husky.bench.native import NATIVE_BACKENDS, native_backend  # noqa: E402
+from qpbench_husky.bench.profiles import PROFILES  # noqa: E402
 from qpbench_husky.bench.timing import gc_disabled  # noqa: E402
 from qpbench_husky.envinfo import environment_metadata  # noqa: E402
 from qpbench_husky.errors import InputError  # noqa: E402
+from qpbench_husky.solvers import check_solver  # noqa: E402
 from qpbench_husky.threads import limit_threads  # noqa: E402
 
 #: Solvers qpsolvers only calls on dense problems.
@@ -116,7 +117,7 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
     ok_qpsolvers = np.zeros(len(solvers), dtype=int)
     ok_native = np.zeros(len(solvers), dtype=int)
     resetups = np.zeros(len(solvers), dtype=int)
-    tol = PROFILE_TOLERANCE[profile]
+    tol = PROFILES[profile].tolerance
     total = (repeats + 1) * n
     bar = tqdm(total=total, desc="instances", disable=not progress, file=sys.stderr)
     warnings.simplefilter("ignore")  # qpsolvers' conversion warnings would be timed otherwise
@@ -159,7 +160,7 @@ def run(problems: list[qpsolvers.Problem], solvers: list[str], profile: str, rep
         bar.close()
     summary: dict[str, Any] = {}
     for s, name in enumerate(solvers):
-        def med(a: np.ndarray) -> float:
+        def med(a: np.ndarray, s: int = s) -> float:
             return float(np.median(np.median(a[s], axis=0)))  # median over instances of per-instance medians
 
         qp_us, native_us = med(t_qpsolvers), med(t_native)
@@ -202,7 +203,7 @@ def format_table(summary: dict[str, Any]) -> str:
               help="Folder of qpsolvers .npz problems used when no --dataset is given.")
 @click.option("--solvers", default="all", show_default=True,
               help="Comma-separated solvers with a native backend, or 'all' (installed ones).")
-@click.option("--settings", "profile", type=click.Choice(list(PROFILE_TOLERANCE)), default="default",
+@click.option("--settings", "profile", type=click.Choice(list(PROFILES)), default="default",
               show_default=True, help="Settings profile (qpbenchmark's meaning).")
 @click.option("--matrix-format", type=click.Choice(["as-is", "dense", "sparse"]), default="as-is",
               show_default=True, help="Convert matrices first (sparse exercises the CSC backends).")
@@ -216,7 +217,9 @@ def main(dataset: Path | None, foreign: Path, solvers: str, profile: str, matrix
     """Median per-instance time: qpsolvers.solve_problem vs the native set-up-once/update path."""
     names = sorted(n for n in NATIVE_BACKENDS if n in qpsolvers.available_solvers) if solvers == "all" \
         else [s.strip() for s in solvers.split(",") if s.strip()]
-    unknown = [s for s in names if s not in NATIVE_BACKENDS or s not in qpsolvers.available_solvers]
+    for name in names:
+        check_solver(name)
+    unknown = [s for s in names if s not in NATIVE_BACKENDS]
     if unknown:
         raise InputError(f"no installed native backend for: {', '.join(unknown)}; "
                          f"known: {', '.join(sorted(NATIVE_BACKENDS))}")

@@ -15,8 +15,10 @@ Outcome taxonomy (the harness adds the last three; this module decides the first
 * ``crashed``, ``timeout``, ``invalid-input``: decided by the harness (worker died, ran past its time
   limit, instance rejected by the validator before any solver saw it).
 
-Validation tolerances per settings profile are qpbenchmark's: default 1, low_accuracy 1e-3,
-mid_accuracy 1e-6, high_accuracy 1e-9 (the same number for primal, dual and gap).
+Validation tolerances per settings profile come from :data:`~qpbench_husky.bench.profiles.PROFILES`
+(qpbenchmark's: the same number for primal, dual and gap).
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -25,33 +27,19 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import qpsolvers
-import scipy.sparse as spa
-import scipy.sparse.linalg as spla
 
-from ..errors import DatasetError, InputError
+from ..errors import DatasetError
 from .kkt import KKTReport
+from .profiles import get_profile
 
-if TYPE_CHECKING:  # reference.py imports detect_nonconvex from here
+if TYPE_CHECKING:
     from .reference import ReferenceSolution
 
-__all__ = ["OUTCOMES", "PROFILE_TOLERANCE", "Tolerance", "UnknownProfileError", "classify", "cost_error",
-           "first_input_error_n", "detect_nonconvex"]
-
-#: Every outcome a replay cell can have.
-OUTCOMES: tuple[str, ...] = ("solved", "inaccurate", "infeasible-reported", "failed", "crashed", "timeout",
-                             "invalid-input")
-
-#: Settings profile -> validation tolerance on primal residual, dual residual and duality gap.
-PROFILE_TOLERANCE: dict[str, float] = {
-    "default": 1.0, "low_accuracy": 1e-3, "mid_accuracy": 1e-6, "high_accuracy": 1e-9}
+__all__ = ["Tolerance", "classify", "cost_error",
+           "first_input_error_n"]
 
 #: Reference statuses meaning the problem has no optimal solution to find.
 _NO_OPTIMUM = ("infeasible", "unbounded", "nonconvex")
-
-
-class UnknownProfileError(InputError):
-    """A settings profile name that is not one of :data:`PROFILE_TOLERANCE`."""
 
 
 @dataclass(frozen=True)
@@ -72,11 +60,7 @@ class Tolerance:
     @classmethod
     def for_profile(cls, profile: str) -> Tolerance:
         """Tolerance of a settings profile; raises UnknownProfileError naming the known ones."""
-        try:
-            return cls.uniform(PROFILE_TOLERANCE[profile])
-        except KeyError:
-            raise UnknownProfileError(f"unknown settings profile {profile!r}; expected one of "
-                                      f"{', '.join(PROFILE_TOLERANCE)}") from None
+        return cls.uniform(get_profile(profile).tolerance)
 
 
 def _as_tolerance(tolerance: Tolerance | float | str) -> Tolerance:
@@ -90,10 +74,35 @@ def _as_tolerance(tolerance: Tolerance | float | str) -> Tolerance:
 def classify(found: bool | None, x: Any, kkt: KKTReport | None, reference: ReferenceSolution | None,
              tolerance: Tolerance | float | str, exception: BaseException | str | None = None,
              reported_infeasible: bool = False) -> str:
-    """Outcome of one solve (see the module docstring): "solved", "inaccurate", "infeasible-reported"
-    or "failed". ``kkt`` is :func:`~qpbench_husky.bench.kkt.kkt_residuals` of the answer (None when
-    there is no x); ``reference`` may be None (no cost check); ``tolerance`` a :class:`Tolerance`, a
-    number, or a profile name."""
+    """Outcome of one solve, by the rule of the module docstring.
+
+    Parameters
+    ----------
+    found : bool or None
+        The solver's claim.
+    x : array_like or None
+        Primal answer, (n,).
+    kkt : KKTReport or None
+        :func:`~qpbench_husky.bench.kkt.kkt_residuals` of the answer (None when there is no x).
+    reference : ReferenceSolution or None
+        The problem's reference; None skips the cost check.
+    tolerance : Tolerance, float or str
+        Validation tolerances, one number for all, or a settings profile name.
+    exception : BaseException, str or None
+        What the solver raised, if it did.
+    reported_infeasible : bool
+        The solver reported (primal or dual) infeasibility.
+
+    Returns
+    -------
+    str
+        "solved", "inaccurate", "infeasible-reported" or "failed" (:mod:`qpbench_husky.outcomes`).
+
+    Raises
+    ------
+    UnknownProfileError
+        When ``tolerance`` names no profile.
+    """
     tol = _as_tolerance(tolerance)
     if exception is not None:
         return "failed"
@@ -148,19 +157,3 @@ def first_input_error_n(x: Any, x_ref: Any, first_input_index: Any) -> float:
     u = np.where(kept, x[np.where(kept, index, 0)], 0.0)
     u_ref = np.where(kept, x_ref[np.where(kept, index, 0)], 0.0)
     return float(np.max(np.abs(u - u_ref))) if u.size else 0.0
-
-
-def detect_nonconvex(problem: qpsolvers.Problem, tol: float = 1e-9) -> bool:
-    """True when the symmetrised P has an eigenvalue below ``-tol * max(1, |largest eigenvalue|)``.
-    Dense eigen-decomposition up to 2000 variables, Lanczos (scipy eigsh) beyond."""
-    P = problem.P
-    n = P.shape[0]
-    if spa.issparse(P) and n > 2000:
-        P_sym = ((P + P.T) * 0.5).tocsc()
-        smallest = float(spla.eigsh(P_sym, k=1, which="SA", return_eigenvectors=False)[0])
-        largest = float(spla.eigsh(P_sym, k=1, which="LM", return_eigenvectors=False)[0])
-    else:
-        dense = P.toarray() if spa.issparse(P) else np.asarray(P, dtype=float)
-        eig = np.linalg.eigvalsh(0.5 * (dense + dense.T)) if n else np.zeros(1)
-        smallest, largest = float(eig[0]), float(np.max(np.abs(eig)))
-    return smallest < -tol * max(1.0, abs(largest))

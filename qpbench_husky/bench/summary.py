@@ -10,6 +10,8 @@ with shift ``s`` = :data:`SGM_SHIFT_S` = 10 us. The shift must be of the order o
 that matter: with qpbenchmark's shift of 10 (it works in seconds on large problems) every solver here
 would come out at ~0; with no shift a 2 us solve next to a 20 us one would dominate the mean. 10 us is
 about the fastest a solver call through qpsolvers runs on these 16-100-variable QPs.
+
+Layer: bench.
 """
 
 from __future__ import annotations
@@ -19,15 +21,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..outcomes import OUTCOMES
 from .split import split_meaning
 
-__all__ = ["SGM_SHIFT_S", "shifted_geometric_mean", "summarize", "GROUP_COLUMNS", "OUTCOMES"]
+__all__ = ["SGM_SHIFT_S", "shifted_geometric_mean", "summarize", "GROUP_COLUMNS"]
 
 #: Shift of the shifted geometric mean of runtimes, seconds.
 SGM_SHIFT_S = 10e-6
-#: Outcome taxonomy, in report order.
-OUTCOMES: tuple[str, ...] = ("solved", "inaccurate", "infeasible-reported", "failed", "crashed", "timeout",
-                             "invalid-input")
 GROUP_COLUMNS: tuple[str, ...] = ("solver", "profile", "mode", "path")
 
 

@@ -4,6 +4,8 @@ Errors a user can fix (:class:`~qpbench_husky.errors.InputError`) print one line
 other deliberate errors (:class:`~qpbench_husky.errors.QpbenchError`) exit 1; never a traceback for
 either. An ``OSError`` that reaches the top (a path that cannot be written) prints one line too: exit 2
 when the path is at fault (permission, read-only, missing), 1 otherwise. Unexpected exceptions still show their traceback: those are bugs to report.
+
+Layer: cli.
 """
 
 from __future__ import annotations

@@ -3,6 +3,8 @@
 Exit status: 0 if every instance of every dataset is valid, 1 if some are invalid (or a chunk fails
 its checksum), 2 if some file could not be read at all or holds no instance (each such file gets
 one line naming it; the others are still checked), or a tolerance is unusable.
+
+Layer: cli.
 """
 
 from __future__ import annotations

@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
+from ..answer import Answer
+from ..bench.protocol import SolveReply, SolveRequest
 from ..bench.timing import time_call
 from ..bench.warmstart import layout_from_meta
-from ..bench.worker import SolveReply, SolveRequest
 from ..controller.mpc_qp import MPCConfig
 from .project import CODEGEN_SOLVERS, built_project
 
@@ -65,7 +66,7 @@ def solve_request(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
     """Answer one cell of an extra path (worker side)."""
     layout = layout_from_meta(req.meta or {})
     if layout is None:
-        return SolveReply(found=False, exception=f"{req.path} path: instance meta does not give the MPC layout")
+        return SolveReply(exception=f"{req.path} path: instance meta does not give the MPC layout")
     if req.path == "cvxpy":
         return _solve_cvxpy(req, layout, chains, send)
     return _solve_c(req, layout, chains, send)
@@ -87,7 +88,7 @@ def _solve_cvxpy(req: SolveRequest, layout: Any, chains: dict[str, Any], send: C
     try:
         data = model_data_from_sparse_problem(req.problem, layout, req.meta["x0"], req.meta["x_ref"])
     except (ValueError, KeyError) as exc:
-        return SolveReply(found=False, exception=f"cvxpy path: {exc}")
+        return SolveReply(exception=f"cvxpy path: {exc}")
     models = chains.setdefault(f"cvxpy|{req.solver}|{req.profile}", {})
     model = models.get(id(layout))
     if model is None:
@@ -100,7 +101,7 @@ def _solve_cvxpy(req: SolveRequest, layout: Any, chains: dict[str, Any], send: C
             model.solve(data, req.solver, **req.kwargs)
         except Exception as exc:  # noqa: BLE001 - a CVXPY/solver error is an outcome to record
             send(("setup-done",))
-            return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300])
+            return SolveReply(exception=f"{type(exc).__name__}: {exc}"[:300])
         models[id(layout)] = model
         models.setdefault("_layouts", []).append(layout)  # keep ids unique while cached
         send(("setup-done",))
@@ -112,16 +113,15 @@ def _solve_cvxpy(req: SolveRequest, layout: Any, chains: dict[str, Any], send: C
     try:
         x = step()
     except Exception as exc:  # noqa: BLE001 - a CVXPY/solver error is an outcome to record
-        return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300],
-                          first_call_s=time.perf_counter() - t0)
+        return SolveReply(exception=f"{type(exc).__name__}: {exc}"[:300], first_call_s=time.perf_counter() - t0)
     first = time.perf_counter() - t0
     status = str(model.problem.status)
     times: tuple[float, ...] = ()
     if req.timing and x is not None:
         send(("first-call-done", first))
         times = time_call(step, req.policy).times_s
-    return SolveReply(found=x is not None and status == "optimal", x=x, status_text=status, first_call_s=first,
-                      times_s=times)
+    answer = Answer(problem=None, found=x is not None and status == "optimal", x=x, status=status)
+    return SolveReply(answer=answer, first_call_s=first, times_s=times)
 
 
 def _solve_c(req: SolveRequest, layout: Any, chains: dict[str, Any], send: Callable[[object], None]) -> SolveReply:
@@ -130,7 +130,7 @@ def _solve_c(req: SolveRequest, layout: Any, chains: dict[str, Any], send: Calla
 
     precision = PRECISION_OF_PATH[req.path]
     if precision not in CODEGEN_SOLVERS.get(req.solver, ()):
-        return SolveReply(found=False, exception=f"no {req.path} build for {req.solver!r}")
+        return SolveReply(exception=f"no {req.path} build for {req.solver!r}")
     key = f"{req.path}|{req.chain or req.solver}"
     t0 = time.perf_counter()
     try:
@@ -141,8 +141,7 @@ def _solve_c(req: SolveRequest, layout: Any, chains: dict[str, Any], send: Calla
         res = solver.solve(req.problem, layout, req.initvals)
     except Exception as exc:  # noqa: BLE001 - a build or C-side error is an outcome to record
         chains.pop(key, None)
-        return SolveReply(found=False, exception=f"{type(exc).__name__}: {exc}"[:300],
-                          first_call_s=time.perf_counter() - t0)
+        return SolveReply(exception=f"{type(exc).__name__}: {exc}"[:300], first_call_s=time.perf_counter() - t0)
     first = time.perf_counter() - t0
     after_setup = [] if res.setup else [res.allocations]
     c_times, py_times = [res.c_solve_s], [res.call_s]
@@ -153,9 +152,11 @@ def _solve_c(req: SolveRequest, layout: Any, chains: dict[str, Any], send: Calla
         c_times = [c for c, _, _, _ in timing.records]
         py_times = [p for _, p, _, _ in timing.records]
         after_setup += [a for _, _, a, s in timing.records if not s]
-    extras = {"c_solve_time_s": _median(c_times), "code_size_bytes": fp.code_bytes, "data_size_bytes": fp.data_bytes,
-              "allocates_after_setup": (sum(after_setup) > 0) if after_setup else None,
-              "update_kind": "setup" if res.setup else "update", "iterations": res.iterations}
-    return SolveReply(found=res.found, x=res.x, y=res.y, z=res.z, z_box=res.z_box, status_text=res.status,
-                      first_call_s=first, times_s=tuple(py_times) if req.timing else (),
-                      solve_time_s=_median(c_times), setup_time_s=None, native_setup=res.setup, extras=extras)
+    columns = {"c_solve_time_s": _median(c_times), "code_size_bytes": fp.code_bytes,
+               "data_size_bytes": fp.data_bytes,
+               "allocates_after_setup": (sum(after_setup) > 0) if after_setup else None}
+    answer = Answer(problem=None, found=res.found, x=res.x, y=res.y, z=res.z, z_box=res.z_box, status=res.status,
+                    iterations=res.iterations, update_kind="setup" if res.setup else "matrices",
+                    warm_started=req.initvals is not None)
+    return SolveReply(answer=answer, first_call_s=first, times_s=tuple(py_times) if req.timing else (),
+                      solve_time_s=_median(c_times), native_setup=res.setup, columns=columns)

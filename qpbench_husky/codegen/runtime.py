@@ -20,7 +20,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from ..bench.native.base import PROFILE_EPS_ABS
+from ..bench.profiles import PROFILES
 from ..controller.mpc_qp import DecisionLayout
 from .fixed import _maps, fixed_structure
 from .project import CProject
@@ -79,7 +79,7 @@ class CSolver:
         self.solver = project.solver
         # RTLD_LOCAL + a private handle: two projects (float64, float32) can live in one process.
         self.lib = ctypes.CDLL(str(project.library), mode=ctypes.RTLD_LOCAL)
-        eps = PROFILE_EPS_ABS.get(profile, None)
+        eps = PROFILES[profile].eps_abs if profile in PROFILES else None
         d_abs, d_rel, d_iter = _DEFAULTS[self.solver]
         self.eps_abs, self.eps_rel = (d_abs, d_rel) if eps is None else (eps, 0.0)
         if project.precision == "float32":

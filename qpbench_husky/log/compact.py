@@ -3,6 +3,8 @@
 Rows are copied at the Arrow level (no decoding into problems and back), so every kept instance
 is bit-identical to the original. Used to turn full closed-loop logs into the small canonical
 datasets shipped in ``problems/`` (``scripts/make_problems.py``).
+
+Layer: log.
 """
 
 from __future__ import annotations
@@ -19,10 +21,18 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import InputError
 from ..atomic import UMASK, atomic_write, atomic_write_text
-from .format import (CHECKSUM_KEY, DATASET_META_FILE, FORMAT_NAME, MANIFEST_FILE, PARQUET_METADATA_KEY,
-                     SCHEMA_VERSION, chunk_checksum, chunk_file_name)
+from ..errors import InputError
+from .format import (
+    CHECKSUM_KEY,
+    DATASET_META_FILE,
+    FORMAT_NAME,
+    MANIFEST_FILE,
+    PARQUET_METADATA_KEY,
+    SCHEMA_VERSION,
+    chunk_checksum,
+    chunk_file_name,
+)
 from .reader import open_dataset
 
 __all__ = ["compact_dataset"]
