@@ -23,7 +23,6 @@ from qpbench_husky.codegen.footprint import footprint
 from qpbench_husky.codegen.project import built_project
 from qpbench_husky.codegen.runtime import CSolver
 from qpbench_husky.log.reader import open_dataset
-
 from replay_support import run_cli
 
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"

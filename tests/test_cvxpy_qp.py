@@ -15,7 +15,6 @@ from qpbench_husky.controller.centroidal import CentroidalModel
 from qpbench_husky.controller.cvxpy_qp import CvxpyMPC, ModelData, model_data_from_sparse_problem
 from qpbench_husky.controller.mpc_qp import MPCConfig, build_mpc_problem, decision_layout
 from qpbench_husky.log.reader import open_dataset
-
 from replay_support import run_cli
 
 PROBLEMS = Path(__file__).resolve().parent.parent / "problems"

@@ -96,9 +96,8 @@ def _check_config(config: CampaignConfig) -> None:
     """Solver names, modes and paths of ``config``, checked before any cell runs (InputError)."""
     from ..solvers import check_solver
     from ..vocabulary import MODES, PATHS, check_choice
-    from .worker_child import SOLVE_PATHS
-
     from .paths import EXTRA_PATHS, path_module
+    from .worker_child import SOLVE_PATHS
 
     solvers, paths = config.solvers, config.paths
     check_choice("modes", "mode", config.modes, MODES)

@@ -22,8 +22,8 @@ def command(solver: str, formulation: str, out: Path, precision: str, horizon: i
             as_json: bool) -> int:
     """Write a buildable C project (solver sources, driver, CMakeLists.txt, README with the call
     sequence: set up, update per step, solve) for the MPC QP into OUT."""
-    from ..errors import InputError
     from ..codegen.project import build_project, write_project
+    from ..errors import InputError
 
     if horizon < 1:
         raise InputError(f"--horizon must be >= 1, got {horizon}")

@@ -70,7 +70,7 @@ class CvxpyMPC:
         # x_0 is a variable pinned to the parameter: A @ x0 would be parameter x parameter (not DPP).
         x_init = cp.Variable(12, name="x_init")
         cons = [x_init == self.x0]
-        x_prev = x_init
+        x_prev: cp.Expression = x_init
         for k in range(n):
             sl = layout.step_slices[k]
             cols = layout.active_cols[k]
