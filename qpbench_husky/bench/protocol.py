@@ -3,7 +3,8 @@
 Length-prefixed pickles: an 8-byte little-endian size, then the pickled object. The parent sends
 :class:`SolveRequest` or :class:`ReferenceRequest` (``None`` asks the child to exit); the child sends
 ``("ready", pid)`` once, ``("first-call-done", seconds)`` before a timing phase, then a
-:class:`SolveReply` (or, for a reference, the reference or a :class:`WorkerFailure`).
+:class:`SolveReply` (or, for a reference, the reference or a :class:`WorkerFailure`). A path with a
+slow one-time setup (CVXPY) brackets it with ``("setup-started", budget_s)`` and ``("setup-done",)``.
 """
 
 from __future__ import annotations
