@@ -285,7 +285,9 @@ def test_foreign_problems_replay(tmp_path: Path) -> None:
     assert df["reference_cost"].notna().all()
     assert df["first_input_error_n"].isna().all()  # no input layout in foreign files
     assert set(df["reference_status"]) == {"agreed"}
-    assert (df["outcome"] == "solved").mean() > 0.9
+    # ECOS (installed with cvxpygen, the source of QOCO's C code) reports most of these as not solved
+    # through qpsolvers' SOCP reformulation: a finding recorded in its rows, not part of this bound.
+    assert (df[df.solver != "ecos"]["outcome"] == "solved").mean() > 0.9
     # active-set and interior-point solvers at their defaults reach the reference cost; ADMM ones
     # (OSQP, SCS) and ProxQP stop at looser default tolerances, which the default profile accepts
     for solver in ("quadprog", "daqp", "clarabel", "piqp"):

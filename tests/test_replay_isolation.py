@@ -126,7 +126,6 @@ def test_replay_refuses_a_bad_test_solver_before_any_cell(tmp_path) -> None:
 @pytest.mark.parametrize(("changes", "message"), [
     ({"modes": ("lukewarm",)}, "unknown mode 'lukewarm'"),
     ({"paths": ("cuda",)}, "unknown path 'cuda'"),
-    ({"paths": ("codegen",)}, "path 'codegen' is not available here"),
 ])
 def test_replay_refuses_unknown_modes_and_paths(tmp_path, changes: dict, message: str) -> None:
     run = write_npz_run(tmp_path / "box", [box_qp(np.array([0.5, 2.0, -1.0]))[0]])

@@ -1,4 +1,7 @@
-"""``qpbench-husky codegen``: write (and optionally build) the C project of the MPC QP for one solver."""
+"""``qpbench-husky codegen``: write (and optionally build) the C project of the MPC QP for one solver.
+
+Layer: cli.
+"""
 
 from __future__ import annotations
 

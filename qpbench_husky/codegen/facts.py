@@ -1,6 +1,6 @@
 """Measured facts of the C paths, from replay results (for ``pick --codegen`` and the README).
 
-Layer: bench (codegen). One row per (solver, precision, formulation) of the ``codegen`` and
+Layer: codegen (just above bench). One row per (solver, precision, formulation) of the ``codegen`` and
 ``codegen-float32`` rows of a replay results table.
 """
 

@@ -1,6 +1,6 @@
 """A fixed-size MPC QP with masks, for generated solvers whose structure is frozen at generation.
 
-Layer: bench (codegen). The controller eliminates swing-leg forces and disabled thrusts, so the
+Layer: codegen (just above bench). The controller eliminates swing-leg forces and disabled thrusts, so the
 logged QP's size changes with the contact schedule (see
 :class:`~qpbench_husky.controller.mpc_qp.DecisionLayout`). Code generated once (OSQP's ``codegen``)
 needs one structure for every step, so this module embeds any logged instance into the QP over

@@ -1,6 +1,6 @@
 """Footprint of a built C project: bytes of code and of static data, from binutils' ``size``.
 
-Layer: bench (codegen). Measured on ``libqpb_mpc_static.a`` (the solver and the driver, without
+Layer: codegen (just above bench). Measured on ``libqpb_mpc_static.a`` (the solver and the driver, without
 the allocation-counting shim): ``text`` (code and read-only data) is the code size, ``data + bss``
 the static data. Heap memory is not in these numbers: OSQP's generated code has none, QOCO
 allocates its workspace at setup (the shim's byte count, :attr:`CSolver.alloc_bytes`, measures it).

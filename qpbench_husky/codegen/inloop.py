@@ -1,6 +1,6 @@
 """A built C solver as a qpsolvers solver name, so the closed loop can run with it in the loop.
 
-Layer: bench (codegen). :func:`register_c_solver` adds a name such as ``c-osqp-float32`` to
+Layer: codegen (just above bench). :func:`register_c_solver` adds a name such as ``c-osqp-float32`` to
 qpsolvers' registry (``solve_function``, ``available_solvers``, ``sparse_solvers``) in this process;
 ``RunOptions(solver=name)`` then drives the simulation with the compiled code. The controller
 hands a solver only the ``qpsolvers.Problem``, so the decision layout is read back from the QP's

@@ -1,6 +1,6 @@
 """The replay paths ``cvxpy``, ``codegen`` and ``codegen-float32`` (registered in bench/paths.py).
 
-Layer: bench (codegen). Run in the replay's worker process, one request (cell) at a time:
+Layer: codegen (just above bench). Run in the replay's worker process, one request (cell) at a time:
 
 - ``cvxpy``: the instance's model data (A, B, c, x0, x_ref, u_nom) are recovered from the logged
   sparse-formulation QP and put into the CVXPY problem of its contact schedule

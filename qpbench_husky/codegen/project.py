@@ -1,6 +1,6 @@
 """Writing and building the C project of the MPC QP for one solver (generated or plain C).
 
-Layer: bench (codegen). Two solvers have a C path, both from PyPI packages the project installs:
+Layer: codegen (just above bench). Two solvers have a C path, both from PyPI packages the project installs:
 
 - ``osqp``: OSQP's own code generation (``osqp.OSQP.codegen``, osqp >= 1.0, embedded mode 2: vectors
   and matrix values updated per step) on the fixed-size masked structure of

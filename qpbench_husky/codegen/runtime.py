@@ -1,6 +1,6 @@
 """Calling a built C project from Python (ctypes): set up once, update per step, solve.
 
-Layer: bench (codegen). :class:`CSolver` takes logged ``qpsolvers.Problem`` instances with their
+Layer: codegen (just above bench). :class:`CSolver` takes logged ``qpsolvers.Problem`` instances with their
 :class:`~qpbench_husky.controller.mpc_qp.DecisionLayout` and returns answers in qpsolvers' form
 (x, and multipliers in its sign convention, so :func:`~qpbench_husky.bench.kkt.kkt_residuals`
 judges them like any other solver's). Times in seconds: ``c_solve_s`` is measured inside C around
