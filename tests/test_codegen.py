@@ -151,12 +151,16 @@ def test_layout_read_back_from_the_qp(formulation: str) -> None:
 
 @pytest.mark.slow
 def test_closed_loop_with_float32_c_solver_in_the_loop(codegen_cache: Path) -> None:
-    from qpbench_husky.codegen.inloop import register_c_solver
+    from qpbench_husky.codegen.inloop import register_c_solver, unregister_c_solver
     from qpbench_husky.runner import run_scenario
     from qpbench_husky.scenarios import RunOptions
 
     name = register_c_solver("osqp", "float32", "dense")
-    result = run_scenario(RunOptions(scenario="beam", duration_s=2.0, solver=name, formulation="dense"))
+    try:
+        result = run_scenario(RunOptions(scenario="beam", duration_s=2.0, solver=name, formulation="dense"))
+    finally:
+        unregister_c_solver(name)  # other tests list qpsolvers.available_solvers
+    assert name not in qpsolvers.available_solvers
     assert result.summary["survived"], result.summary["fail_reason"]
     assert result.summary["solver"] == "c-osqp-float32"
 

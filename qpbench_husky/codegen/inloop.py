@@ -23,7 +23,7 @@ from ..controller.mpc_qp import DecisionLayout, MPCConfig, decision_layout
 from .project import built_project
 from .runtime import CSolver
 
-__all__ = ["register_c_solver", "layout_of_problem"]
+__all__ = ["register_c_solver", "unregister_c_solver", "layout_of_problem"]
 
 
 def layout_of_problem(problem: qpsolvers.Problem, formulation: str, horizon: int) -> DecisionLayout:
@@ -79,6 +79,14 @@ def register_c_solver(solver: str, precision: str, formulation: str, horizon: in
         qpsolvers.available_solvers.append(name)
         qpsolvers.sparse_solvers.append(name)
     return name
+
+
+def unregister_c_solver(name: str) -> None:
+    """Remove a name added by :func:`register_c_solver` from qpsolvers' registry (this process)."""
+    qpsolvers.solvers.solve_function.pop(name, None)
+    for registry in (qpsolvers.available_solvers, qpsolvers.sparse_solvers):
+        while name in registry:
+            registry.remove(name)
 
 
 def _layout(problem: qpsolvers.Problem, formulation: str, horizon: int) -> DecisionLayout:
