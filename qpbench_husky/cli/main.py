@@ -37,6 +37,7 @@ COMMANDS: dict[str, str] = {
     "validate": "validate",
     "replay": "replay",
     "report": "report",
+    "pick": "pick",
 }
 
 
