@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..outcomes import ANSWERED_OUTCOMES
+from .paths import EXTRA_PATH_COLUMNS
 from .profiles import PROFILES, not_applicable_reason, solver_kwargs
 from .sources import ReplayInstance
 from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
@@ -61,6 +62,8 @@ class CampaignConfig:
     chunk_size: int = 50
     #: Solvers that have a native backend (None = all): native cells exist for these only.
     native_solvers: tuple[str, ...] | None = None
+    #: (path, solvers) for registered extra paths (bench/paths.py): their cells exist for these only.
+    path_solvers: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
     @property
     def reference_timeout_s(self) -> float:
@@ -117,10 +120,13 @@ def cell_order(dataset: str, instance_id: str, seed: int, n: int) -> np.ndarray:
 
 def all_cells(config: CampaignConfig) -> list[CellSpec]:
     """Every cell kind of one instance, in a fixed order (the random order is drawn over it). A profile
-    that does not apply to a solver (``profiles.NOT_APPLICABLE``) has no cells."""
+    that does not apply to a solver (``profiles.NOT_APPLICABLE``) has no cells; a path limited to some
+    solvers (``config.path_solvers``) has cells for those only."""
+    limited = dict(config.path_solvers)
     return [CellSpec(s, p, m, a) for s in config.solvers for p in config.profiles for m in config.modes
             for a in config.paths
             if (a != "native" or config.native_solvers is None or s in config.native_solvers)
+            and (a not in limited or s in limited[a])
             and not_applicable_reason(s, p) is None]
 
 
@@ -259,6 +265,7 @@ def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
         "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
         "native_update_kind": (reply.answer.update_kind or None) if reply.answer is not None else None,
         "worker_pid": reply.worker_pid,
+        **{k: reply.columns[k] for k in EXTRA_PATH_COLUMNS if k in reply.columns},
     }
 
 
@@ -473,7 +480,8 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
                     solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
                     initvals=initvals, kwargs=kwargs, timing=config.timing, policy=config.policy,
                     # native solver objects live per run and cell kind, so cold and warm never share state
-                    chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}"))
+                    chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}",
+                    meta=inst.meta))
                 if share is not None:
                     measured[share] = (initvals, cell.profile, reply)
             row = {**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,

@@ -96,15 +96,50 @@ def _check_config(config: CampaignConfig) -> None:
     """Solver names, modes and paths of ``config``, checked before any cell runs (InputError)."""
     from ..solvers import check_solver
     from ..vocabulary import MODES, PATHS, check_choice
+    from .paths import EXTRA_PATHS, path_module
     from .worker_child import SOLVE_PATHS
 
     solvers, paths = config.solvers, config.paths
     check_choice("modes", "mode", config.modes, MODES)
+    paths = check_choice("paths", "path", paths, PATHS)
+    # Solvers with only a C build here (qoco) are valid names when a path that runs them is asked for.
+    extra = {name for path in paths if path in EXTRA_PATHS
+             for name in path_module(path).supported_solvers(path, solvers)}
     for name in solvers:
-        check_solver(name, allow_test_solvers=True)
-    for path in check_choice("paths", "path", paths, PATHS):
+        if name not in extra:
+            check_solver(name, allow_test_solvers=True)
+    for path in paths:
         if path not in SOLVE_PATHS:
             raise InputError(f"--paths: path {path!r} is not available here (available: {', '.join(SOLVE_PATHS)})")
+
+
+def _prepare_extra_paths(config: CampaignConfig, loaded: Sequence[Source]) -> CampaignConfig:
+    """Limit the cells of registered extra paths to the solvers they support, and let each path
+    prepare (e.g. build its C code) for the formulations present, before any worker starts."""
+    from .paths import EXTRA_PATHS, path_module
+
+    limited = []
+    shapes = sorted({(str(inst.meta.get("formulation")), int(inst.meta.get("horizon") or 0))
+                     for source in loaded for inst in source.instances})
+    for path in config.paths:
+        if path not in EXTRA_PATHS:
+            continue
+        module = path_module(path)
+        supported = tuple(module.supported_solvers(path, config.solvers))
+        limited.append((path, supported))
+        if supported:
+            module.prepare(path, config, shapes)
+        missing = sorted(set(config.solvers) - set(supported))
+        if missing:
+            log.info("no %s path for %s: no %s cells for them", path, ", ".join(missing), path)
+    if limited:
+        # Solvers known only to an extra path (e.g. qoco's C build) get no qpsolvers/native cells.
+        import qpsolvers
+
+        plain = tuple(s for s in config.solvers if ":" in s or s in qpsolvers.available_solvers)
+        if len(plain) < len(config.solvers):
+            limited += [(p, plain) for p in ("qpsolvers", "native") if p in config.paths]
+    return dataclasses.replace(config, path_solvers=tuple(limited)) if limited else config
 
 
 def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
@@ -207,6 +242,7 @@ def _run(store: ResultsStore, loaded: list[Source], unreadable: list[str], datas
         missing = sorted(set(config.solvers) - set(config.native_solvers or ()))
         if missing:
             log.info("no native backend for %s: no native cells for them", ", ".join(missing))
+    config = _prepare_extra_paths(config, loaded)
     table, _ = store.load()
     finished = set(zip(*(table.column(k).to_pylist() for k in KEY_COLUMNS))) if table.num_rows else set()
     stored_x = _stored_warm_solutions(table) if "warm" in config.modes else {}

@@ -197,6 +197,14 @@ class SolverWorker:
         try:
             while True:
                 msg = recv_deadline(fd, deadline)
+                if isinstance(msg, tuple) and msg and msg[0] == "setup-started":
+                    # A path with a slow one-time setup (CVXPY canonicalisation) announces it with its
+                    # own bound; the evaluated call then gets timeout_s again from "setup-done".
+                    deadline = time.monotonic() + float(msg[1])
+                    continue
+                if isinstance(msg, tuple) and msg and msg[0] == "setup-done":
+                    deadline = time.monotonic() + self.timeout_s
+                    continue
                 if isinstance(msg, tuple) and msg and msg[0] == "first-call-done":
                     # Each further call (warm-up, repeats, one overrun) gets timeout_s too.
                     n_calls = request.policy.warmup + request.policy.min_repeats + 1

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ..answer import Answer
+from .paths import EXTRA_PATHS
 from .protocol import ReferenceRequest, SolveReply, SolveRequest, WorkerFailure, recv_blocking, send_message
 
 __all__ = ["resolve_solver", "child_main", "SOLVE_PATHS"]
@@ -130,8 +131,19 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
 
 
 #: Solve path (a name of :data:`qpbench_husky.vocabulary.PATHS`) -> the child's function for it.
+def _extra_path(path: str) -> Callable[[SolveRequest, dict[str, Any], Callable[[object], None]], SolveReply]:
+    """The child's function for a path registered in ``bench/paths.py`` (its module is imported on
+    first use only)."""
+    def solve(req: SolveRequest, chains: dict[str, Any], send: Callable[[object], None]) -> SolveReply:
+        from .paths import path_handler
+
+        return path_handler(path)(req, chains, send)
+
+    return solve
+
+
 SOLVE_PATHS: dict[str, Callable[[SolveRequest, dict[str, Any], Callable[[object], None]], SolveReply]] = {
-    "qpsolvers": _solve_qpsolvers, "native": _solve_native}
+    "qpsolvers": _solve_qpsolvers, "native": _solve_native, **{p: _extra_path(p) for p in EXTRA_PATHS}}
 
 
 def _die_with_parent() -> None:

@@ -29,6 +29,7 @@ __all__ = ["cli", "main", "run_command", "COMMANDS"]
 COMMANDS: dict[str, str] = {
     "campaign": "campaign",
     "closed-loop": "closed_loop",
+    "codegen": "codegen",
     "demo": "demo",
     "simulate": "simulate",
     "solvers": "solvers",

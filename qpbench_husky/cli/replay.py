@@ -80,7 +80,9 @@ def _table(summary: list[dict[str, Any]]) -> str:
 @click.option("--modes", default="cold", help="cold, warm (= sequence: step order, initvals = previous "
                                               "solution shifted), or both comma-separated.")
 @click.option("--paths", default="qpsolvers",
-              help="qpsolvers (solve_problem per call), native (set up once, update per step), or both.")
+              help="Comma-separated: qpsolvers (solve_problem per call), native (set up once, update per "
+                   "step), cvxpy (the MPC written in CVXPY, sparse instances), codegen / codegen-float32 "
+                   "(generated C: osqp, qoco), or all.")
 @click.option("--out", "out", required=True, type=click.Path(path_type=Path),
               help="Results Parquet file; rerunning the same command resumes it.")
 @click.option("--timeout", "timeout_s", default=1.0, type=float, help="Per-instance solver timeout, seconds.")
