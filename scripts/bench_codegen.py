@@ -63,9 +63,9 @@ def _times_table(df: object) -> list[dict[str, object]]:
 
 
 def _closed_loop(args: argparse.Namespace) -> list[dict[str, object]]:
+    from qpbench_husky.closedloop.runner import run_scenario
+    from qpbench_husky.closedloop.scenarios import RunOptions
     from qpbench_husky.codegen.inloop import register_c_solver
-    from qpbench_husky.runner import run_scenario
-    from qpbench_husky.scenarios import RunOptions
 
     out = []
     for solver in ("osqp", "qoco"):

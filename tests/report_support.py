@@ -19,22 +19,16 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from qpbench_husky.closedloop.results import CLOSED_LOOP_SCHEMA
 from qpbench_husky.envinfo import environment_metadata
 
 __all__ = ["replay_results", "closed_loop_results", "closed_loop_row", "write_closed_loop", "CLOSED_LOOP_COLUMNS"]
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: Every column of the contract, in order (None values are written as nulls).
-CLOSED_LOOP_COLUMNS: tuple[str, ...] = (
-    "experiment", "solver", "profile", "formulation", "mode", "scenario", "thrust", "seed", "push_force_n", "latency",
-    "slowdown", "period_ms", "on_miss", "status", "error", "survived", "t_fail_s", "fail_reason", "duration_s",
-    "distance_m", "rms_lateral_m", "rms_height_err_m", "rms_vx_err_mps", "max_abs_roll_rad", "max_abs_pitch_rad",
-    "peak_thrust_n", "mean_thrust_n", "thrust_impulse_ns", "max_friction_ratio_mpc", "max_friction_ratio_sim",
-    "qp_failures", "fallback_uses", "max_consecutive_failures", "solve_time_median_s", "solve_time_p99_s",
-    "solve_time_max_s", "deadline_misses", "du0_median_n", "du0_max_n", "max_push_n", "max_slowdown", "wall_s",
-    "backend", "n_workers", "worker_pid", "trace_t_s", "trace_y_m", "trace_roll_rad", "trace_thrust_total_n",
-    "mpc_t_s", "latency_s")
+#: Every column of the contract, in order: the closed-loop results schema's own (None values are
+#: written as nulls).
+CLOSED_LOOP_COLUMNS: tuple[str, ...] = tuple(CLOSED_LOOP_SCHEMA.names)
 
 
 def replay_results(out: Path, limit: int = 6, solvers: str = "quadprog,daqp,osqp",
@@ -55,12 +49,8 @@ def closed_loop_row(scenario: str, solver: str, *, thrust: bool = True, duration
                     push_force_n: float | None = None, seed: int = 0, experiment: str = "run",
                     period_ms: float = 10.0) -> dict[str, Any]:
     """One real closed-loop run as a contract row (status ok; latency off, slowdown 1)."""
-    try:  # the run loop's home since the closed-loop work; before it, the package top level
-        from qpbench_husky.closedloop.runner import run_scenario
-        from qpbench_husky.closedloop.scenarios import RunOptions
-    except ImportError:
-        from qpbench_husky.runner import run_scenario
-        from qpbench_husky.scenarios import RunOptions
+    from qpbench_husky.closedloop.runner import run_scenario
+    from qpbench_husky.closedloop.scenarios import RunOptions
 
     solve_s: list[float] = []
     mpc_t: list[float] = []
@@ -100,7 +90,8 @@ def closed_loop_row(scenario: str, solver: str, *, thrust: bool = True, duration
 def write_closed_loop(path: Path, rows: list[dict[str, Any]], kind: str = "closed-loop-results",
                       schema_version: int = 1) -> Path:
     """Write ``rows`` with the contract's metadata (atomically enough for a test: one write)."""
-    table = pa.Table.from_pylist(rows)
+    full = [{**{c: None for c in CLOSED_LOOP_COLUMNS}, **row} for row in rows]
+    table = pa.Table.from_pylist(full, schema=CLOSED_LOOP_SCHEMA)
     meta = {b"qpbench_husky.kind": kind.encode(), b"qpbench_husky.schema_version": str(schema_version).encode(),
             b"qpbench_husky.sessions": json.dumps([{"session_id": "fixture", "options": {"fixture": True},
                                                    "environment": environment_metadata()}]).encode()}

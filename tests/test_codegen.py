@@ -151,9 +151,9 @@ def test_layout_read_back_from_the_qp(formulation: str) -> None:
 
 @pytest.mark.slow
 def test_closed_loop_with_float32_c_solver_in_the_loop(codegen_cache: Path) -> None:
+    from qpbench_husky.closedloop.runner import run_scenario
+    from qpbench_husky.closedloop.scenarios import RunOptions
     from qpbench_husky.codegen.inloop import register_c_solver, unregister_c_solver
-    from qpbench_husky.runner import run_scenario
-    from qpbench_husky.scenarios import RunOptions
 
     name = register_c_solver("osqp", "float32", "dense")
     try:

@@ -34,6 +34,9 @@ SEM_DIR = Path("/dev/shm")
 
 
 def _alive(pid: int) -> bool:
+    """Whether ``pid`` is a running process. A zombie counts as gone: a writer killed with its
+    process group stays a zombie where nothing reaps orphans (PID 1 of a container often does not),
+    and ``kill(pid, 0)`` still succeeds on it."""
     if pid <= 0:
         return False
     try:
@@ -42,7 +45,12 @@ def _alive(pid: int) -> bool:
         return False
     except PermissionError:
         return True  # exists, owned by someone else
-    return True
+    try:
+        # /proc/PID/stat: "pid (comm) state ..."; comm may hold spaces or parentheses.
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True  # no procfs: trust kill()
+    return state not in ("Z", "X")
 
 
 def _segment_owners(path: Path) -> tuple[list[int], list[str]] | None:
