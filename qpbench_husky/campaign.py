@@ -29,7 +29,8 @@ Format (paths relative to the directory the command runs in)::
                                              #   every results file of the campaign; a .md path a
                                              #   replay-only Markdown report (the default: results .md)
 
-The closed-loop tables (Markdown) are written beside each ``[[closed_loop]]`` results file (``.md``).
+The closed-loop tables (Markdown) go to ``DIR/closed_loop.md`` beside the report, or without a
+directory ``[report]`` beside each ``[[closed_loop]]`` results file (``.md``).
 
 Layer: campaign.
 """
@@ -212,7 +213,8 @@ def _run_closed_loop_sections(campaign: Campaign, progress: bool) -> list[dict[s
                                          options={"campaign": campaign.name, **section.values}, **execution))
     tables: dict[Path, list[Path]] = {}
     for section in campaign.closed_loop:
-        target = section.out.with_suffix(".md")
+        target = (campaign.report_out / "closed_loop.md" if campaign.report_out is not None
+                  and campaign.report_out.suffix != ".md" else section.out.with_suffix(".md"))
         tables.setdefault(target, [])
         if section.out not in tables[target]:
             tables[target].append(section.out)

@@ -35,6 +35,7 @@ from ..controller.delay import InputDelay
 from ..controller.types import StepHook
 from ..sim.world import BEAM_HEIGHT_M, World, WorldConfig
 from ..state import RobotState, roll_pitch_yaw_rad
+from ..tables import text_table
 from ..threads import limit_threads
 from .scenarios import check_options, parse_latency
 from .spec import RunOptions, ScenarioSpec, perturbation
@@ -439,7 +440,7 @@ _TABLE_ROWS: tuple[tuple[str, str, str], ...] = (
 
 def summary_table(summary: dict[str, Any]) -> str:
     """The summary as a short aligned two-column table (for humans; ``--json`` for machines)."""
-    rows = []
+    rows: list[dict[str, str]] = []
     for key, label, unit in _TABLE_ROWS:
         if key == "fail_reason" and summary.get(key) is None:
             continue
@@ -450,6 +451,5 @@ def summary_table(summary: dict[str, Any]) -> str:
             text = f"{value:.0f}" if abs(value) >= 1e4 else f"{value:.4g}"
         else:
             text = str(value)
-        rows.append((label, f"{text} {unit}".rstrip()))
-    width = max(len(label) for label, _ in rows)
-    return "\n".join(f"{label:<{width}}  {text}" for label, text in rows)
+        rows.append({"quantity": label, "value": f"{text} {unit}".rstrip()})
+    return text_table(rows, header=False)
