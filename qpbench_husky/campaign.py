@@ -294,11 +294,12 @@ def _closed_loop_outs(campaign: Campaign) -> list[Path]:
 
 
 def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None) -> str:
-    """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate an 8 s
-    beam walk and a 2 s walk with a 15 N push with quadprog, logging their 1000 QPs; replay them
-    across every installed solver (cold and warm, qpsolvers and native paths); run every solver in
-    the closed loop (beam and push, thrust on and off, 4 s), the max-push bisection and the
-    max-slowdown search for three solvers; report into ``out_dir``. ``quick``: 250 QPs, cold replays
+    """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate a 1.5 s
+    beam walk and a 1.5 s walk with a 15 N push (from t = 1.0 s) with quadprog, logging their 300 QPs;
+    replay them across every installed solver (cold and warm, qpsolvers and native paths); run every
+    solver in the closed loop (beam and push, thrust on and off, 3 s), the max-push bisection and the
+    max-slowdown search for three solvers (the sizes keep the whole job within 8 min on a 2-core
+    machine: 12 solvers replay at about 60-90 cells per second here); report into ``out_dir``. ``quick``: 250 QPs, cold replays
     only, 2 s closed-loop runs, no bisections (about a minute on an idle machine). ``duration_s``
     caps every run's length."""
     def dur(full: float, short: float) -> float:
@@ -315,13 +316,13 @@ description = "beam walk and push logged with quadprog, replayed across all solv
 [[simulate]]
 scenario = "beam"
 log = "{out_dir}/beam-dense"
-duration_s = {dur(8.0, 1.0)}
+duration_s = {dur(1.5, 1.0)}
 
 [[simulate]]
 scenario = "push"
 log = "{out_dir}/push-dense"
 push_force_n = 15.0
-duration_s = {dur(2.0, 1.5)}
+duration_s = {dur(1.5, 1.5)}
 
 [replay]
 solvers = "all"
@@ -340,7 +341,7 @@ thrust = ["on", "off"]
 seeds = 1
 push_force_n = 15.0
 latency = "off"
-duration_s = {dur(4.0, 2.0)}
+duration_s = {dur(3.0, 2.0)}
 workers = 2
 out = "{out_dir}/closed_loop.parquet"
 """
@@ -355,7 +356,7 @@ scenarios = ["push"]
 thrust = ["on", "off"]
 seeds = 1
 max_push = true
-duration_s = {dur(3.0, 2.0)}
+duration_s = {dur(2.5, 2.0)}
 workers = 2
 out = "{out_dir}/closed_loop.parquet"
 

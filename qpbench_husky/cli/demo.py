@@ -2,8 +2,8 @@
 
 It runs :func:`~qpbench_husky.campaign.demo_campaign` (the same as ``runners/demo.toml``):
 
-1. simulate the beam walk (8 s) and a walk with a 15 N lateral push (2 s) with quadprog in the loop, logging
-   every MPC QP;
+1. simulate the beam walk (1.5 s) and a walk with a 15 N lateral push (1.5 s) with quadprog in the loop,
+   logging every MPC QP (300);
 2. replay the logged QPs across every installed solver at the default profile, cold and warm,
    through qpsolvers and through the native APIs;
 3. run every solver in the closed loop (beam and push, thrust on and off), the max-push bisection
