@@ -41,8 +41,8 @@ def _digest_array(h: Any, value: Any) -> None:
 def fingerprint(scenario: str, formulation: str, duration_s: float) -> dict[str, Any]:
     """sha256 of the run's trace arrays (each) and of each logged QP and its meta (x0, x_ref,
     schedule, first-input index), plus the first solution's first input for readable diffs."""
-    from qpbench_husky.runner import run_scenario
-    from qpbench_husky.scenarios import RunOptions
+    from qpbench_husky.closedloop.runner import run_scenario
+    from qpbench_husky.closedloop.scenarios import RunOptions
 
     qp_digests: list[str] = []
 

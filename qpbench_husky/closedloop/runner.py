@@ -222,26 +222,43 @@ class _LoopOutcome:
 
 def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int, options: RunOptions,
                desc: str) -> _LoopOutcome:
-    """Step ``n_steps`` times or until the failure rule fires. Hot path: locals, few allocations."""
+    """Step ``n_steps`` times or until the failure rule fires. Hot path (cProfile: its per-step
+    bookkeeping was a sixth of the beam walk's wall time): bound methods in locals, the failure
+    rule pre-checked on Python floats (:func:`failure_reason`, which builds the message, runs only
+    when a threshold is crossed and on the final state), no per-step temporaries."""
     sample_every = max(1, int(round(TRACE_PERIOD_S / world.config.timestep_s)))
     out = _LoopOutcome(state=world.state(), trace=_Trace(n_steps // sample_every + 2))
     trace, peak_thrust = out.trace, out.peak_thrust_n
     zero_thrust = np.zeros(4)
     max_roll = max_pitch = t_physics = t_controller = t_record = 0.0
-    bar = tqdm(total=n_steps, unit="step", desc=desc, file=sys.stderr, disable=not options.progress,
+    progress, thrust_on = bool(options.progress), bool(options.thrust)
+    bar = tqdm(total=n_steps, unit="step", desc=desc, file=sys.stderr, disable=not progress,
                mininterval=0.5, leave=False)
-    t_loop0 = time.perf_counter()
+    # The thresholds of failure_reason, as floats: a step fails only if one of them is crossed.
+    cfg = world.config
+    top_z, min_height = cfg.ground_top_z_m, MIN_HEIGHT_FRACTION * cfg.params.stand_height_m
+    on_beam, foot_limit = cfg.terrain == "beam", BEAM_HEIGHT_M - FOOT_DROP_M
+    perf = time.perf_counter
+    world_state, world_step, compute = world.state, world.step, controller.compute
+    maximum = np.maximum
+    t_loop0 = perf()
+    k = 0
     for k in range(n_steps + 1):
-        t0 = time.perf_counter()
-        state = world.state()
-        t1 = time.perf_counter()
+        t0 = perf()
+        state = world_state()
+        t1 = perf()
         t_physics += t1 - t0
-        roll, pitch, yaw = roll_pitch_yaw_rad(state.base_quat_xyzw)
-        max_roll = max(max_roll, abs(roll))
-        max_pitch = max(max_pitch, abs(pitch))
-        out.fail = failure_reason(state, world, (roll, pitch))
-        if out.fail is not None or k == n_steps:  # the state after the last step is judged too
-            break
+        roll, pitch, yaw = roll_pitch_yaw_rad(state.base_quat_xyzw.tolist())
+        abs_roll, abs_pitch = abs(roll), abs(pitch)
+        if abs_roll > max_roll:  # the value max(max_roll, abs_roll) picks, NaN included
+            max_roll = abs_roll
+        if abs_pitch > max_pitch:
+            max_pitch = abs_pitch
+        if (k == n_steps or float(state.base_pos_m[2]) - top_z < min_height or abs_roll > MAX_TILT_RAD
+                or abs_pitch > MAX_TILT_RAD or (on_beam and world.min_foot_z_m() < foot_limit)):
+            out.fail = failure_reason(state, world, (roll, pitch))
+            if out.fail is not None or k == n_steps:  # the state after the last step is judged too
+                break
         sample = k % sample_every == 0
         if sample:
             i = trace.n
@@ -249,26 +266,26 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
             trace.base_pos_m[i] = state.base_pos_m
             trace.rpy_rad[i] = (roll, pitch, yaw)
             trace.foot_pos_m[i] = world.foot_positions()
-        t2 = time.perf_counter()
-        torque, thrust = controller.compute(state)
-        if not options.thrust:
+        t2 = perf()
+        torque, thrust = compute(state)
+        if not thrust_on:
             thrust = zero_thrust
-        t3 = time.perf_counter()
-        world.step(torque, thrust)
-        t4 = time.perf_counter()
+        t3 = perf()
+        world_step(torque, thrust)
+        t4 = perf()
         t_physics += t4 - t3
         t_controller += t3 - t2
-        np.maximum(peak_thrust, world.last_thrust_n, out=peak_thrust)
+        maximum(peak_thrust, world.last_thrust_n, out=peak_thrust)
         if sample:
             trace.thrust_n[i] = world.last_thrust_n
             trace.contact_force_n[i] = world.contact_forces()
             trace.n += 1
         if recorder is not None:
             recorder.capture(world.t_s)
-            t_record += time.perf_counter() - t4
-        if options.progress and k % 100 == 99:
+            t_record += perf() - t4
+        if progress and k % 100 == 99:
             bar.update(100)
-    out.wall_s = time.perf_counter() - t_loop0
+    out.wall_s = perf() - t_loop0
     bar.update(k - bar.n)
     bar.close()
     out.state, out.steps_done = state, k

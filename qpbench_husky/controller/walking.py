@@ -114,6 +114,7 @@ class WalkingController:
         self._qd_des = np.zeros(12)
         self._kp = np.zeros(12)
         self._kd = np.zeros(12)
+        self._pd_scratch = (np.empty(12), np.empty(12))  # the joint PD's in-place terms (compute)
         # Per-leg constants of the swing-foot target: nominal hip position in the base frame (3,)
         # with the narrow-path lateral offset applied.
         self._hip_base = []
@@ -181,9 +182,19 @@ class WalkingController:
             self._plan_legs(state)
         # Joint-level law, every simulator step: tau = tau_ff + Kp (q_d - q) + Kd (qd_d - qd), with
         # q_d moving along qd_d between leg plans.
+        # Evaluated in place in two scratch vectors, in the order of the formula (IEEE addition and
+        # multiplication commute, so the bits are those of the expression), without its five
+        # temporaries; tau itself is a new array (the caller may keep it).
         lag_s = state.t_s - self._leg_plan_t_s
-        tau = (self._tau_ff + self._kp * (self._q_des + self._qd_des * lag_s - state.joint_q_rad)
-               + self._kd * (self._qd_des - state.joint_qd_rad_s))
+        pos_err, vel_err = self._pd_scratch
+        np.multiply(self._qd_des, lag_s, out=pos_err)
+        pos_err += self._q_des
+        pos_err -= state.joint_q_rad
+        pos_err *= self._kp
+        tau = self._tau_ff + pos_err
+        np.subtract(self._qd_des, state.joint_qd_rad_s, out=vel_err)
+        vel_err *= self._kd
+        tau += vel_err
         self._timing["leg_control"] += time.perf_counter() - t0
         self._step += 1
         return tau, self._u0[12:16].copy()
