@@ -63,7 +63,9 @@ out = "out/cl.parquet"
 out = "out/report"
 ''')
     result = run_campaign(load_campaign(path))
-    assert result["report"] is None and result["closed_loop"][0]["ok"] == 2
+    assert result["closed_loop"][0]["ok"] == 2
+    # [report] out = DIR: report.md and report.html from every results file of the campaign (contract)
+    assert Path(result["report"]).name == "report.md" and Path(result["report_html"]).exists()
     df, _ = read_closed_loop_results(tmp_path / "out" / "cl.parquet")
     assert sorted(df["thrust"]) == [False, True] and set(df["push_force_n"]) == {5.0}
     text = (tmp_path / "out" / "report" / "closed_loop.md").read_text()
