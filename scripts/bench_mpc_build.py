@@ -5,6 +5,12 @@ Threads are pinned to 1. Reports medians over repeats of each part of a step's Q
 (Pinocchio lever-arm readout, contact schedule + layout, discretisation, Problem build), cycling
 through a trot's schedules so the layout cache behaves as in the loop. Target (issue 3): the QP
 build (discretise + Problem), dense, horizon 5, <= 100 us per step on one core here.
+
+With ``--solve`` it also times quadprog (through qpsolvers) on each dense QP it built, interleaved
+with the builds, and prints the ratio (lever arms + schedule + discretise + build) / solve of the
+same QPs: issue 12's dense target (<= 0.5) measured outside the simulator, whose physics steps
+between MPC steps evict the build's data from the caches (``scripts/bench_beam.py`` measures the
+in-loop ratio).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import json  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+import qpsolvers  # noqa: E402
 
 from qpbench_husky.controller.centroidal import CentroidalModel  # noqa: E402
 from qpbench_husky.controller.gait import TrotGait  # noqa: E402
@@ -31,6 +38,7 @@ def main() -> None:
     ap.add_argument("--horizon", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=2000)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--solve", action="store_true", help="also time quadprog on the dense QPs (ratio build / solve)")
     args = ap.parse_args()
     kin = Kinematics()
     kin.update(np.array([0, 0, 0.38]), np.array([0, 0, 0, 1.0]), DEFAULT_PARAMS.nominal_joint_angles_rad(0.03))
@@ -44,6 +52,7 @@ def main() -> None:
     origin = np.array([0, 0, 0.38])
     for formulation in ("dense", "sparse"):
         parts = {"lever_arms": [], "schedule_layout": [], "discretise": [], "build_problem": []}
+        solves: list[float] = []
         for i in range(args.repeats):
             t_s = 0.3 + 0.01 * (i % 30)
             t0 = time.perf_counter()
@@ -54,8 +63,12 @@ def main() -> None:
             t2 = time.perf_counter()
             dyn = model.discrete(0.0, d, r, e, cfg.dt_s)
             t3 = time.perf_counter()
-            build_mpc_problem(dyn, x0, x_ref, schedule, cfg, model.mass_kg, formulation, layout)
+            problem = build_mpc_problem(dyn, x0, x_ref, schedule, cfg, model.mass_kg, formulation, layout)
             t4 = time.perf_counter()
+            if args.solve and formulation == "dense":
+                t5 = time.perf_counter()
+                qpsolvers.solve_problem(problem, "quadprog")
+                solves.append(time.perf_counter() - t5)
             for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
                 parts[key].append(dt)
         res = {}
@@ -67,6 +80,9 @@ def main() -> None:
         res["qp_build_median_us"] = round(float(np.median(qp)), 1)
         res["qp_build_p90_us"] = round(float(np.percentile(qp, 90)), 1)
         res["total_median_us"] = round(float(np.median(total)), 1)
+        if solves:
+            res["solve_median_us"] = round(float(np.median(solves[skip:])) * 1e6, 1)
+            res["build_over_solve"] = round(res["total_median_us"] / res["solve_median_us"], 3)
         out[formulation] = res
     if args.json:
         print(json.dumps({"horizon": cfg.horizon, **out}))
@@ -74,6 +90,9 @@ def main() -> None:
         for k, v in out.items():
             print(f"{k:7s} horizon {cfg.horizon}: QP build (discretise + Problem) median {v['qp_build_median_us']:6.1f} us"
                   f" (p90 {v['qp_build_p90_us']:6.1f}); with lever arms and schedule {v['total_median_us']:6.1f} us")
+            if "solve_median_us" in v:
+                print(f"{'':7s} quadprog solve of the same QPs median {v['solve_median_us']:6.1f} us; "
+                      f"build / solve {v['build_over_solve']:.3f} (target <= 0.5)")
 
 
 if __name__ == "__main__":

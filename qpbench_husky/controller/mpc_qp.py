@@ -399,16 +399,28 @@ def _build_dense(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np
     powers_b[-1] = 0.0
     np.matmul(powers.reshape(12 * n, 12), dyn.B, out=powers_b[:-1].reshape(12 * n, 16))
     s_u = powers_b[gather]
-    # Free response x_{k+1} = A x_k + c from x0.
+    # Free response x_{k+1} = A x_k + c from x0, each row written in place (same products and
+    # sums as ``x = a @ x + c``, without two temporaries per horizon step).
     x_free = np.empty((n, 12))
+    c = dyn.c
     x = x0
     for k in range(n):
-        x = a @ x + dyn.c
-        x_free[k] = x
-    err = x_free.reshape(-1) - x_ref.reshape(-1)
+        row = x_free[k]
+        np.matmul(a, x, out=row)
+        row += c
+        x = row
+    err = x_free.reshape(-1)
+    err -= x_ref.reshape(-1)
     wsu = w[:, None] * s_u
-    P = 2.0 * (s_u.T @ wsu)
-    P.flat[::layout.n_input_var + 1] += 2.0 * r_diag
-    P = 0.5 * (P + P.T)  # exact symmetry: the product above is symmetric only up to rounding
-    q = 2.0 * (wsu.T @ err - r_diag * u_nom)
+    nu = layout.n_input_var
+    # P = 0.5 (H + H^T) with H = 2 S_u^T W S_u + diag(2 r): the same operations in the same order,
+    # in two preallocated buffers (basic-slice diagonal view instead of ``.flat``).
+    h_mat = np.matmul(s_u.T, wsu)
+    h_mat *= 2.0
+    h_mat.reshape(-1)[::nu + 1] += 2.0 * r_diag
+    P = np.add(h_mat, h_mat.T)
+    P *= 0.5  # exact symmetry: the product above is symmetric only up to rounding
+    q = wsu.T @ err
+    q -= r_diag * u_nom
+    q *= 2.0
     return qpsolvers.Problem(P, q, g_template.copy(), np.zeros(g_template.shape[0]), None, None, lb, ub)
