@@ -29,8 +29,8 @@ Format (paths relative to the directory the command runs in)::
                                              #   every results file of the campaign; a .md path a
                                              #   replay-only Markdown report (the default: results .md)
 
-Without ``[report]`` the replay report goes beside the replay results (``.md``), and the
-closed-loop tables beside each ``[[closed_loop]]`` results file (``.md``).
+The closed-loop tables (Markdown) go to ``DIR/closed_loop.md`` beside the report, or without a
+directory ``[report]`` beside each ``[[closed_loop]]`` results file (``.md``).
 
 Layer: campaign.
 """
@@ -45,8 +45,8 @@ from typing import Any
 
 from .errors import InputError
 
-__all__ = ["SimulateStep", "ClosedLoopSection", "Campaign", "load_campaign", "parse_campaign", "run_campaign",
-           "DEMO", "demo_toml", "demo_campaign"]
+__all__ = ["SimulateStep", "ClosedLoopSection", "Campaign", "load_campaign", "parse_campaign", "run_campaign", "DEMO",
+           "demo_toml", "demo_campaign"]
 
 log = logging.getLogger(__name__)
 
@@ -273,9 +273,10 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
     if report_out is None:
         return result
     if report_out.suffix == ".md":  # a single Markdown replay report (the older form of [report] out)
-        if campaign.replay_out is not None:
-            summary = write_replay_report(campaign.replay_out, report_out)
-            result.update(report=str(report_out), picks=summary["picks"])
+        if campaign.replay_out is None:
+            raise InputError(f"{campaign.name}: a .md [report] out needs a [replay] section; give a directory")
+        summary = write_replay_report(campaign.replay_out, report_out)
+        result.update(report=str(report_out), picks=summary["picks"])
         return result
     # [report] out = DIR: report.md and report.html from every results file of the campaign.
     from .report.build import write_report
@@ -288,9 +289,8 @@ def run_campaign(campaign: Campaign, progress: bool = False) -> dict[str, Any]:
 
 
 def _closed_loop_outs(campaign: Campaign) -> list[Path]:
-    """The closed-loop results files of the campaign that exist."""
-    outs = {Path(step.out) for step in getattr(campaign, "closed_loop", ())}
-    return sorted(p for p in outs if p.exists())
+    """The closed-loop results files of the campaign that exist, each once."""
+    return sorted({section.out for section in campaign.closed_loop if section.out.exists()})
 
 
 def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None) -> str:
@@ -370,7 +370,6 @@ seeds = 1
 latency = "measured"
 max_slowdown = true
 duration_s = {dur(3.0, 2.0)}
-workers = 2
 out = "{out_dir}/closed_loop.parquet"
 """
     return text + f"""

@@ -1,6 +1,6 @@
 """The package's import graph: every module imports, no import cycles, layers point one way.
 
-Layers, lowest first (``docs/CONTRACTS.md``): robot -> sim -> controller -> log -> bench ->
+Layers, lowest first (``docs/CONTRACTS.md``): robot -> sim -> controller -> log -> bench -> codegen ->
 closedloop -> report -> campaign -> cli. A module may import its own layer and the layers below it,
 plus the base modules (``errors``, ``threads``, ``envinfo``, ``solvers``, ``outcomes``,
 ``vocabulary``, ``answer``, ``tables``, ``atomic``), which import no layer at all. The controller never imports PyBullet.
@@ -21,8 +21,8 @@ import qpbench_husky
 
 PACKAGE = "qpbench_husky"
 ROOT = Path(qpbench_husky.__file__).resolve().parent
-LAYERS: tuple[str, ...] = ("base", "robot", "sim", "controller", "log", "bench", "closedloop", "report",
-                           "campaign", "cli")
+LAYERS: tuple[str, ...] = ("base", "robot", "sim", "controller", "log", "bench", "codegen", "closedloop",
+                           "report", "campaign", "cli")
 BASE_MODULES = frozenset({"errors", "threads", "envinfo", "solvers", "outcomes", "vocabulary", "answer", "tables",
                           "atomic", "state"})
 #: Top-level modules of the run loop, layer closedloop (they move into closedloop/).
@@ -214,8 +214,8 @@ def test_a_native_backend_that_does_not_import_is_an_error(monkeypatch: pytest.M
         registry._load_backends()
 
 
-#: Modules being moved into closedloop/ by parallel work; their docstrings get the layer there.
-MOVING_MODULES = frozenset({"qpbench_husky.runner", "qpbench_husky.scenarios", "qpbench_husky.scenarios_walking"})
+#: Modules whose docstring check is deferred (none: the run loop has moved into closedloop/).
+MOVING_MODULES: frozenset[str] = frozenset()
 
 
 def test_every_module_docstring_names_its_layer() -> None:

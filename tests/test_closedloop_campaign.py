@@ -64,11 +64,12 @@ out = "out/report"
 ''')
     result = run_campaign(load_campaign(path))
     assert result["closed_loop"][0]["ok"] == 2
-    # [report] out = DIR: report.md and report.html from every results file of the campaign (contract)
-    assert Path(result["report"]).name == "report.md" and Path(result["report_html"]).exists()
+    # [report] out = DIR: the full report of every results file of the campaign
+    assert Path(result["report"]) == Path("out/report/report.md")
+    assert "Closed loop" in (tmp_path / "out" / "report" / "report.html").read_text()
     df, _ = read_closed_loop_results(tmp_path / "out" / "cl.parquet")
     assert sorted(df["thrust"]) == [False, True] and set(df["push_force_n"]) == {5.0}
-    text = (tmp_path / "out" / "report" / "closed_loop.md").read_text()
+    text = (tmp_path / "out" / "report" / "closed_loop.md").read_text()  # the closed-loop tables
     assert "| quadprog | default | dense | cold | off | 1/1 | 1/1 |" in text
     # rerunning resumes: nothing new to run
     assert run_campaign(load_campaign(path))["closed_loop"][0]["planned"] == 0

@@ -3,7 +3,8 @@
 Length-prefixed pickles: an 8-byte little-endian size, then the pickled object. The parent sends
 :class:`SolveRequest` or :class:`ReferenceRequest` (``None`` asks the child to exit); the child sends
 ``("ready", pid)`` once, ``("first-call-done", seconds)`` before a timing phase, then a
-:class:`SolveReply` (or, for a reference, the reference or a :class:`WorkerFailure`).
+:class:`SolveReply` (or, for a reference, the reference or a :class:`WorkerFailure`). A path with a
+slow one-time setup (CVXPY) brackets it with ``("setup-started", budget_s)`` and ``("setup-done",)``.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import pickle
 import select
 import struct
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import IO, Any
 
 from ..answer import Answer
@@ -44,6 +45,8 @@ class SolveRequest:
     timing: bool
     policy: Any
     chain: str | None = None
+    #: The instance's meta (contact schedule, x0, ...): the cvxpy and C paths need the MPC layout.
+    meta: Any = None
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,8 @@ class SolveReply:
     setup_time_s: float | None = None
     native_setup: bool = False
     worker_pid: int = 0
+    #: Result columns a registered extra path measured (names in ``bench.paths.EXTRA_PATH_COLUMNS``).
+    columns: dict[str, Any] = field(default_factory=dict)
 
     @property
     def found(self) -> bool:

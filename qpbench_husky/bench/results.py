@@ -96,13 +96,18 @@ RESULTS_SCHEMA = pa.schema([
     ("order_in_instance", _I64), ("seed", _I64), ("finished_unix_s", _F64),
     # solution, for later analysis and for warm starts of a resumed sequence
     ("x", pa.list_(_F64)),
+    # C paths (codegen, codegen-float32): solve time measured inside C, footprint of the compiled
+    # solver (bytes of code and of static data, ``size``), heap use after setup (allocation shim)
+    ("c_solve_time_s", _F64), ("code_size_bytes", _I64), ("data_size_bytes", _I64),
+    ("allocates_after_setup", _BOOL),
 ])
 #: How long an append or a compaction waits for another process's (seconds): compacting a large
 #: results file takes a few seconds; much longer means a process is stuck holding the lock.
 LOCK_TIMEOUT_S = 600.0
 #: Nullable columns added after schema version 1 was first written: files without them are read
 #: with the column null.
-_LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with"})
+_LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with", "c_solve_time_s", "code_size_bytes",
+                            "data_size_bytes", "allocates_after_setup"})
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
 

@@ -7,8 +7,8 @@ class; every backend has ``setup(problem, settings="default", options=None)``, `
 :mod:`qpbench_husky.bench.native.base` for the meaning of the timing fields. Results are claims:
 check them with :func:`qpbench_husky.bench.kkt.kkt_residuals`.
 
-Warm start per backend (``WARM_START_NOTES``): OSQP (x, y iterates), ProxQP (x, y, z iterates) and
-DAQP (working set) take a guess; PIQP and Clarabel (interior point) and quadprog take none.
+Warm start per backend (``WARM_START_NOTES``): OSQP (x, y iterates), ProxQP (x, y, z iterates),
+QPALM (x, y) and DAQP (working set) take a guess; PIQP and Clarabel (interior point) and quadprog take none.
 """
 
 from __future__ import annotations
