@@ -4,7 +4,8 @@
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_closed_loop_workers.py \
         [--campaign runners/closed_loop.toml] [--repeats 1]
 
-Without ``--campaign`` the grid is small (4 solvers x dense x 3 s beam walk x 2 seeds = 8 runs);
+Without ``--campaign`` the grid is small (4 solvers x dense x 3 s beam walk x 4 seeds = 16 runs: enough
+runs that the last straggler does not dominate the 2-worker time, as in a real campaign);
 with it, every latency-off configuration of that campaign file runs (its measured-latency margin
 sections are left out: they run on one worker by design). Each repeat runs the grid once per worker
 count, alternating, each into a fresh results file; the medians of the wall times are compared.
@@ -32,7 +33,7 @@ from qpbench_husky.closedloop.scenarios import parse_latency  # noqa: E402
 
 def _configs(campaign: Path | None) -> list:
     if campaign is None:
-        return expand(Grid(solvers=("quadprog", "daqp", "osqp", "proxqp"), scenarios=("beam",), seeds=2,
+        return expand(Grid(solvers=("quadprog", "daqp", "osqp", "proxqp"), scenarios=("beam",), seeds=4,
                            duration_s=3.0))
     from qpbench_husky.campaign import _closed_loop_grid, load_campaign
 

@@ -93,7 +93,7 @@ def ours_s(foreign: Path, work: Path) -> float:
     total = _run([*exe, "import", str(foreign), "--out", str(work / "ds")], work)
     total += _run([*exe, "replay", str(work / "ds"), "--solvers", ",".join(SOLVERS), "--settings", "all",
                    "--out", str(work / "results.parquet"), "--no-progress"], work)
-    total += _run([*exe, "report", str(work / "results.parquet"), "--out", str(work / "report.md")], work)
+    total += _run([*exe, "report", str(work / "results.parquet"), "--out", str(work / "report")], work)
     return total
 
 
