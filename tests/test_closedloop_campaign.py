@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from qpbench_husky.campaign import _closed_loop_grid, load_campaign, run_campaign
-from qpbench_husky.closedloop.benchmark import expand
+from qpbench_husky.closedloop.benchmark import Grid, expand
 from qpbench_husky.closedloop.results import read_closed_loop_results
 from qpbench_husky.errors import InputError
 from qpbench_husky.solvers import available_solvers
@@ -73,3 +73,11 @@ out = "out/report"
     assert "| quadprog | default | dense | cold | off | 1/1 | 1/1 |" in text
     # rerunning resumes: nothing new to run
     assert run_campaign(load_campaign(path))["closed_loop"][0]["planned"] == 0
+
+
+def test_a_profile_that_does_not_apply_to_a_solver_has_no_runs(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level("WARNING"):
+        configs = expand(Grid(solvers=("ecos", "daqp"), profiles=("default", "mid_accuracy"), scenarios=("beam",)))
+    assert sorted((c.solver, c.profile) for c in configs) == [
+        ("daqp", "default"), ("daqp", "mid_accuracy"), ("ecos", "default")]
+    assert "does not apply to ecos" in caplog.text

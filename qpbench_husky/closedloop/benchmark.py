@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from ..bench.profiles import not_applicable_reason
 from ..errors import InputError
 from .experiment import RunConfig
 from .results import KEY_COLUMNS, ClosedLoopStore
@@ -86,6 +87,10 @@ def expand(grid: Grid) -> list[RunConfig]:
                   on_miss=grid.on_miss, duration_s=grid.duration_s)
     for solver in grid.solvers:
         for profile in grid.profiles:
+            reason = not_applicable_reason(solver, profile)
+            if reason is not None:  # as in the replay: no runs for it, said once
+                log.warning("profile %r does not apply to %s (not run): %s", profile, solver, reason)
+                continue
             for formulation in grid.formulations:
                 for mode in grid.modes:
                     base = dict(solver=solver, profile=profile, formulation=formulation, mode=mode)
