@@ -167,29 +167,30 @@ class StackedCSC:
         return self._template
 
 
-# -- Two-sided constraint rows l <= [G; A; I] x <= u (OSQP, QPALM) ---------------------------------
-def two_sided_blocks(data: QPData) -> list[Any]:
+# -- Two-sided constraint rows l <= [G; A; I] x <= u (OSQP, QPALM; ProxQP without A) -------------
+def two_sided_blocks(data: QPData, equalities: bool = True) -> list[Any]:
     """The blocks of the stacked constraint matrix ``[G; A; I]`` (only those the problem has), in the
-    form :class:`StackedCSC` takes."""
+    form :class:`StackedCSC` takes; ``equalities=False`` leaves A out (solvers that take Ax = b apart)."""
     blocks: list[Any] = []
     if data.m_in:
         blocks.append(data.G)
-    if data.m_eq:
+    if data.m_eq and equalities:
         blocks.append(data.A)
     if data.has_box:
         blocks.append(("select", np.arange(data.n)))
     return blocks
 
 
-def two_sided_bounds(data: QPData) -> tuple[np.ndarray, np.ndarray]:
-    """``(l, u)`` of the rows ``[G; A; I]``: ``l = [-inf; b; lb]``, ``u = [h; b; ub]``, each (m,)."""
+def two_sided_bounds(data: QPData, equalities: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """``(l, u)`` of the rows ``[G; A; I]``: ``l = [-inf; b; lb]``, ``u = [h; b; ub]``, each (m,);
+    ``equalities=False`` leaves the A rows out, as :func:`two_sided_blocks` does."""
     lower: list[np.ndarray] = []
     upper: list[np.ndarray] = []
     if data.m_in:
         assert data.h is not None
         lower.append(np.full(data.m_in, -np.inf))
         upper.append(data.h)
-    if data.m_eq:
+    if data.m_eq and equalities:
         assert data.b is not None
         lower.append(data.b)
         upper.append(data.b)

@@ -22,7 +22,7 @@ from proxsuite import proxqp
 
 from ...answer import Answer
 from .base import MatrixChanges, NativeBackend, NeedsResetup, QPData
-from .layout import StackedCSC
+from .layout import StackedCSC, two_sided_blocks, two_sided_bounds
 
 __all__ = ["ProxQPBackend"]
 
@@ -34,21 +34,12 @@ class ProxQPBackend(NativeBackend):
     supports_warm_start = True
     warm_start_note = "initial_guess=WARM_START with solve(x, y, z): iterates start from the guess"
 
+    # ProxQP takes Ax = b apart: its two-sided rows are [G; I] (l <= C x <= u).
     def _bounds(self, data: QPData) -> tuple[np.ndarray, np.ndarray]:
-        lower: list[Any] = [np.full(data.m_in, -np.inf)] if data.m_in else []
-        upper: list[Any] = [data.h] if data.m_in else []
-        if data.has_box:
-            lower.append(data.lb_or_inf())
-            upper.append(data.ub_or_inf())
-        if not lower:
-            return np.zeros(0), np.zeros(0)
-        return np.concatenate(lower), np.concatenate(upper)
+        return two_sided_bounds(data, equalities=False)
 
     def _C_blocks(self, data: QPData) -> list[Any]:
-        blocks: list[Any] = [data.G] if data.m_in else []
-        if data.has_box:
-            blocks.append(("select", np.arange(data.n)))
-        return blocks
+        return two_sided_blocks(data, equalities=False)
 
     def _H(self, data: QPData) -> Any:
         if not self._sparse:
