@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RobotState", "roll_pitch_yaw_rad"]
+__all__ = ["RobotState", "roll_pitch_yaw_rad", "roll_pitch_yaw_of"]
 
 
 def roll_pitch_yaw_rad(quat_xyzw: Iterable[float]) -> tuple[float, float, float]:
@@ -28,9 +28,15 @@ def roll_pitch_yaw_rad(quat_xyzw: Iterable[float]) -> tuple[float, float, float]
 
     Notes
     -----
-    Scalar math, not numpy: the run loop calls it every simulator step.
+    Scalar math, not numpy (:func:`roll_pitch_yaw_of`).
     """
     x, y, z, w = (float(v) for v in quat_xyzw)
+    return roll_pitch_yaw_of(x, y, z, w)
+
+
+def roll_pitch_yaw_of(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
+    """:func:`roll_pitch_yaw_rad` of the quaternion (x, y, z, w) given as four floats. Plain scalar
+    math, so that the run loop's per-step kernel (numba) compiles this very function."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

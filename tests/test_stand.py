@@ -174,6 +174,21 @@ def test_foot_below_the_beam_top_is_a_slip_failure() -> None:
     assert reason is not None and "slipped off the beam" in reason
 
 
+def test_the_run_loop_stops_at_the_first_step_whose_feet_pybullet_puts_below_the_beam(temp_scenario) -> None:
+    # Feet 12 cm off the centre line hang beside the 0.1 m beam: the limp robot drops until a foot
+    # is 2 cm below the beam's top. The loop pre-checks the feet on closed-form kinematics; the step
+    # it stops at must be the one the rule on PyBullet's link states picks, checked every step here.
+    temp_scenario("straddle", _Scripted(), terrain="beam", world_options={"initial_foot_half_width_m": 0.12})
+    options = RunOptions("straddle", duration_s=0.5)
+    s = run_scenario(options).summary
+    with World(scenarios.check_options(options).world_config(options)) as world:
+        while (reason := failure_reason(world.state(), world)) is None:
+            world.step(np.zeros(12), np.zeros(4))
+        t_ref = world.t_s
+    assert not s["survived"] and "slipped off the beam" in s["fail_reason"]
+    assert s["fail_reason"] == reason and s["t_fail_s"] == pytest.approx(t_ref, abs=1e-9) and t_ref > 0.05
+
+
 def test_tilt_rule_uses_roll_and_pitch() -> None:
     with World() as world:
         for axis, name in ((0, "roll"), (1, "pitch")):

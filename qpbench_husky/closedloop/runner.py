@@ -51,6 +51,9 @@ MIN_HEIGHT_FRACTION = 0.5
 MAX_TILT_RAD = 0.8
 #: On the beam, fail when a foot-sphere centre is this far below the beam's top surface (m).
 FOOT_DROP_M = 0.02
+#: The run loop pre-checks the feet on closed-form foot heights and asks PyBullet when they are
+#: within this much (m) of the slip limit (they agree with PyBullet's to ~1e-8 m).
+FOOT_PRECHECK_MARGIN_M = 1e-5
 #: Trace sampling period (s of simulated time).
 TRACE_PERIOD_S = 0.01
 #: A foot counts as in stance for the friction ratio when its normal force exceeds this (N).
@@ -224,9 +227,14 @@ class _LoopOutcome:
 def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int, options: RunOptions,
                desc: str) -> _LoopOutcome:
     """Step ``n_steps`` times or until the failure rule fires. Hot path (cProfile: its per-step
-    bookkeeping was a sixth of the beam walk's wall time): bound methods in locals, the failure
-    rule pre-checked on Python floats (:func:`failure_reason`, which builds the message, runs only
-    when a threshold is crossed and on the final state), no per-step temporaries."""
+    bookkeeping was a sixth of the beam walk's wall time): bound methods in locals, the attitude,
+    the lowest foot and the thrust peak in one compiled call (:func:`.loop_kernels.step_check`), the
+    failure rule pre-checked on its floats (:func:`failure_reason`, which builds the message and
+    judges the feet on PyBullet's own link states, runs only when a threshold is crossed, or nearly
+    so for the feet, and on the final state), no per-step temporaries."""
+    from ..robot.kinematics import leg_geometry_of_urdf
+    from .loop_kernels import step_check
+
     sample_every = max(1, int(round(TRACE_PERIOD_S / world.config.timestep_s)))
     out = _LoopOutcome(state=world.state(), trace=_Trace(n_steps // sample_every + 2))
     trace, peak_thrust = out.trace, out.peak_thrust_n
@@ -235,13 +243,22 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
     progress, thrust_on = bool(options.progress), bool(options.thrust)
     bar = tqdm(total=n_steps, unit="step", desc=desc, file=sys.stderr, disable=not progress,
                mininterval=0.5, leave=False)
-    # The thresholds of failure_reason, as floats: a step fails only if one of them is crossed.
+    # The thresholds of failure_reason, as floats: a step fails only if one of them is crossed. The
+    # feet's pre-check uses the closed-form foot heights of the measured states: PyBullet's link
+    # states, which failure_reason judges, are those of the state before the last step (it updates
+    # them before integrating), equal to the closed form of that state to ~1e-8 m (float32
+    # output; tests/test_leg_kernels.py). So the pre-check fires when this or the previous state's
+    # lowest foot is within FOOT_PRECHECK_MARGIN_M of the limit, and failure_reason decides on
+    # PyBullet's values: the rule is PyBullet's to the bit.
     cfg = world.config
     top_z, min_height = cfg.ground_top_z_m, MIN_HEIGHT_FRACTION * cfg.params.stand_height_m
-    on_beam, foot_limit = cfg.terrain == "beam", BEAM_HEIGHT_M - FOOT_DROP_M
+    foot_limit = BEAM_HEIGHT_M - FOOT_DROP_M + FOOT_PRECHECK_MARGIN_M if cfg.terrain == "beam" else -math.inf
+    geom = leg_geometry_of_urdf()
     perf = time.perf_counter
     world_state, world_step, compute = world.state, world.step, controller.compute
-    maximum = np.maximum
+    step_check(geom, out.state.base_pos_m, out.state.base_quat_xyzw, out.state.joint_q_rad, zero_thrust,
+               zero_thrust.copy())  # loads the kernel before the clock starts
+    foot_z_before = math.inf  # the previous state's lowest foot (none before the first step)
     t_loop0 = perf()
     k = 0
     for k in range(n_steps + 1):
@@ -249,17 +266,21 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
         state = world_state()
         t1 = perf()
         t_physics += t1 - t0
-        roll, pitch, yaw = roll_pitch_yaw_rad(state.base_quat_xyzw.tolist())
+        # Also folds the previous step's applied thrust into the peak (the zeros of a fresh world
+        # at k = 0), so the peak covers every step, the last one included.
+        roll, pitch, yaw, base_z, foot_z = step_check(geom, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad,
+                                                      world.last_thrust_n, peak_thrust)
         abs_roll, abs_pitch = abs(roll), abs(pitch)
         if abs_roll > max_roll:  # the value max(max_roll, abs_roll) picks, NaN included
             max_roll = abs_roll
         if abs_pitch > max_pitch:
             max_pitch = abs_pitch
-        if (k == n_steps or float(state.base_pos_m[2]) - top_z < min_height or abs_roll > MAX_TILT_RAD
-                or abs_pitch > MAX_TILT_RAD or (on_beam and world.min_foot_z_m() < foot_limit)):
+        if (k == n_steps or base_z - top_z < min_height or abs_roll > MAX_TILT_RAD or abs_pitch > MAX_TILT_RAD
+                or foot_z < foot_limit or foot_z_before < foot_limit):
             out.fail = failure_reason(state, world, (roll, pitch))
             if out.fail is not None or k == n_steps:  # the state after the last step is judged too
                 break
+        foot_z_before = foot_z
         sample = k % sample_every == 0
         if sample:
             i = trace.n
@@ -276,7 +297,6 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
         t4 = perf()
         t_physics += t4 - t3
         t_controller += t3 - t2
-        maximum(peak_thrust, world.last_thrust_n, out=peak_thrust)
         if sample:
             trace.thrust_n[i] = world.last_thrust_n
             trace.contact_force_n[i] = world.contact_forces()

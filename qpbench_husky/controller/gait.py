@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TrotGait", "raibert_foot_target", "bezier_swing_point", "bezier_control_points"]
+__all__ = ["TrotGait", "raibert_foot_target", "bezier_swing_point", "bezier_control_points", "stance_and_progress_into"]
 
 
 @dataclass(frozen=True)
@@ -72,15 +72,30 @@ class TrotGait:
 
     def stance_and_swing_progress(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`in_stance` and :meth:`swing_progress` from one phase evaluation (the leg plan
-        needs both)."""
-        ph = self.phase(t_s)
-        s = (ph - self.duty) / max(1.0 - self.duty, 1e-12)
-        # minimum/maximum: the same values as np.clip at a fraction of its overhead on 4 elements.
-        return ph < self.duty - 1e-12, np.where(ph >= self.duty, np.minimum(np.maximum(s, 0.0), 1.0), 0.0)
+        needs both): (4,) bool and (4,) float."""
+        stance, progress = np.empty(4, dtype=bool), np.empty(4)
+        stance_and_progress_into(t_s, self.start_s, self.period_s, self.duty, self._offsets, stance, progress)
+        return stance, progress
 
     def gait_phase(self, t_s: float) -> float:
         """Phase of the gait cycle in [0, 1) (that of leg FL); 0 while standing."""
         return float(self.phase(t_s)[0])
+
+
+def stance_and_progress_into(t_s: float, start_s: float, period_s: float, duty: float, offsets: np.ndarray,
+                             stance_out: np.ndarray, progress_out: np.ndarray) -> None:
+    """Per leg, whether it is in stance (``stance_out`` (4,) bool) and its progress through the swing
+    in [0, 1] (``progress_out`` (4,); 0 in stance) at ``t_s``, for the trot of :class:`TrotGait`
+    (phase (t - start) / period + offset mod 1, 0 before the start; stance while phase < duty).
+    Scalar code, so that the leg-plan kernel (:mod:`.leg_plan_kernels`) compiles this very function;
+    it runs as plain Python too."""
+    for leg in range(4):
+        ph = 0.0 if t_s < start_s else ((t_s - start_s) / period_s + offsets[leg]) % 1.0
+        stance_out[leg] = ph < duty - 1e-12
+        if ph >= duty:
+            progress_out[leg] = min(max((ph - duty) / max(1.0 - duty, 1e-12), 0.0), 1.0)
+        else:
+            progress_out[leg] = 0.0
 
 
 def raibert_foot_target(hip_ground_m: np.ndarray, v_m_s: np.ndarray, v_des_m_s: np.ndarray,
@@ -88,8 +103,11 @@ def raibert_foot_target(hip_ground_m: np.ndarray, v_m_s: np.ndarray, v_des_m_s: 
     """p_d = p_ref + v T_s / 2 + k (v - v_d), on the ground plane: (3,) with z taken from p_ref.
 
     ``hip_ground_m`` is the nominal foot position under the hip (at touchdown), world frame.
+    Per coordinate, as :func:`stance_and_progress_into`.
     """
-    target = hip_ground_m + v_m_s * stance_duration_s / 2.0 + gain * (v_m_s - v_des_m_s)
+    target = np.empty(3)
+    for i in range(2):
+        target[i] = hip_ground_m[i] + v_m_s[i] * stance_duration_s / 2.0 + gain * (v_m_s[i] - v_des_m_s[i])
     target[2] = hip_ground_m[2]
     return target
 
@@ -97,25 +115,28 @@ def raibert_foot_target(hip_ground_m: np.ndarray, v_m_s: np.ndarray, v_des_m_s: 
 def bezier_control_points(start_m: np.ndarray, end_m: np.ndarray, height_m: float) -> np.ndarray:
     """Five control points (5, 3) of a 4th-order Bezier swing: P0 = P1 = start, P3 = P4 = end, so
     the velocity is zero at lift-off and touchdown; P2 is raised so the curve's midpoint is
-    ``height_m`` above the mean of the end points."""
-    mid = 0.5 * (start_m + end_m)
-    # B(1/2) = (P0 + 4 P1 + 6 P2 + 4 P3 + P4) / 16 = (5 start + 6 P2 + 5 end) / 16.
-    apex = mid + np.array([0.0, 0.0, height_m])
-    p2 = (16.0 * apex - 5.0 * start_m - 5.0 * end_m) / 6.0
-    return np.array([start_m, start_m, p2, end_m, end_m])
-
-
-_BINOM4 = np.array([1.0, 4.0, 6.0, 4.0, 1.0])
-_BINOM3 = np.array([1.0, 3.0, 3.0, 1.0])
-_K4, _K4_REV = np.arange(5), 4 - np.arange(5)
-_K3, _K3_REV = np.arange(4), 3 - np.arange(4)
+    ``height_m`` above the mean of the end points. Per coordinate, as :func:`stance_and_progress_into`."""
+    ctrl = np.empty((5, 3))
+    for i in range(3):
+        # B(1/2) = (P0 + 4 P1 + 6 P2 + 4 P3 + P4) / 16 = (5 start + 6 P2 + 5 end) / 16.
+        apex = 0.5 * (start_m[i] + end_m[i]) + (height_m if i == 2 else 0.0)
+        ctrl[0, i] = ctrl[1, i] = start_m[i]
+        ctrl[2, i] = (16.0 * apex - 5.0 * start_m[i] - 5.0 * end_m[i]) / 6.0
+        ctrl[3, i] = ctrl[4, i] = end_m[i]
+    return ctrl
 
 
 def bezier_swing_point(ctrl: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Position (3,) and velocity per unit s (3,) of the Bezier curve at s in [0, 1]."""
+    """Position (3,) and velocity per unit s (3,) of the Bezier curve (control points ``ctrl`` (5, 3))
+    at s in [0, 1] (clipped). Per coordinate, as :func:`stance_and_progress_into`."""
     s = min(max(s, 0.0), 1.0)
-    basis = _BINOM4 * s**_K4 * (1.0 - s) ** _K4_REV
-    pos = basis @ ctrl
-    d = 4.0 * (ctrl[1:] - ctrl[:-1])  # derivative: 3rd-order Bezier on differences
-    basis3 = _BINOM3 * s**_K3 * (1.0 - s) ** _K3_REV
-    return pos, basis3 @ d
+    r = 1.0 - s
+    # Bernstein bases of degree 4 (position) and 3 (the derivative, a 3rd-order curve on 4 (P_k+1 - P_k)).
+    b0, b1, b2, b3, b4 = r * r * r * r, 4.0 * s * r * r * r, 6.0 * s * s * r * r, 4.0 * s * s * s * r, s * s * s * s
+    d0, d1, d2, d3 = r * r * r, 3.0 * s * r * r, 3.0 * s * s * r, s * s * s
+    pos, vel = np.empty(3), np.empty(3)
+    for i in range(3):
+        p0, p1, p2, p3, p4 = ctrl[0, i], ctrl[1, i], ctrl[2, i], ctrl[3, i], ctrl[4, i]
+        pos[i] = b0 * p0 + b1 * p1 + b2 * p2 + b3 * p3 + b4 * p4
+        vel[i] = 4.0 * (d0 * (p1 - p0) + d1 * (p2 - p1) + d2 * (p3 - p2) + d3 * (p4 - p3))
+    return pos, vel

@@ -24,20 +24,23 @@ from typing import Any
 
 import numpy as np
 
-from ..robot.kinematics import IKError, Kinematics, solve_small
+from ..robot.kinematics import Kinematics
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..state import RobotState
 from .centroidal import CentroidalModel
 from .delay import InputDelay
-from .gait import TrotGait, bezier_control_points, bezier_swing_point, raibert_foot_target
+from .gait import TrotGait
+from .leg_plan_kernels import KD, KP, PLAN_CONSTANTS, Q_DES, QD_DES, TAU_FF, plan_legs, step_commands
 from .mpc_qp import MPCConfig, build_mpc_problem, decision_layout, nominal_inputs
 from .solve import shift_plan, solve_checked
 from .types import SolveOutcome, StepHook, StepMeta
 
 __all__ = ["WalkingConfig", "WalkingController"]
 
-#: Regularisation of the swing-rate solve J^-1 v (a constant: built once, not per leg and step).
-_JAC_REG = 1e-6 * np.eye(3)
+#: Swing IK settings (tolerance m, iterations, damping) and the regularisation of the swing-rate
+#: solve (J + reg I)^-1 v.
+_IK_TOL_M, _IK_MAX_ITER, _IK_DAMPING, _JAC_REG = 1e-4, 5, 1e-4, 1e-6
+_perf = time.perf_counter
 
 
 @dataclass(frozen=True)
@@ -105,29 +108,51 @@ class WalkingController:
         self._plan_age = 0                          # MPC steps since the last accepted plan
         self._swing_start = np.zeros((4, 3))
         self._was_stance = np.ones(4, dtype=bool)
-        # Leg plan (refreshed every leg_plan_every simulator steps): feed-forward torque, joint
-        # targets and their rates, and per-joint gains, all (12,).
+        # Leg plan (refreshed every leg_plan_every simulator steps): one (5, 12) array, rows
+        # feed-forward torque, joint targets, their rates and the per-joint gains (see
+        # leg_plan_kernels); the rows are also held as named views.
         self.leg_plan_every = max(1, int(round(1.0 / (config.leg_plan_rate_hz * sim_dt_s))))
         self._leg_plan_t_s = 0.0
-        self._tau_ff = np.zeros(12)
-        self._q_des = q_nom.copy()
-        self._qd_des = np.zeros(12)
-        self._kp = np.zeros(12)
-        self._kd = np.zeros(12)
-        self._pd_scratch = (np.empty(12), np.empty(12))  # the joint PD's in-place terms (compute)
-        # Per-leg constants of the swing-foot target: nominal hip position in the base frame (3,)
-        # with the narrow-path lateral offset applied.
-        self._hip_base = []
-        for leg in range(4):
-            hip = params.hip_position_m(leg)
-            if config.foot_half_width_m is not None:
-                hip[1] = LEG_SIGN_Y[leg] * config.foot_half_width_m
-            self._hip_base.append(hip)
+        self._leg_plan = np.zeros((5, 12))
+        self._leg_plan[Q_DES] = q_nom
+        self._tau_ff, self._q_des, self._qd_des = self._leg_plan[TAU_FF], self._leg_plan[Q_DES], self._leg_plan[QD_DES]
+        self._kp, self._kd = self._leg_plan[KP], self._leg_plan[KD]
+        # The commands compute() returns, refilled every step: joint torques (12,), thrusts (4,).
+        self._tau, self._thrust = np.zeros(12), np.zeros(4)
+        # Per-leg nominal foot position under the hip in the base frame (4, 3), with the
+        # narrow-path lateral offset applied: the swing's Raibert reference.
+        self._hip_base = np.array([params.hip_position_m(leg) for leg in range(4)])
+        if config.foot_half_width_m is not None:
+            self._hip_base[:, 1] = np.array(LEG_SIGN_Y) * config.foot_half_width_m
+        gait = config.gait
+        constants = {
+            "swing_duration_s": gait.swing_duration_s, "stance_duration_s": gait.stance_duration_s,
+            "swing_height_m": config.swing_height_m, "raibert_gain": config.raibert_gain,
+            "ground_z_m": config.terrain_top_z_m + params.foot_radius_m,
+            "foot_y_limit_m": np.nan if config.foot_y_limit_m is None else config.foot_y_limit_m,
+            "path_y_m": config.path_y_m, "swing_kp": config.swing_kp, "swing_kd": config.swing_kd,
+            "stance_kd": config.stance_kd, "ik_tol_m": _IK_TOL_M, "ik_max_iter": _IK_MAX_ITER,
+            "ik_damping": _IK_DAMPING, "jac_reg": _JAC_REG, "gait_start_s": gait.start_s,
+            "gait_period_s": gait.period_s, "gait_duty": gait.duty}
+        for leg_name, offset in zip(("fl", "fr", "rl", "rr"), gait.offsets):
+            constants[f"gait_offset_{leg_name}"] = offset
+        self._plan_constants = np.array([constants[name] for name in PLAN_CONSTANTS], dtype=float)
+        self._load_kernels(q_nom)
         self._timing = {"kinematics": 0.0, "qp_build": 0.0, "solve": 0.0, "leg_control": 0.0, "hooks": 0.0}
         self._counts = {"mpc_steps": 0, "qp_failures": 0, "ik_failures": 0}
         self.mpc_trace: dict[str, list] = {"t_s": [], "u0": [], "contact": [], "status": []}
         #: Emulated solve latency (None: answers apply at their tick); see controller/delay.py.
         self.input_delay: InputDelay | None = None
+
+    def _load_kernels(self, q_nom: np.ndarray) -> None:
+        """Call the compiled leg kernels once on scratch data at the nominal pose, so that loading
+        them (from numba's on-disk cache, or compiling them on a first install) is part of building
+        the controller, not of its first control step."""
+        plan, h = self._leg_plan.copy(), self.params.stand_height_m
+        plan_legs(self.kin.leg_geometry, self.kin.gravity_m_s2, np.array([0.0, 0.0, h]), np.array([0.0, 0.0, 0.0, 1.0]),
+                  np.zeros(3), q_nom.copy(), np.zeros(16), 0.0, 0.0, self._plan_constants, self._hip_base,
+                  np.zeros((4, 3)), np.ones(4, dtype=bool), plan)
+        step_commands(plan, 0.0, q_nom.copy(), np.zeros(12), np.zeros(16), np.empty(12), np.empty(4))
 
     def _model_inertia(self, params: RobotParams) -> np.ndarray:
         """The MPC's body inertia (3, 3), at the nominal pose.
@@ -166,38 +191,30 @@ class WalkingController:
         self._swing_start = self.kin.foot_positions()
 
     def compute(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
-        replan = self._step % self.replan_every == 0
-        plan_legs = self._step % self.leg_plan_every == 0
+        """Joint torques (12,) (N m) and thrusts (4,) (N) for ``state``. Both arrays belong to the
+        controller and are refilled by the next call: copy them to keep them."""
+        step = self._step
+        replan = step % self.replan_every == 0
+        plan_legs = step % self.leg_plan_every == 0
         if self.input_delay is not None:
-            arrived = self.input_delay.due(self._step)
+            arrived = self.input_delay.due(step)
             if arrived is not None:  # a delayed answer lands: the stance feed-forward needs it now
                 self._accept_plan(*arrived)
                 plan_legs = True
-        if replan or plan_legs:
-            self._update_kinematics(state)
         if replan:
+            self._update_kinematics(state)
             self._replan(state)
-        t0 = time.perf_counter()
+        t0 = _perf()
         if plan_legs:
             self._plan_legs(state)
-        # Joint-level law, every simulator step: tau = tau_ff + Kp (q_d - q) + Kd (qd_d - qd), with
-        # q_d moving along qd_d between leg plans.
-        # Evaluated in place in two scratch vectors, in the order of the formula (IEEE addition and
-        # multiplication commute, so the bits are those of the expression), without its five
-        # temporaries; tau itself is a new array (the caller may keep it).
-        lag_s = state.t_s - self._leg_plan_t_s
-        pos_err, vel_err = self._pd_scratch
-        np.multiply(self._qd_des, lag_s, out=pos_err)
-        pos_err += self._q_des
-        pos_err -= state.joint_q_rad
-        pos_err *= self._kp
-        tau = self._tau_ff + pos_err
-        np.subtract(self._qd_des, state.joint_qd_rad_s, out=vel_err)
-        vel_err *= self._kd
-        tau += vel_err
-        self._timing["leg_control"] += time.perf_counter() - t0
-        self._step += 1
-        return tau, self._u0[12:16].copy()
+        # Joint-level law, every simulator step: tau = tau_ff + Kp (q_d + qd_d lag - q) + Kd (qd_d - qd),
+        # with q_d moving along qd_d between leg plans, and u0's thrusts; one compiled call.
+        tau, thrust = self._tau, self._thrust
+        step_commands(self._leg_plan, state.t_s - self._leg_plan_t_s, state.joint_q_rad, state.joint_qd_rad_s,
+                      self._u0, tau, thrust)
+        self._timing["leg_control"] += _perf() - t0
+        self._step = step + 1
+        return tau, thrust
 
     # -- internals -----------------------------------------------------------------------------
     def _update_kinematics(self, state: RobotState) -> None:
@@ -316,63 +333,16 @@ class WalkingController:
         self._plan, self._plan_states, self._plan_age = plan, states, 0
         self._u0 = plan[0]
 
-    def _foot_target(self, leg: int, state: RobotState, t_s: float, remaining_s: float,
-                     rot: np.ndarray | None = None) -> np.ndarray:
-        """Raibert touchdown target for a swing leg (world frame). ``rot`` is the base rotation
-        (3, 3) when the caller has it already."""
-        cfg = self.config
-        if rot is None:
-            rot = self.kin.base_rotation()
-        v = state.base_lin_vel_m_s.copy()
-        v[2] = 0.0
-        # Where the nominal foot position will be at touchdown, projected onto the ground.
-        hip_world = state.base_pos_m + rot @ self._hip_base[leg] + v * remaining_s
-        ground = np.array([hip_world[0], hip_world[1], cfg.terrain_top_z_m + self.params.foot_radius_m])
-        target = raibert_foot_target(ground, v, np.array([self._v_des(t_s), 0.0, 0.0]),
-                                     cfg.gait.stance_duration_s, cfg.raibert_gain)
-        if cfg.foot_y_limit_m is not None:
-            # min/max on floats: np.clip's value at a fraction of its cost on a scalar.
-            target[1] = min(max(float(target[1]), cfg.path_y_m - cfg.foot_y_limit_m), cfg.path_y_m + cfg.foot_y_limit_m)
-        return target
-
     def _plan_legs(self, state: RobotState) -> None:
-        """Refresh the leg plan: stance legs get tau_ff = g(q) - J^T u_g and light damping; swing
-        legs get the IK of their Bezier point as the joint target and J^-1 v as its rate."""
-        cfg = self.config
+        """Refresh the leg plan (one compiled call, :func:`~.leg_plan_kernels.plan_legs`): stance legs
+        get tau_ff = g(q) - J^T u_g and light damping (the legs are 2.6 kg of the 6.6 kg: without
+        compensating their own weight, -J^T f over-extends the stance legs, prototype finding 4);
+        swing legs get the IK of their Bezier point towards the Raibert target as the joint target
+        and J^-1 v as its rate. A swing IK that fails keeps the last reachable target and is counted."""
         t_s = state.t_s
         self._leg_plan_t_s = t_s
-        stance, progress = cfg.gait.stance_and_swing_progress(t_s)
-        jac = self.kin.foot_jacobians()
-        # The legs are 2.6 kg of the 6.6 kg: without compensating their own weight, -J^T f
-        # over-extends the stance legs (prototype finding 4).
-        tau_gravity = self.kin.joint_gravity_torques()
-        feet = rot = None
-        swing_duration_s = cfg.gait.swing_duration_s
-        for leg in range(4):
-            sl = slice(3 * leg, 3 * leg + 3)
-            if stance[leg]:
-                self._tau_ff[sl] = tau_gravity[sl] - jac[leg].T @ self._u0[3 * leg:3 * leg + 3]
-                self._kp[sl] = 0.0
-                self._kd[sl] = cfg.stance_kd
-                self._q_des[sl] = state.joint_q_rad[sl]
-                self._qd_des[sl] = 0.0
-                self._was_stance[leg] = True
-                continue
-            if feet is None:
-                feet = self.kin.foot_positions()
-                rot = self.kin.base_rotation()
-            if self._was_stance[leg]:
-                self._swing_start[leg] = feet[leg]
-                self._was_stance[leg] = False
-            remaining = (1.0 - progress[leg]) * swing_duration_s
-            target = self._foot_target(leg, state, t_s, remaining, rot)
-            ctrl = bezier_control_points(self._swing_start[leg], target, cfg.swing_height_m)
-            pos, dpos_ds = bezier_swing_point(ctrl, float(progress[leg]))
-            try:
-                self._q_des[sl] = self.kin.leg_ik(leg, pos, self._q_des[sl], tol_m=1e-4, max_iter=5)
-            except IKError:
-                self._counts["ik_failures"] += 1  # keep the last reachable joint target
-            self._qd_des[sl] = solve_small(jac[leg] + _JAC_REG, dpos_ds / swing_duration_s)
-            self._tau_ff[sl] = tau_gravity[sl]
-            self._kp[sl] = cfg.swing_kp
-            self._kd[sl] = cfg.swing_kd
+        kin = self.kin
+        self._counts["ik_failures"] += plan_legs(
+            kin.leg_geometry, kin.gravity_m_s2, state.base_pos_m, state.base_quat_xyzw, state.base_lin_vel_m_s,
+            state.joint_q_rad, self._u0, t_s, self._v_des(t_s), self._plan_constants, self._hip_base,
+            self._swing_start, self._was_stance, self._leg_plan)

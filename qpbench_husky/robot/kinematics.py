@@ -4,12 +4,15 @@ All positions are in metres in the world frame unless a name says ``_base``; Jac
 leg (foot position with respect to that leg's abad, pitch and knee angles, world-aligned axes), since
 the base-velocity columns are not needed by the controller. Joint vectors use the package order
 :data:`~qpbench_husky.robot.urdf.JOINT_NAMES`; Pinocchio's own order is mapped by joint name.
+The leg IK, and the walking controller's leg plan, use the closed-form leg kinematics of
+:mod:`.leg_kernels` (numba), read from this Pinocchio model and checked against it.
 
 Layer: robot.
 """
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -20,29 +23,24 @@ from ..errors import QpbenchError
 from .params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from .urdf import FOOT_FRAMES, JOINT_NAMES, THRUSTER_FRAMES, default_urdf_path
 
-__all__ = ["Kinematics", "IKError", "solve_small"]
+__all__ = ["Kinematics", "IKError", "leg_geometry_of_urdf"]
 
 
-_EYE3 = np.eye(3)
+def _leg_geometry(model: Any, foot_frame_ids: list[int]) -> np.ndarray:
+    """The leg kernels' geometry table of a Pinocchio ``model`` (see :mod:`.leg_kernels`)."""
+    from . import leg_kernels  # numba: loaded by the closed loop only, not at this module's import
 
-_np_linalg_kernels: Any
-try:  # numpy's own LAPACK gesv kernel, the one np.linalg.solve calls (same results, bit for bit)
-    from numpy.linalg import _umath_linalg as _np_linalg_kernels
-except ImportError:  # pragma: no cover - a numpy without the private module: the public path
-    _np_linalg_kernels = None
+    return leg_kernels.leg_geometry_table(model, [model.getJointId(n) for n in JOINT_NAMES], foot_frame_ids)
 
 
-def solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x with a x = b, for a small float64 square ``a`` (n, n) and ``b`` (n,): the same LAPACK call
-    as ``np.linalg.solve``, without its ~5 us of argument checks and error-state set-up (the leg
-    control solves a few 3 x 3 systems per leg and plan). A singular ``a`` falls back to
-    ``np.linalg.solve``, which raises ``LinAlgError``."""
-    if _np_linalg_kernels is not None:
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
-            x = _np_linalg_kernels.solve1(a, b, signature="dd->d")
-        if np.isfinite(x).all():
-            return x
-    return np.linalg.solve(a, b)
+@functools.lru_cache(maxsize=4)
+def leg_geometry_of_urdf(urdf_path: Path | None = None) -> np.ndarray:
+    """The (4, leg_kernels.GEOM_COLS) leg geometry table (m, kg) of the robot in ``urdf_path``
+    (default: the shipped URDF), read-only; built once per path and process."""
+    model = pin.buildModelFromUrdf(str(urdf_path or default_urdf_path()), pin.JointModelFreeFlyer())
+    table = _leg_geometry(model, [model.getFrameId(f) for f in FOOT_FRAMES])
+    table.setflags(write=False)
+    return table
 
 
 class IKError(QpbenchError):
@@ -61,7 +59,6 @@ class Kinematics:
         path = str(urdf_path or default_urdf_path())
         self.model = pin.buildModelFromUrdf(path, pin.JointModelFreeFlyer())
         self.data = self.model.createData()
-        self._ik_data = self.model.createData()
         # idx_q / idx_v of each of our joints inside Pinocchio's configuration / velocity vectors.
         self._iq = np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in JOINT_NAMES])
         self._iv = np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in JOINT_NAMES])
@@ -79,6 +76,17 @@ class Kinematics:
         self.thrust_axes_local = np.array([[0.0, -s, 0.0] for s in LEG_SIGN_Y])
         self._q = pin.neutral(self.model)
         self.mass_kg = float(sum(inertia.mass for inertia in self.model.inertias))
+        # The closed-form leg kinematics (numba; imported here, not at module import, so that code
+        # that only reads parameters does not load the compiler).
+        from . import leg_kernels
+
+        self._leg_kernels = leg_kernels
+        #: (4, leg_kernels.GEOM_COLS) leg geometry table of this model (m, kg), for the leg kernels.
+        self.leg_geometry = _leg_geometry(self.model, self._foot_ids)
+        #: Magnitude of the model's gravity (m/s^2), pointing along -z.
+        self.gravity_m_s2 = float(-self.model.gravity.linear[2])
+        self._base_pos = np.zeros(3)
+        self._base_rot = np.eye(3)
 
     # -- state ------------------------------------------------------------------------------
     def update(self, base_pos_m: np.ndarray, base_quat_xyzw: np.ndarray, joint_q_rad: np.ndarray) -> None:
@@ -88,6 +96,8 @@ class Kinematics:
         q[0:3] = base_pos_m
         q[3:7] = base_quat_xyzw
         q[self._iq] = joint_q_rad
+        self._base_pos[:] = base_pos_m
+        self._leg_kernels.quat_to_rotation(q[3:7], self._base_rot)
         # computeJointJacobians runs the forward kinematics itself; a separate
         # forwardKinematics call would repeat that work on every control step.
         pin.computeJointJacobians(self.model, self.data, q)
@@ -193,30 +203,17 @@ class Kinematics:
     def leg_ik(self, leg: int, foot_target_m: np.ndarray, q_start_rad: np.ndarray,
                tol_m: float = 1e-5, max_iter: int = 20, damping: float = 1e-4) -> np.ndarray:
         """Joint angles (3,) that put leg ``leg``'s foot at ``foot_target_m`` (world), holding the base
-        pose and the other legs at the last :meth:`update`. Damped least-squares Newton steps from
-        ``q_start_rad`` (3,). Raises :class:`IKError` if the target is not reached within ``tol_m``.
+        pose at the last :meth:`update`. Damped least-squares Newton steps from ``q_start_rad`` (3,):
+        dq = J^T (J J^T + damping I)^-1 (target - foot), at most ``max_iter``; raises
+        :class:`IKError` if the target is not reached within ``tol_m`` (m).
 
+        The foot position and Jacobian are the closed form of :mod:`.leg_kernels` (the same as
+        Pinocchio's to rounding; ``tests/test_leg_kernels.py``), the whole iteration one compiled call.
         """
-        # A second Data keeps the IK iterations from disturbing the state set by update().
-        data = self._ik_data
-        iq = self._iq[3 * leg:3 * leg + 3]
-        iv = self._iv[3 * leg:3 * leg + 3]
-        fid = self._foot_ids[leg]
-        model = self.model
-        oMf = data.oMf
-        reg = damping * _EYE3
-        q = self._q.copy()
-        q[iq] = q_start_rad
-        err_norm = np.inf
-        for _ in range(max_iter):
-            # computeFrameJacobian also updates the placements of the foot's supporting joints,
-            # so one call serves both the error and the Jacobian (about half the cost of full FK
-            # plus computeJointJacobians).
-            jac = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3, iv]
-            pin.updateFramePlacement(model, data, fid)
-            err = foot_target_m - oMf[fid].translation
-            err_norm = float(np.sqrt(err @ err))
-            if err_norm < tol_m:
-                return q[iq].copy()
-            q[iq] += jac.T @ solve_small(jac @ jac.T + reg, err)
-        raise IKError(f"leg {leg}: foot target {foot_target_m} not reached (error {err_norm:.2e} m)")
+        q_out = np.empty(3)
+        err_norm = self._leg_kernels.leg_ik_dls(
+            self.leg_geometry, leg, self._base_rot, self._base_pos, np.asarray(foot_target_m, dtype=float),
+            np.asarray(q_start_rad, dtype=float), tol_m, max_iter, damping, q_out)
+        if not err_norm < tol_m:
+            raise IKError(f"leg {leg}: foot target {foot_target_m} not reached (error {err_norm:.2e} m)")
+        return q_out

@@ -255,12 +255,6 @@ class World:
         states = pybullet.getLinkStates(self.robot_id, self._foot_list, physicsClientId=self._cid)
         return np.array([s[4] for s in states])
 
-    def min_foot_z_m(self) -> float:
-        """Lowest foot-sphere centre height (m, world): the z of :meth:`foot_positions`' lowest row,
-        on Python floats (the run loop's failure check calls it every step)."""
-        states = pybullet.getLinkStates(self.robot_id, self._foot_list, physicsClientId=self._cid)
-        return min(s[4][2] for s in states)
-
     def thruster_frames(self) -> tuple[np.ndarray, np.ndarray]:
         """Thruster positions (4, 3) and thrust directions (4, 3), world frame. The direction is the
         shank-fixed, laterally inward axis, so the leg's posture turns it."""
