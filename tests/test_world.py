@@ -177,6 +177,8 @@ def test_contact_forces_carry_the_weight_when_standing() -> None:
             world.step(40.0 * (q_nom - s.joint_q_rad) - 1.0 * s.joint_qd_rad_s)
         forces = world.contact_forces()
         assert world.state().foot_contact.all()
+        row = np.full(12, np.nan)
+        assert world.contact_forces(row) is row and np.array_equal(row, forces.reshape(12))  # the trace's form
     assert forces[:, 2].sum() == pytest.approx(MASS_KG * 9.81, rel=0.02)
     assert np.all(forces[:, 2] > 0)
 

@@ -116,6 +116,7 @@ class _Trace:
         self.rpy_rad = np.empty((n_max, 3))
         self.thrust_n = np.empty((n_max, 4))
         self.contact_force_n = np.empty((n_max, 4, 3))
+        self.contact_force_rows = self.contact_force_n.reshape(n_max, 12)  # a view, for World.contact_forces(out)
         self.foot_pos_m = np.empty((n_max, 4, 3))
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -299,7 +300,7 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
         t_controller += t3 - t2
         if sample:
             trace.thrust_n[i] = world.last_thrust_n
-            trace.contact_force_n[i] = world.contact_forces()
+            world.contact_forces(trace.contact_force_rows[i])
             trace.n += 1
         if recorder is not None:
             recorder.capture(world.t_s)

@@ -69,8 +69,9 @@ class WalkingConfig:
     swing_kd: float = 1.0
     stance_kd: float = 0.3
     #: Rate of the leg plan (swing IK, J^T f); the joint PD runs every simulator step in between.
-    #: The MPC rate by default: gait events fall on MPC steps, and IK at 1 kHz doubles the beam
-    #: walk's wall time (``scripts/ablations.py``: 3.61 s against 1.86 s for 10 s).
+    #: The MPC rate by default: gait events fall on MPC steps, and a 1 kHz leg plan walks the beam
+    #: with a thrust peak of 11.3 N against 6.05 N (``scripts/ablations.py``; at about the same
+    #: wall time since the plan is compiled, where the numpy/Pinocchio plan doubled it).
     leg_plan_rate_hz: float = 100.0
     #: "com" (the paper): d_i, r_i and the state's position are taken from Pinocchio's whole-body
     #: CoM, which sits 2.7 cm behind and 4.6 cm below the base origin here (knees point back).

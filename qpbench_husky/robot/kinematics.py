@@ -85,8 +85,6 @@ class Kinematics:
         self.leg_geometry = _leg_geometry(self.model, self._foot_ids)
         #: Magnitude of the model's gravity (m/s^2), pointing along -z.
         self.gravity_m_s2 = float(-self.model.gravity.linear[2])
-        self._base_pos = np.zeros(3)
-        self._base_rot = np.eye(3)
 
     # -- state ------------------------------------------------------------------------------
     def update(self, base_pos_m: np.ndarray, base_quat_xyzw: np.ndarray, joint_q_rad: np.ndarray) -> None:
@@ -96,8 +94,6 @@ class Kinematics:
         q[0:3] = base_pos_m
         q[3:7] = base_quat_xyzw
         q[self._iq] = joint_q_rad
-        self._base_pos[:] = base_pos_m
-        self._leg_kernels.quat_to_rotation(q[3:7], self._base_rot)
         # computeJointJacobians runs the forward kinematics itself; a separate
         # forwardKinematics call would repeat that work on every control step.
         pin.computeJointJacobians(self.model, self.data, q)
@@ -211,8 +207,9 @@ class Kinematics:
         Pinocchio's to rounding; ``tests/test_leg_kernels.py``), the whole iteration one compiled call.
         """
         q_out = np.empty(3)
+        base = self.data.oMi[1]  # the base pose of the last update
         err_norm = self._leg_kernels.leg_ik_dls(
-            self.leg_geometry, leg, self._base_rot, self._base_pos, np.asarray(foot_target_m, dtype=float),
+            self.leg_geometry, leg, base.rotation, base.translation, np.asarray(foot_target_m, dtype=float),
             np.asarray(q_start_rad, dtype=float), tol_m, max_iter, damping, q_out)
         if not err_norm < tol_m:
             raise IKError(f"leg {leg}: foot target {foot_target_m} not reached (error {err_norm:.2e} m)")

@@ -267,9 +267,12 @@ class World:
         axes *= self._inward_sign[:, None]
         return pos, axes
 
-    def contact_forces(self) -> np.ndarray:
-        """Ground reaction force on each foot, (4, 3) world (N), summed over contact points."""
-        out = np.zeros((4, 3))
+    def contact_forces(self, out: np.ndarray | None = None) -> np.ndarray:
+        """Ground reaction force on each foot, (4, 3) world (N), summed over contact points. With
+        ``out`` (a (12,) array, leg-major) the forces are written there and ``out`` is returned (the
+        run loop's trace rows). Sums on Python floats: the same additions in the same order as into
+        a zero array, at half the cost of numpy scalar updates."""
+        sums = [0.0] * 12
         for pt in self._contact_points():
             leg = self._leg_of_link.get(pt[3])
             if leg is None:
@@ -277,9 +280,13 @@ class World:
             # Contact normal points from B to A, so normal force on A (the robot) is +n * fn.
             fn, f1, f2 = pt[9], pt[10], pt[12]
             n, d1, d2 = pt[7], pt[11], pt[13]
-            out[leg, 0] += n[0] * fn + d1[0] * f1 + d2[0] * f2
-            out[leg, 1] += n[1] * fn + d1[1] * f1 + d2[1] * f2
-            out[leg, 2] += n[2] * fn + d1[2] * f1 + d2[2] * f2
+            j = 3 * leg
+            sums[j] += n[0] * fn + d1[0] * f1 + d2[0] * f2
+            sums[j + 1] += n[1] * fn + d1[1] * f1 + d2[1] * f2
+            sums[j + 2] += n[2] * fn + d1[2] * f1 + d2[2] * f2
+        if out is None:
+            return np.array(sums).reshape(4, 3)
+        out[:] = sums
         return out
 
     # -- stepping ------------------------------------------------------------------------------
