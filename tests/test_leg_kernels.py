@@ -262,3 +262,25 @@ def test_the_run_loop_and_the_controller_use_one_geometry_table(kin: Kinematics)
     assert kin.leg_geometry.shape == (4, leg_kernels.GEOM_COLS)
     assert np.array_equal(kin.leg_geometry, leg_geometry_of_urdf())
     assert not leg_geometry_of_urdf().flags.writeable  # shared by every run of the process
+
+
+def test_a_kernel_cache_is_dropped_when_a_module_it_calls_changes(tmp_path) -> None:
+    module, dependency = tmp_path / "kernels.py", tmp_path / "gait.py"
+    module.write_text("# kernels\n")
+    dependency.write_text("def f(x):\n    return x\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    own, other = cache / "kernels.plan-10.py311.nbi", cache / "gait.f-1.py311.nbi"
+
+    def refresh() -> None:
+        own.write_text("index")
+        other.write_text("index")
+        leg_kernels.drop_cache_if_dependencies_changed(module, [dependency])
+
+    refresh()  # no digest yet: whatever is cached may be stale
+    assert not own.exists() and other.exists()
+    refresh()  # the dependency as it was: the cache stays
+    assert own.exists()
+    dependency.write_text("def f(x):\n    return 2 * x\n")
+    refresh()
+    assert not own.exists() and other.exists()

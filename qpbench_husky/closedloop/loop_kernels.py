@@ -13,11 +13,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .. import state
+from ..robot import leg_kernels
 from ..robot.leg_kernels import min_foot_z_m
 from ..state import roll_pitch_yaw_of
 
 __all__ = ["step_check"]
 
+leg_kernels.drop_cache_if_dependencies_changed(__file__, [leg_kernels.__file__, state.__file__])
 _roll_pitch_yaw = njit(cache=True)(roll_pitch_yaw_of)
 
 

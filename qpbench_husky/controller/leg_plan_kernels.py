@@ -15,7 +15,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..robot import leg_kernels
 from ..robot.leg_kernels import leg_foot_jacobian, leg_gravity_torques, leg_ik_dls, quat_to_rotation, solve3
+from . import gait
 from .gait import bezier_control_points, bezier_swing_point, raibert_foot_target, stance_and_progress_into
 
 __all__ = ["TAU_FF", "Q_DES", "QD_DES", "KP", "KD", "PLAN_CONSTANTS", "plan_legs", "step_commands"]
@@ -28,6 +30,7 @@ PLAN_CONSTANTS = ("swing_duration_s", "stance_duration_s", "swing_height_m", "ra
                   "ik_max_iter", "ik_damping", "jac_reg", "gait_start_s", "gait_period_s", "gait_duty",
                   "gait_offset_fl", "gait_offset_fr", "gait_offset_rl", "gait_offset_rr")
 
+leg_kernels.drop_cache_if_dependencies_changed(__file__, [leg_kernels.__file__, gait.__file__])
 _stance_and_progress = njit(cache=True)(stance_and_progress_into)
 _raibert = njit(cache=True)(raibert_foot_target)
 _bezier_control_points = njit(cache=True)(bezier_control_points)

@@ -25,18 +25,48 @@ Layer: robot.
 
 from __future__ import annotations
 
+import hashlib
+import logging
 import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from numba import njit
 
-__all__ = ["GEOM_COLS", "leg_geometry_table", "quat_to_rotation", "leg_foot_jacobian", "leg_gravity_torques",
+__all__ = ["GEOM_COLS", "drop_cache_if_dependencies_changed", "leg_geometry_table", "quat_to_rotation", "leg_foot_jacobian", "leg_gravity_torques",
            "leg_ik_dls", "solve3", "min_foot_z_m"]
 
 #: Columns of the geometry table (see the module docstring).
 GEOM_COLS = 24
 _HIP, _PITCH, _KNEE, _FOOT = 0, 3, 6, 9
 _BODIES = (12, 16, 20)  # mass, then centre of mass (3), of the hip link, the thigh and the shank
+
+
+_log = logging.getLogger(__name__)
+
+
+def drop_cache_if_dependencies_changed(module_file: str | Path, dependency_files: Sequence[str | Path]) -> None:
+    """Remove the numba cache files of the module ``module_file`` when the sources of
+    ``dependency_files`` changed since they were written. numba keys a kernel's on-disk cache by its
+    own file only, yet a kernel that calls compiled functions of other files carries their code:
+    without this, editing those files would leave the old code running. Call it at the top of such a
+    module, before its ``@njit(cache=True)`` definitions. A digest of the dependencies is kept beside
+    the cache files (``__pycache__/<module>.deps-<python tag>``)."""
+    here = Path(module_file)
+    cache_dir = here.parent / "__pycache__"
+    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in dependency_files)).hexdigest()
+    stamp = cache_dir / f"{here.stem}.deps-{sys.implementation.cache_tag}"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for cached in cache_dir.glob(f"{here.stem}.*.nb[ic]"):
+            cached.unlink(missing_ok=True)
+        cache_dir.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError as exc:  # a read-only install: numba caches elsewhere (or compiles) on its own
+        _log.debug("numba cache of %s not checked: %s", here.name, exc)
 
 
 def leg_geometry_table(model: object, joint_ids: list[int], foot_frame_ids: list[int]) -> np.ndarray:
