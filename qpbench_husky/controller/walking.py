@@ -30,7 +30,7 @@ from ..state import RobotState
 from .centroidal import CentroidalModel
 from .delay import InputDelay
 from .gait import TrotGait
-from .leg_plan_kernels import KD, KP, PLAN_CONSTANTS, Q_DES, QD_DES, TAU_FF, plan_legs, step_commands
+from .leg_plan_kernels import PLAN_CONSTANTS, Q_DES, plan_legs, step_commands
 from .mpc_qp import MPCConfig, build_mpc_problem, decision_layout, nominal_inputs
 from .solve import shift_plan, solve_checked
 from .types import SolveOutcome, StepHook, StepMeta
@@ -110,14 +110,12 @@ class WalkingController:
         self._swing_start = np.zeros((4, 3))
         self._was_stance = np.ones(4, dtype=bool)
         # Leg plan (refreshed every leg_plan_every simulator steps): one (5, 12) array, rows
-        # feed-forward torque, joint targets, their rates and the per-joint gains (see
-        # leg_plan_kernels); the rows are also held as named views.
+        # feed-forward torque, joint targets, their rates and the per-joint gains (rows TAU_FF,
+        # Q_DES, QD_DES, KP, KD of leg_plan_kernels).
         self.leg_plan_every = max(1, int(round(1.0 / (config.leg_plan_rate_hz * sim_dt_s))))
         self._leg_plan_t_s = 0.0
         self._leg_plan = np.zeros((5, 12))
         self._leg_plan[Q_DES] = q_nom
-        self._tau_ff, self._q_des, self._qd_des = self._leg_plan[TAU_FF], self._leg_plan[Q_DES], self._leg_plan[QD_DES]
-        self._kp, self._kd = self._leg_plan[KP], self._leg_plan[KD]
         # The commands compute() returns, refilled every step: joint torques (12,), thrusts (4,).
         self._tau, self._thrust = np.zeros(12), np.zeros(4)
         # Per-leg nominal foot position under the hip in the base frame (4, 3), with the
