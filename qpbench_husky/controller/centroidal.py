@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .lazy_kernels import build_kernels
+
 __all__ = ["CentroidalModel", "DiscreteDynamics", "skew", "yaw_rotation", "GRAVITY_M_S2"]
 
 GRAVITY_M_S2 = 9.81
@@ -49,19 +51,6 @@ class DiscreteDynamics:
     c: np.ndarray
 
 
-_EYE3 = np.eye(3)
-_YZX = np.array([1, 2, 0])
-_ZXY = np.array([2, 0, 1])
-
-
-def _skew_stack(v: np.ndarray) -> np.ndarray:
-    """[v_i]x for each row of v (n, 3), shape (n, 3, 3)."""
-    out = np.zeros((v.shape[0], 3, 3))
-    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return out
-
-
 @dataclass(frozen=True)
 class CentroidalModel:
     """Mass (kg) and body-frame inertia about the model's CoM (3, 3) (kg m^2)."""
@@ -73,63 +62,23 @@ class CentroidalModel:
     def _inv_inertia_body(self) -> np.ndarray:
         return np.linalg.inv(self.inertia_body_kg_m2)
 
-    @functools.cached_property
-    def _force_to_accel(self) -> np.ndarray:
-        """[1_3 / m, ..., 1_3 / m], (3, 12)."""
-        return np.tile(np.eye(3) / self.mass_kg, 4)
-
     def continuous(self, yaw_rad: float, d_m: np.ndarray, r_m: np.ndarray,
                    e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A_c (12, 12), B_c (12, 16) and h_g (12,) for lever arms d (4, 3), r (4, 3) and thrust
-        directions e (4, 3), world frame."""
-        rz = yaw_rotation(yaw_rad)
-        a_c = np.zeros((12, 12))
-        a_c[0:3, 6:9] = rz.T
-        a_c[3:6, 9:12] = _EYE3
-        inv_i = rz @ self._inv_inertia_body @ rz.T  # (R_z I_b R_z^T)^-1
-        b_c = np.zeros((12, 16))
-        # Ground forces: omega rows get I^-1 [d_i]x, p_ddot rows get 1/m (all four legs at once).
-        b_c[6:9, 0:12] = (inv_i @ _skew_stack(d_m)).transpose(1, 0, 2).reshape(3, 12)
-        b_c[9:12, 0:12] = self._force_to_accel
-        # Thrusts: scalar inputs along e_i, applied at r_i. (r x e written out: np.cross costs
-        # ~40 us on (4, 3) arrays, more than the rest of this function.)
-        r_cross_e = r_m[:, _YZX] * e[:, _ZXY] - r_m[:, _ZXY] * e[:, _YZX]
-        b_c[6:9, 12:16] = inv_i @ r_cross_e.T
-        b_c[9:12, 12:16] = e.T / self.mass_kg
-        h_g = np.zeros(12)
-        h_g[11] = -GRAVITY_M_S2
-        return a_c, b_c, h_g
-
-    @functools.cached_property
-    def _discrete_parts(self) -> dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Per time step: the parts of (A, B, c) that do not depend on the state (cache)."""
-        return {}
+        directions e (4, 3), world frame: A_c's R_z^T (theta-omega) and identity (p-p_dot) blocks;
+        B_c's omega rows I_w^-1 [d_i]x and I_w^-1 (r_i x e_i), its p_ddot rows 1/m and e_i / m."""
+        d_m, r_m, e = (np.ascontiguousarray(v, dtype=float) for v in (d_m, r_m, e))
+        return build_kernels().centroidal_ab(float(yaw_rad), d_m, r_m, e, self._inv_inertia_body,
+                                             float(self.mass_kg), GRAVITY_M_S2, 0.0)
 
     def discrete(self, yaw_rad: float, d_m: np.ndarray, r_m: np.ndarray, e: np.ndarray,
                  dt_s: float) -> DiscreteDynamics:
-        """Forward-Euler discretisation with step ``dt_s``: A = I + dt A_c, B = dt B_c, c = dt h_g.
-
-        Built block by block from :meth:`continuous`'s blocks, with the same floating-point
-        operations on every entry (so the same bits); the constant blocks are made once per dt.
-        """
-        parts = self._discrete_parts.get(dt_s)
-        if parts is None:
-            a0 = np.eye(12)
-            a0[3:6, 9:12] = 0.0 + dt_s * _EYE3
-            b0 = np.zeros((12, 16))
-            b0[9:12, 0:12] = dt_s * self._force_to_accel
-            c0 = np.zeros(12)
-            c0[11] = dt_s * -GRAVITY_M_S2
-            parts = self._discrete_parts[dt_s] = (a0, b0, c0)
-        a0, b0, c0 = parts
-        rz = yaw_rotation(yaw_rad)
-        a = a0.copy()
-        # 0.0 + dt x, as in I + dt A_c: turns a -0.0 of R_z into +0.0 exactly as that sum does.
-        a[0:3, 6:9] = 0.0 + dt_s * rz.T
-        inv_i = rz @ self._inv_inertia_body @ rz.T
-        b = b0.copy()
-        b[6:9, 0:12] = dt_s * (inv_i @ _skew_stack(d_m)).transpose(1, 0, 2).reshape(3, 12)
-        r_cross_e = r_m[:, _YZX] * e[:, _ZXY] - r_m[:, _ZXY] * e[:, _YZX]
-        b[6:9, 12:16] = dt_s * (inv_i @ r_cross_e.T)
-        b[9:12, 12:16] = dt_s * (e.T / self.mass_kg)
-        return DiscreteDynamics(A=a, B=b, c=c0.copy())
+        """Forward-Euler discretisation with step ``dt_s`` > 0: A = I + dt A_c, B = dt B_c,
+        c = dt h_g, from the very values :meth:`continuous` returns (so the same bits), in one
+        compiled pass (``build_kernels.centroidal_ab``). ``d_m``, ``r_m``, ``e`` as there (float
+        arrays)."""
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be positive, got {dt_s}")
+        a, b, c = build_kernels().centroidal_ab(yaw_rad, d_m, r_m, e, self._inv_inertia_body, self.mass_kg,
+                                                GRAVITY_M_S2, dt_s)
+        return DiscreteDynamics(A=a, B=b, c=c)

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .lazy_kernels import build_kernels
+
 __all__ = ["TrotGait", "raibert_foot_target", "bezier_swing_point", "bezier_control_points"]
 
 
@@ -43,13 +45,6 @@ class TrotGait:
         out.setflags(write=False)
         return out
 
-    @functools.lru_cache(maxsize=8)  # noqa: B019 - frozen, hashable gaits; a handful per process
-    def _step_offsets_s(self, horizon: int, dt_s: float) -> np.ndarray:
-        """dt_s * [0, 1, ..., horizon - 1] as a (horizon, 1) read-only column."""
-        out = dt_s * np.arange(horizon)[:, None]
-        out.setflags(write=False)
-        return out
-
     def phase(self, t_s: float) -> np.ndarray:
         """Per-leg phase in [0, 1), (4,). Before ``start_s`` every leg is at phase 0 (stance)."""
         if t_s < self.start_s:
@@ -62,9 +57,10 @@ class TrotGait:
 
     def contact_schedule(self, t_s: float, horizon: int, dt_s: float) -> np.ndarray:
         """Planned contacts (horizon, 4) bool for t, t + dt, ..."""
-        t = t_s + self._step_offsets_s(horizon, dt_s)
-        phase = np.mod((t - self.start_s) / self.period_s + self._offsets, 1.0)
-        return (phase < self.duty - 1e-12) | (t < self.start_s)
+        # One compiled pass (the numpy form, 7 calls on (horizon, 4) arrays, cost ~6 us a step):
+        #   t = t_s + dt k;  (mod((t - start) / period + offsets, 1) < duty - 1e-12) | (t < start)
+        return build_kernels().phase_schedule(float(t_s), int(horizon), float(dt_s), self.start_s, self.period_s,
+                                              self._offsets, self.duty - 1e-12)
 
     def swing_progress(self, t_s: float) -> np.ndarray:
         """Per-leg progress through the swing in [0, 1] (4,); 0 for legs in stance."""

@@ -38,6 +38,7 @@ import scipy.sparse as sp
 
 from ..vocabulary import FORMULATIONS
 from .centroidal import GRAVITY_M_S2, DiscreteDynamics
+from .lazy_kernels import build_kernels
 
 __all__ = ["MPCConfig", "DecisionLayout", "decision_layout", "build_mpc_problem", "nominal_inputs",
            "friction_pyramid_rows", "pyramid_friction_ratio", "FORMULATIONS", "DEFAULT_STATE_WEIGHTS"]
@@ -236,6 +237,7 @@ def build_mpc_problem(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, 
     """
     layout = layout or decision_layout(contact_schedule, config, formulation)
     n = config.horizon
+    x0, x_ref = np.asarray(x0, dtype=float), np.asarray(x_ref, dtype=float)
     if x_ref.shape != (n, 12) or contact_schedule.shape != (n, 4):
         raise ValueError(f"x_ref must be ({n}, 12) and contact_schedule ({n}, 4)")
     w = layout.state_w
@@ -379,12 +381,41 @@ def _dense_structure(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, np
     return gather, all_cols, g
 
 
+@functools.lru_cache(maxsize=256)
+def _dense_kernel_inputs(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per layout, for the compiled build: (all_cols, var_step, G). ``all_cols`` (nu,) each
+    variable's input column, ``var_step`` (nu,) its horizon step, ``G`` the dense friction rows
+    (read-only; each Problem gets a copy)."""
+    _, all_cols, g = _dense_structure(layout)
+    var_step = np.concatenate([np.full(sl.stop - sl.start, k, dtype=np.int64)
+                               for k, sl in enumerate(layout.step_slices)])
+    all_cols = np.ascontiguousarray(all_cols, dtype=np.int64)
+    for arr in (all_cols, var_step):
+        arr.setflags(write=False)
+    return all_cols, var_step, g
+
+
 def _build_dense(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np.ndarray, r_diag: np.ndarray,
                  u_nom: np.ndarray, layout: DecisionLayout, lb: np.ndarray,
                  ub: np.ndarray) -> qpsolvers.Problem:
     """Condensed QP: X = S_x x0 + S_c + S_u U, with S_u's block (k, j) = A^(k-j) B_j for j <= k.
 
-    B_j is B restricted to step j's active inputs, so S_u is a gather (fixed per layout) from the
+    Built by the compiled ``build_kernels.dense_condensed`` (closed-form powers of the centroidal
+    model's A, two Gram matrices instead of S_u^T W S_u); dynamics without the structure it relies
+    on take :func:`_build_dense_numpy`, the same QP to rounding."""
+    all_cols, var_step, g_template = _dense_kernel_inputs(layout)
+    nu = all_cols.shape[0]
+    P, q = np.empty((nu, nu)), np.empty(nu)
+    if not build_kernels().dense_condensed(dyn.A, dyn.B, dyn.c, x0, x_ref, w, r_diag, u_nom, all_cols, var_step,
+                                           P, q):
+        return _build_dense_numpy(dyn, x0, x_ref, w, r_diag, u_nom, layout, lb, ub)
+    return qpsolvers.Problem(P, q, g_template.copy(), np.zeros(g_template.shape[0]), None, None, lb, ub)
+
+
+def _build_dense_numpy(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np.ndarray,
+                       r_diag: np.ndarray, u_nom: np.ndarray, layout: DecisionLayout, lb: np.ndarray,
+                       ub: np.ndarray) -> qpsolvers.Problem:
+    """The condensed QP for any (A, B, c), in numpy: S_u is a gather (fixed per layout) from the
     one product [A^0; ...; A^(N-1)] B: a single matrix product per MPC step instead of one per step
     of the horizon."""
     n = layout.horizon

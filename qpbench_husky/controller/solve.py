@@ -15,6 +15,7 @@ import scipy.sparse as sp
 
 from ..answer import Answer
 from ..outcomes import FAILED, INACCURATE, SOLVED
+from .lazy_kernels import build_kernels
 from .mpc_qp import DecisionLayout
 from .types import SolveOutcome
 
@@ -28,8 +29,48 @@ log = logging.getLogger(__name__)
 MAX_PRIMAL_VIOLATION = 1e-3
 
 
+_NO_BOUND = np.zeros(0)
+
+
 def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
-    """Largest violation (inf-norm) of Gx <= h, Ax = b and lb <= x <= ub."""
+    """Largest violation (inf-norm) of Gx <= h, Ax = b and lb <= x <= ub; NaN when x has a NaN or
+    inf entry or a residual is NaN.
+
+    Evaluated by compiled kernels (``build_kernels.max_violation_*``: one pass per constraint
+    block, no temporaries) for float64 dense or CSC matrices of matching shapes; anything else
+    through numpy (:func:`_primal_violation_numpy`, whose value this is up to rounding)."""
+    x = np.asarray(x)
+    n = x.shape[0] if x.ndim == 1 else -1
+    lb = _NO_BOUND if problem.lb is None else problem.lb
+    ub = _NO_BOUND if problem.ub is None else problem.ub
+    blocks = [(m, v, eq) for m, v, eq in ((problem.G, problem.h, False), (problem.A, problem.b, True))
+              if m is not None and v is not None and v.size]
+    fast = (n >= 0 and x.dtype == np.float64 and all(_kernel_ready(v, (n,)) for v in (lb, ub) if v.size)
+            and all(_kernel_ready(v, (m.shape[0],)) and m.shape == (v.shape[0], n)
+                    and (sp.isspmatrix_csc(m) or _kernel_ready(m, m.shape)) for m, v, _ in blocks))
+    if not fast:
+        return _primal_violation_numpy(problem, x)
+    k = build_kernels()
+    worst = k.box_violation(x, lb, ub, 0.0)
+    for m, v, eq in blocks:
+        if worst != worst:
+            break
+        if isinstance(m, np.ndarray):
+            worst = k.max_violation_dense(m, x, v, eq, worst)
+        else:
+            worst = k.max_violation_csc(m.data, m.indices, m.indptr, x, v, eq, worst)
+    return float(worst)
+
+
+def _kernel_ready(a: object, shape: tuple[int, ...]) -> bool:
+    """Whether ``a`` is a float64 ndarray of this shape (what the violation kernels take)."""
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == shape
+
+
+def _primal_violation_numpy(problem: qpsolvers.Problem, x: np.ndarray) -> float:
+    """:func:`primal_violation` in numpy, for any matrix type qpsolvers accepts."""
+    if not np.all(np.isfinite(x)):
+        return float("nan")
     worst = 0.0
     if problem.G is not None and problem.h is not None and problem.h.size:
         worst = max(worst, float(np.max(problem.G @ x - problem.h)))
@@ -86,10 +127,10 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
         sol = Answer.from_solution(sol)
     if sol is None or sol.x is None or not sol.found:
         return SolveOutcome(sol, FAILED, elapsed, False, "solver returned no solution")
-    if not np.all(np.isfinite(sol.x)):
+    viol = primal_violation(problem, sol.x)  # NaN for a NaN/inf entry of x (or a NaN residual)
+    if viol != viol and not np.all(np.isfinite(sol.x)):
         return SolveOutcome(sol, FAILED, elapsed, False, "solution has NaN or inf")
-    viol = primal_violation(problem, sol.x)
-    if viol > MAX_PRIMAL_VIOLATION:
+    if not viol <= MAX_PRIMAL_VIOLATION:  # also rejects a NaN residual
         return SolveOutcome(sol, INACCURATE, elapsed, False, f"constraint violation {viol:.2e}")
     return SolveOutcome(sol, SOLVED, elapsed, False, None)
 

@@ -27,9 +27,11 @@ import numpy as np
 from ..robot.kinematics import IKError, Kinematics, solve_small
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..state import RobotState
+from . import build_kernels as _loaded_at_import  # noqa: F401 - the compiled build loads at set-up, not in a step
 from .centroidal import CentroidalModel
 from .delay import InputDelay
 from .gait import TrotGait, bezier_control_points, bezier_swing_point, raibert_foot_target
+from .lazy_kernels import build_kernels
 from .mpc_qp import MPCConfig, build_mpc_problem, decision_layout, nominal_inputs
 from .solve import shift_plan, solve_checked
 from .types import SolveOutcome, StepHook, StepMeta
@@ -214,48 +216,26 @@ class WalkingController:
 
     def _mpc_state(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         """x0 (12,) and the lever-arm origin (3,). With the CoM as origin, its velocity is the
-        base's carried to the CoM as a rigid body (v + w x (c - p)); leg motion is neglected."""
-        p, v, w = state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s
-        if self.config.lever_arm_origin == "com":
-            origin = self.kin.com()
-            r = origin - p
-            v = v + (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0])
-        else:
-            origin = p
-        x0 = np.concatenate([state.rpy_rad, origin, w, v])
+        base's carried to the CoM as a rigid body (v + w x (c - p)); leg motion is neglected.
+        (One compiled pass, ``build_kernels.mpc_state``.)"""
+        com = self.config.lever_arm_origin == "com"
+        origin = self.kin.com() if com else state.base_pos_m
+        x0 = build_kernels().mpc_state(state.rpy_rad, origin, state.base_pos_m, state.base_lin_vel_m_s,
+                                       state.base_ang_vel_rad_s, com)
         return x0, origin
 
     def _reference(self, x0: np.ndarray, t_s: float) -> np.ndarray:
         """x_ref (N, 12): the commanded forward speed (ramped from the gait start), its integral
-        from x0's position, the path's y and the standing height. Scalar math over the N steps
-        (N = 5: cheaper than numpy calls), in the same operation order as the vector form
-        t = t_s + dt k, v = v_des clip((t - t_0) / T, 0, 1), x = x0 + cumsum(v) dt."""
+        from x0's position, the path's y and the standing height (``build_kernels.ramp_reference``:
+        scalar math over the N steps, in the operation order of the vector form
+        t = t_s + dt k, v = v_des clip((t - t_0) / T, 0, 1), x = x0 + cumsum(v) dt)."""
         cfg = self.config
-        n, dt = cfg.mpc.horizon, cfg.mpc.dt_s
         height = cfg.terrain_top_z_m + self.params.stand_height_m
         if cfg.lever_arm_origin == "com":
             height += self._com_drop_m
-        x_ref = np.zeros((n, 12))
-        start, ramp_s, v_des = cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s
-        x_start = float(x0[3])
-        xs, vs = [], []
-        cum = 0.0
-        for k in range(1, n + 1):
-            t = t_s + dt * k
-            if t < start:
-                v = v_des * 0.0
-            elif ramp_s > 0:
-                v = v_des * min(max((t - start) / ramp_s, 0.0), 1.0)
-            else:
-                v = v_des * 1.0
-            cum = v if k == 1 else cum + v
-            xs.append(x_start + cum * dt)
-            vs.append(v)
-        x_ref[:, 3] = xs
-        x_ref[:, 4] = cfg.path_y_m
-        x_ref[:, 5] = height
-        x_ref[:, 9] = vs
-        return x_ref
+        return build_kernels().ramp_reference(float(x0[3]), float(t_s), cfg.mpc.horizon, cfg.mpc.dt_s,
+                                              cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s,
+                                              float(cfg.path_y_m), float(height))
 
     def _replan(self, state: RobotState) -> None:
         cfg, mpc = self.config, self.config.mpc

@@ -178,16 +178,42 @@ class Kinematics:
         ``reference_m`` is the point the centroidal model treats as its CoM (3,). Returns three
         (4, 3) arrays in the world frame.
         """
-        oMf, local = self.data.oMf, self.thrust_axes_local
-        d, r, e = np.empty((4, 3)), np.empty((4, 3)), np.empty((4, 3))
-        for k, (foot, thruster) in enumerate(zip(self._foot_ids, self._thruster_ids)):
-            d[k] = oMf[foot].translation
-            placement = oMf[thruster]
-            r[k] = placement.translation
-            e[k] = placement.rotation @ local[k]
-        d -= reference_m
-        r -= reference_m
+        views = self.__dict__.get("_lever_views")
+        if views is None or views[0] is not self.data:
+            views = self.__dict__["_lever_views"] = self._placement_views()
+        _, feet, thrusters, rotations, local = views
+        if rotations is None:  # placements read afresh (see _placement_views)
+            oMf = self.data.oMf
+            feet = [oMf[f].translation for f in self._foot_ids]
+            thrusters = [oMf[f].translation for f in self._thruster_ids]
+            rotations = [oMf[f].rotation for f in self._thruster_ids]
+        d = np.subtract(feet, reference_m)
+        r = np.subtract(thrusters, reference_m)
+        e = np.matmul(rotations, local)[:, :, 0]
         return d, r, e
+
+    def _placement_views(self) -> tuple[Any, Any, Any, Any, np.ndarray]:
+        """(data, foot translations, thruster translations, thruster rotations, local thrust axes
+        (4, 3, 1)) for :meth:`lever_arms`. Pinocchio hands out each frame placement's translation
+        and rotation as arrays over ``data.oMf``'s own memory, which every :meth:`update` rewrites in
+        place: holding them saves 12 conversions per call. That is checked here (same memory on a
+        second read); where a Pinocchio build copies instead, the three lists are None and
+        lever_arms reads the placements on each call."""
+        oMf = self.data.oMf
+        local = np.ascontiguousarray(self.thrust_axes_local[:, :, None])
+
+        def same_memory(a: np.ndarray, b: np.ndarray) -> bool:
+            return bool(a.__array_interface__["data"][0] == b.__array_interface__["data"][0])
+
+        feet = [oMf[f].translation for f in self._foot_ids]
+        thrusters = [oMf[f].translation for f in self._thruster_ids]
+        rotations = [oMf[f].rotation for f in self._thruster_ids]
+        shared = (all(same_memory(v, oMf[f].translation) for v, f in zip(feet, self._foot_ids))
+                  and all(same_memory(v, oMf[f].translation) for v, f in zip(thrusters, self._thruster_ids))
+                  and all(same_memory(v, oMf[f].rotation) for v, f in zip(rotations, self._thruster_ids)))
+        if not shared:
+            return self.data, None, None, None, local
+        return self.data, feet, thrusters, rotations, local
 
     # -- inverse kinematics -------------------------------------------------------------------
     def leg_ik(self, leg: int, foot_target_m: np.ndarray, q_start_rad: np.ndarray,
