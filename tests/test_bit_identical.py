@@ -1,7 +1,8 @@
 """A short beam walk gives the same trajectory and the same logged QPs, bit for bit, as the code the
 stored fingerprint was made with (``tests/data/bit_identical_fingerprint.json``, produced by the code
-of main without the performance work, last at main 4241dcd, whose attitude helper changed the
-trajectory; regenerate it with ``python tests/bit_identical_support.py`` only for an intended change,
+of main without the performance work, last for the compiled MPC build (controller/build_kernels.py),
+whose condensed P, q and model B differ from the numpy forms by rounding (<= 1e-12 relative, tested
+in tests/test_build_kernels.py); regenerate it with ``python tests/bit_identical_support.py`` only for an intended change,
 and say so in the commit)."""
 
 from __future__ import annotations

@@ -131,12 +131,28 @@ class DecisionLayout:
         return np.asarray(z[:self.input_offset]).reshape(self.horizon, 12)
 
 
+#: Layouts by (schedule bytes, shape, formulation, id(config)), each stored with its config (an id
+#: is only a key while its object lives). In front of _cached_layout's LRU cache, whose key hashes
+#: the config dataclass field by field on every call.
+_LAYOUTS_BY_ID: dict[tuple[bytes, tuple[int, ...], str, int], tuple[MPCConfig, DecisionLayout]] = {}
+
+
 def decision_layout(contact_schedule: np.ndarray, config: MPCConfig, formulation: str) -> DecisionLayout:
     """Layout for a (N, 4) bool contact schedule (cached: a gait repeats a few schedules)."""
+    schedule = contact_schedule
+    if not (isinstance(schedule, np.ndarray) and schedule.dtype == np.bool_ and schedule.flags.c_contiguous):
+        schedule = np.ascontiguousarray(contact_schedule, dtype=bool)
+    key = (schedule.tobytes(), schedule.shape, formulation, id(config))
+    hit = _LAYOUTS_BY_ID.get(key)
+    if hit is not None and hit[0] is config:
+        return hit[1]
     if formulation not in FORMULATIONS:
         raise ValueError(f"unknown formulation {formulation!r} (expected one of {FORMULATIONS})")
-    schedule = np.ascontiguousarray(contact_schedule, dtype=bool)
-    return _cached_layout(schedule.tobytes(), schedule.shape, config, formulation)
+    layout = _cached_layout(key[0], schedule.shape, config, formulation)
+    if len(_LAYOUTS_BY_ID) >= 1024:
+        _LAYOUTS_BY_ID.clear()
+    _LAYOUTS_BY_ID[key] = (config, layout)
+    return layout
 
 
 @functools.lru_cache(maxsize=256)

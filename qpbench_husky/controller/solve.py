@@ -40,31 +40,34 @@ def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     block, no temporaries) for float64 dense or CSC matrices of matching shapes; anything else
     through numpy (:func:`_primal_violation_numpy`, whose value this is up to rounding)."""
     x = np.asarray(x)
-    n = x.shape[0] if x.ndim == 1 else -1
+    if x.dtype != np.float64 or x.ndim != 1:
+        return _primal_violation_numpy(problem, x)
+    n = x.shape[0]
     lb = _NO_BOUND if problem.lb is None else problem.lb
     ub = _NO_BOUND if problem.ub is None else problem.ub
-    blocks = [(m, v, eq) for m, v, eq in ((problem.G, problem.h, False), (problem.A, problem.b, True))
-              if m is not None and v is not None and v.size]
-    fast = (n >= 0 and x.dtype == np.float64 and all(_kernel_ready(v, (n,)) for v in (lb, ub) if v.size)
-            and all(_kernel_ready(v, (m.shape[0],)) and m.shape == (v.shape[0], n)
-                    and (sp.isspmatrix_csc(m) or _kernel_ready(m, m.shape)) for m, v, _ in blocks))
-    if not fast:
+    if not ((lb is _NO_BOUND or _is_vector(lb, n)) and (ub is _NO_BOUND or _is_vector(ub, n))):
         return _primal_violation_numpy(problem, x)
+    blocks = []
+    for m, v, equality in ((problem.G, problem.h, False), (problem.A, problem.b, True)):
+        if m is None or v is None or not np.size(v):
+            continue
+        if not (_is_vector(v, np.size(v)) and m.shape == (v.shape[0], n) and m.dtype == np.float64
+                and (type(m) is np.ndarray or sp.isspmatrix_csc(m))):
+            return _primal_violation_numpy(problem, x)
+        blocks.append((m, v, equality))
     k = build_kernels()
     worst = k.box_violation(x, lb, ub, 0.0)
-    for m, v, eq in blocks:
-        if worst != worst:
-            break
-        if isinstance(m, np.ndarray):
-            worst = k.max_violation_dense(m, x, v, eq, worst)
+    for m, v, equality in blocks:
+        if type(m) is np.ndarray:
+            worst = k.max_violation_dense(m, x, v, equality, worst)
         else:
-            worst = k.max_violation_csc(m.data, m.indices, m.indptr, x, v, eq, worst)
+            worst = k.max_violation_csc(m.data, m.indices, m.indptr, x, v, equality, worst)
     return float(worst)
 
 
-def _kernel_ready(a: object, shape: tuple[int, ...]) -> bool:
-    """Whether ``a`` is a float64 ndarray of this shape (what the violation kernels take)."""
-    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == shape
+def _is_vector(a: object, n: int) -> bool:
+    """Whether ``a`` is a float64 ndarray of shape (n,) (what the violation kernels take)."""
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (n,)
 
 
 def _primal_violation_numpy(problem: qpsolvers.Problem, x: np.ndarray) -> float:

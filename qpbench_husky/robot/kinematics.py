@@ -181,39 +181,35 @@ class Kinematics:
         views = self.__dict__.get("_lever_views")
         if views is None or views[0] is not self.data:
             views = self.__dict__["_lever_views"] = self._placement_views()
-        _, feet, thrusters, rotations, local = views
-        if rotations is None:  # placements read afresh (see _placement_views)
+        _, kernel, views_or_none, local = views
+        if views_or_none is None:  # placements read afresh (see _placement_views)
             oMf = self.data.oMf
-            feet = [oMf[f].translation for f in self._foot_ids]
-            thrusters = [oMf[f].translation for f in self._thruster_ids]
-            rotations = [oMf[f].rotation for f in self._thruster_ids]
-        d = np.subtract(feet, reference_m)
-        r = np.subtract(thrusters, reference_m)
-        e = np.matmul(rotations, local)[:, :, 0]
-        return d, r, e
+            views_or_none = ([oMf[f].translation for f in self._foot_ids]
+                             + [oMf[f].translation for f in self._thruster_ids]
+                             + [oMf[f].rotation for f in self._thruster_ids])
+        return kernel(*views_or_none, local, np.asarray(reference_m, dtype=float))
 
-    def _placement_views(self) -> tuple[Any, Any, Any, Any, np.ndarray]:
-        """(data, foot translations, thruster translations, thruster rotations, local thrust axes
-        (4, 3, 1)) for :meth:`lever_arms`. Pinocchio hands out each frame placement's translation
-        and rotation as arrays over ``data.oMf``'s own memory, which every :meth:`update` rewrites in
-        place: holding them saves 12 conversions per call. That is checked here (same memory on a
-        second read); where a Pinocchio build copies instead, the three lists are None and
-        lever_arms reads the placements on each call."""
+    def _placement_views(self) -> tuple[Any, Any, list[np.ndarray] | None, np.ndarray]:
+        """(data, kernel, placement arrays, local thrust axes (4, 3)) for :meth:`lever_arms`; the
+        kernel (``robot/lever_kernels.py``, numba) takes the 4 foot and 4 thruster translations and
+        the 4 thruster rotations. Pinocchio hands these out as arrays over ``data.oMf``'s own memory,
+        which every :meth:`update` rewrites in place: holding them saves 12 conversions per call.
+        That is checked here (same memory on a second read); where a Pinocchio build copies instead,
+        the list is None and lever_arms reads the placements on each call."""
+        from .lever_kernels import lever_arms_from_placements
+
         oMf = self.data.oMf
-        local = np.ascontiguousarray(self.thrust_axes_local[:, :, None])
+        local = np.ascontiguousarray(self.thrust_axes_local, dtype=float)
 
         def same_memory(a: np.ndarray, b: np.ndarray) -> bool:
             return bool(a.__array_interface__["data"][0] == b.__array_interface__["data"][0])
 
-        feet = [oMf[f].translation for f in self._foot_ids]
-        thrusters = [oMf[f].translation for f in self._thruster_ids]
-        rotations = [oMf[f].rotation for f in self._thruster_ids]
-        shared = (all(same_memory(v, oMf[f].translation) for v, f in zip(feet, self._foot_ids))
-                  and all(same_memory(v, oMf[f].translation) for v, f in zip(thrusters, self._thruster_ids))
-                  and all(same_memory(v, oMf[f].rotation) for v, f in zip(rotations, self._thruster_ids)))
-        if not shared:
-            return self.data, None, None, None, local
-        return self.data, feet, thrusters, rotations, local
+        views = ([oMf[f].translation for f in self._foot_ids] + [oMf[f].translation for f in self._thruster_ids]
+                 + [oMf[f].rotation for f in self._thruster_ids])
+        again = ([oMf[f].translation for f in self._foot_ids] + [oMf[f].translation for f in self._thruster_ids]
+                 + [oMf[f].rotation for f in self._thruster_ids])
+        shared = all(same_memory(a, b) for a, b in zip(views, again))
+        return self.data, lever_arms_from_placements, views if shared else None, local
 
     # -- inverse kinematics -------------------------------------------------------------------
     def leg_ik(self, leg: int, foot_target_m: np.ndarray, q_start_rad: np.ndarray,
