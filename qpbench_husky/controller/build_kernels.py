@@ -14,6 +14,7 @@ Kernels (float64 arrays, SI units; shapes in each docstring):
   centroidal model's structure: theta and p are driven by omega and p_dot only), so that
   A^m B = B + m N B in closed form and S_u^T W S_u reduces to two 16 x 16 Gram matrices.
 - :func:`mpc_state`, :func:`ramp_reference`: the MPC's x0 and reference trajectory.
+- :func:`dense_step`: the four above in one call (the walking controller's dense re-plan).
 - :func:`phase_schedule`: a periodic gait's contact schedule over the horizon.
 - :func:`max_violation_dense`, :func:`max_violation_csc`, :func:`box_violation`: the largest violation of Gx <= h, Ax = b, lb <= x <= ub of an answer
   (dense or CSC matrices), for the in-loop acceptance check.
@@ -26,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["centroidal_ab", "dense_condensed", "phase_schedule", "mpc_state", "ramp_reference",
+__all__ = ["centroidal_ab", "dense_condensed", "phase_schedule", "mpc_state", "ramp_reference", "dense_step",
            "max_violation_dense", "max_violation_csc",
            "box_violation", "warm_up"]
 
@@ -258,6 +259,28 @@ def ramp_reference(x_start_m: float, t_s: float, horizon: int, dt_s: float, star
 
 
 @njit(cache=True)
+def dense_step(rpy_rad: np.ndarray, origin_m: np.ndarray, base_pos_m: np.ndarray, base_vel_m_s: np.ndarray,
+               base_ang_vel_rad_s: np.ndarray, carry: bool, d_m: np.ndarray, r_m: np.ndarray, e: np.ndarray,
+               inv_inertia_body: np.ndarray, mass_kg: float, gravity_m_s2: float, t_s: float, horizon: int,
+               dt_s: float, start_s: float, ramp_s: float, v_des_m_s: float, path_y_m: float, height_m: float,
+               state_w: np.ndarray, r_diag: np.ndarray, fz_share: np.ndarray, u_nom_scale: float,
+               all_cols: np.ndarray, var_step: np.ndarray, p_out: np.ndarray,
+               q_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """One MPC step's dense build in one call: :func:`mpc_state`, :func:`ramp_reference`,
+    :func:`centroidal_ab` (discrete, at x0's yaw) and :func:`dense_condensed` in sequence, with the
+    arguments of each (u_nom = ``u_nom_scale`` * ``fz_share``: m g or 0). Returns (x0, x_ref, A, B,
+    c, ok) and fills ``p_out``, ``q_out`` when ok; the same bits as the four calls made apart."""
+    x0 = mpc_state(rpy_rad, origin_m, base_pos_m, base_vel_m_s, base_ang_vel_rad_s, carry)
+    x_ref = ramp_reference(x0[3], t_s, horizon, dt_s, start_s, ramp_s, v_des_m_s, path_y_m, height_m)
+    a, b, c = centroidal_ab(x0[2], d_m, r_m, e, inv_inertia_body, mass_kg, gravity_m_s2, dt_s)
+    u_nom = np.empty(fz_share.shape[0])
+    for i in range(fz_share.shape[0]):
+        u_nom[i] = u_nom_scale * fz_share[i]
+    ok = dense_condensed(a, b, c, x0, x_ref, state_w, r_diag, u_nom, all_cols, var_step, p_out, q_out)
+    return x0, x_ref, a, b, c, ok
+
+
+@njit(cache=True)
 def _worse(worst: float, r: float) -> float:
     """max(worst, r), NaN if either is NaN (a NaN residual must not read as satisfied)."""
     if r != r or worst != worst:
@@ -314,6 +337,9 @@ def warm_up() -> None:
     p, q = np.empty((1, 1)), np.empty(1)
     dense_condensed(a, b, c, np.zeros(12), np.zeros((1, 12)), np.ones(12), np.ones(1), np.zeros(1),
                     np.zeros(1, np.int64), np.zeros(1, np.int64), p, q)
+    v1, i1 = np.ones(1), np.zeros(1, np.int64)
+    dense_step(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), True, z43, z43, z43, np.eye(3), 1.0,
+               9.81, 0.0, 1, 0.01, 0.0, 0.5, 0.25, 0.0, 0.3, np.ones(12), v1, v1, 1.0, i1, i1, p, q)
     phase_schedule(0.0, 1, 0.01, 0.0, 1.0, np.zeros(4), 0.5)
     v3 = np.zeros(3)
     mpc_state(v3, v3, v3, v3, v3, True)

@@ -59,7 +59,8 @@ class CentroidalModel:
     inertia_body_kg_m2: np.ndarray
 
     @functools.cached_property
-    def _inv_inertia_body(self) -> np.ndarray:
+    def inverse_inertia_body(self) -> np.ndarray:
+        """I_b^-1 (3, 3) (1 / (kg m^2)), computed once."""
         return np.linalg.inv(self.inertia_body_kg_m2)
 
     def continuous(self, yaw_rad: float, d_m: np.ndarray, r_m: np.ndarray,
@@ -68,7 +69,7 @@ class CentroidalModel:
         directions e (4, 3), world frame: A_c's R_z^T (theta-omega) and identity (p-p_dot) blocks;
         B_c's omega rows I_w^-1 [d_i]x and I_w^-1 (r_i x e_i), its p_ddot rows 1/m and e_i / m."""
         d_m, r_m, e = (np.ascontiguousarray(v, dtype=float) for v in (d_m, r_m, e))
-        return build_kernels().centroidal_ab(float(yaw_rad), d_m, r_m, e, self._inv_inertia_body,
+        return build_kernels().centroidal_ab(float(yaw_rad), d_m, r_m, e, self.inverse_inertia_body,
                                              float(self.mass_kg), GRAVITY_M_S2, 0.0)
 
     def discrete(self, yaw_rad: float, d_m: np.ndarray, r_m: np.ndarray, e: np.ndarray,
@@ -79,6 +80,6 @@ class CentroidalModel:
         arrays)."""
         if not dt_s > 0:
             raise ValueError(f"dt_s must be positive, got {dt_s}")
-        a, b, c = build_kernels().centroidal_ab(yaw_rad, d_m, r_m, e, self._inv_inertia_body, self.mass_kg,
+        a, b, c = build_kernels().centroidal_ab(yaw_rad, d_m, r_m, e, self.inverse_inertia_body, self.mass_kg,
                                                 GRAVITY_M_S2, dt_s)
         return DiscreteDynamics(A=a, B=b, c=c)

@@ -398,7 +398,7 @@ def _dense_structure(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, np
 
 
 @functools.lru_cache(maxsize=256)
-def _dense_kernel_inputs(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def dense_kernel_inputs(layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per layout, for the compiled build: (all_cols, var_step, G). ``all_cols`` (nu,) each
     variable's input column, ``var_step`` (nu,) its horizon step, ``G`` the dense friction rows
     (read-only; each Problem gets a copy)."""
@@ -419,13 +419,21 @@ def _build_dense(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np
     Built by the compiled ``build_kernels.dense_condensed`` (closed-form powers of the centroidal
     model's A, two Gram matrices instead of S_u^T W S_u); dynamics without the structure it relies
     on take :func:`_build_dense_numpy`, the same QP to rounding."""
-    all_cols, var_step, g_template = _dense_kernel_inputs(layout)
+    all_cols, var_step, _ = dense_kernel_inputs(layout)
     nu = all_cols.shape[0]
     P, q = np.empty((nu, nu)), np.empty(nu)
     if not build_kernels().dense_condensed(dyn.A, dyn.B, dyn.c, x0, x_ref, w, r_diag, u_nom, all_cols, var_step,
                                            P, q):
         return _build_dense_numpy(dyn, x0, x_ref, w, r_diag, u_nom, layout, lb, ub)
-    return qpsolvers.Problem(P, q, g_template.copy(), np.zeros(g_template.shape[0]), None, None, lb, ub)
+    return dense_problem(P, q, layout)
+
+
+def dense_problem(P: np.ndarray, q: np.ndarray, layout: DecisionLayout) -> qpsolvers.Problem:
+    """The dense-formulation Problem of cost P (nu, nu), q (nu,) on ``layout``: the friction rows
+    (a copy of the layout's), h = 0 and the layout's input bounds."""
+    g_template = dense_kernel_inputs(layout)[2]
+    return qpsolvers.Problem(P, q, g_template.copy(), np.zeros(g_template.shape[0]), None, None,
+                             layout.lb_u, layout.ub_u)
 
 
 def _build_dense_numpy(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np.ndarray,

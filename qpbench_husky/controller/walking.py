@@ -23,16 +23,25 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+import qpsolvers
 
 from ..robot.kinematics import IKError, Kinematics, solve_small
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..state import RobotState
 from . import build_kernels as _loaded_at_import  # noqa: F401 - the compiled build loads at set-up, not in a step
-from .centroidal import CentroidalModel
+from .centroidal import GRAVITY_M_S2, CentroidalModel
 from .delay import InputDelay
 from .gait import TrotGait, bezier_control_points, bezier_swing_point, raibert_foot_target
 from .lazy_kernels import build_kernels
-from .mpc_qp import MPCConfig, build_mpc_problem, decision_layout, nominal_inputs
+from .mpc_qp import (
+    DecisionLayout,
+    MPCConfig,
+    build_mpc_problem,
+    decision_layout,
+    dense_kernel_inputs,
+    dense_problem,
+    nominal_inputs,
+)
 from .solve import shift_plan, solve_checked
 from .types import SolveOutcome, StepHook, StepMeta
 
@@ -237,17 +246,49 @@ class WalkingController:
                                               cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s,
                                               float(cfg.path_y_m), float(height))
 
+    def _dense_step(self, state: RobotState,
+                    layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, qpsolvers.Problem] | None:
+        """(x0, x_ref, problem) of the dense formulation: what :meth:`_mpc_state`, lever arms,
+        ``model.discrete``, :meth:`_reference` and ``build_mpc_problem`` give, the same bits, with
+        the four numeric steps in one compiled call (``build_kernels.dense_step``: each separate
+        call costs ~10 us here, the caches being cold after the physics steps). None when the
+        dynamics lack the structure the compiled build relies on (never for this model)."""
+        cfg, mpc = self.config, self.config.mpc
+        com = cfg.lever_arm_origin == "com"
+        origin = self.kin.com() if com else state.base_pos_m
+        d, r, e = self.kin.lever_arms(origin)
+        height = cfg.terrain_top_z_m + self.params.stand_height_m
+        if com:
+            height += self._com_drop_m
+        all_cols, var_step, _ = dense_kernel_inputs(layout)
+        nu = all_cols.shape[0]
+        P, q = np.empty((nu, nu)), np.empty(nu)
+        model = self.model
+        u_scale = model.mass_kg * GRAVITY_M_S2 if mpc.input_cost == "nominal" else 0.0
+        x0, x_ref, _, _, _, ok = build_kernels().dense_step(
+            state.rpy_rad, origin, state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s, com,
+            d, r, e, model.inverse_inertia_body, model.mass_kg, GRAVITY_M_S2, float(state.t_s), mpc.horizon,
+            mpc.dt_s, cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s, float(cfg.path_y_m), float(height),
+            layout.state_w, layout.r_diag, layout.fz_share, u_scale, all_cols, var_step, P, q)
+        if not ok:
+            return None
+        return x0, x_ref, dense_problem(P, q, layout)
+
     def _replan(self, state: RobotState) -> None:
         cfg, mpc = self.config, self.config.mpc
         t_s = state.t_s
         t0 = time.perf_counter()
-        x0, origin = self._mpc_state(state)
-        d, r, e = self.kin.lever_arms(origin)
         schedule = cfg.gait.contact_schedule(t_s, mpc.horizon, mpc.dt_s)
-        dyn = self.model.discrete(float(x0[2]), d, r, e, mpc.dt_s)
-        x_ref = self._reference(x0, t_s)
         layout = decision_layout(schedule, mpc, cfg.formulation)
-        problem = build_mpc_problem(dyn, x0, x_ref, schedule, mpc, self.model.mass_kg, cfg.formulation, layout)
+        built = self._dense_step(state, layout) if cfg.formulation == "dense" else None
+        if built is None:
+            x0, origin = self._mpc_state(state)
+            d, r, e = self.kin.lever_arms(origin)
+            dyn = self.model.discrete(float(x0[2]), d, r, e, mpc.dt_s)
+            x_ref = self._reference(x0, t_s)
+            problem = build_mpc_problem(dyn, x0, x_ref, schedule, mpc, self.model.mass_kg, cfg.formulation, layout)
+        else:
+            x0, x_ref, problem = built
         initvals = None
         if cfg.warm_start and self._plan is not None:
             initvals = shift_plan(self._plan, self._plan_states, layout)
