@@ -257,3 +257,34 @@ def test_replay_side_imports_no_numba() -> None:
     code = ("import sys, qpbench_husky.controller.mpc_qp, qpbench_husky.bench.warmstart, qpbench_husky.report; "
             "sys.exit(1 if 'numba' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_walking_dense_step_is_the_separate_build_bit_for_bit() -> None:
+    """The controller's one-call dense re-plan gives the bits of x0, x_ref and the Problem that
+    _mpc_state, lever arms, discrete, _reference and build_mpc_problem give."""
+    from qpbench_husky.controller.walking import WalkingConfig, WalkingController
+    from qpbench_husky.state import RobotState
+
+    for cfg in (WalkingConfig(), WalkingConfig(lever_arm_origin="base", mpc=mpc_qp.MPCConfig(input_cost="absolute"))):
+        ctrl = WalkingController(cfg, 0.001)
+        rng = np.random.default_rng(8)
+        for _ in range(10):
+            quat = np.array([0.02, -0.03, 0.3, 1.0]) + 0.05 * rng.normal(size=4)
+            state = RobotState(t_s=float(rng.uniform(0, 2)), base_pos_m=np.array([0.1, 0.0, 0.3]) + 0.02 * rng.normal(size=3),
+                               base_quat_xyzw=quat / np.linalg.norm(quat), base_lin_vel_m_s=0.2 * rng.normal(size=3),
+                               base_ang_vel_rad_s=0.5 * rng.normal(size=3),
+                               joint_q_rad=DEFAULT_PARAMS.nominal_joint_angles_rad() + 0.1 * rng.normal(size=12),
+                               joint_qd_rad_s=np.zeros(12), foot_contact=np.ones(4, dtype=bool))
+            ctrl.kin.update(state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad)
+            mpc = cfg.mpc
+            schedule = cfg.gait.contact_schedule(state.t_s, mpc.horizon, mpc.dt_s)
+            layout = mpc_qp.decision_layout(schedule, mpc, "dense")
+            x0, x_ref, problem = ctrl._dense_step(state, layout)
+            x0_s, origin = ctrl._mpc_state(state)
+            d, r, e = ctrl.kin.lever_arms(origin)
+            dyn = ctrl.model.discrete(float(x0_s[2]), d, r, e, mpc.dt_s)
+            x_ref_s = ctrl._reference(x0_s, state.t_s)
+            want = mpc_qp.build_mpc_problem(dyn, x0_s, x_ref_s, schedule, mpc, ctrl.model.mass_kg, "dense", layout)
+            assert x0.tobytes() == x0_s.tobytes() and x_ref.tobytes() == x_ref_s.tobytes()
+            for name in ("P", "q", "G", "h", "lb", "ub"):
+                assert getattr(problem, name).tobytes() == getattr(want, name).tobytes()

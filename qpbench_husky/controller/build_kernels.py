@@ -265,11 +265,12 @@ def dense_step(rpy_rad: np.ndarray, origin_m: np.ndarray, base_pos_m: np.ndarray
                dt_s: float, start_s: float, ramp_s: float, v_des_m_s: float, path_y_m: float, height_m: float,
                state_w: np.ndarray, r_diag: np.ndarray, fz_share: np.ndarray, u_nom_scale: float,
                all_cols: np.ndarray, var_step: np.ndarray, p_out: np.ndarray,
-               q_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+               q_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
     """One MPC step's dense build in one call: :func:`mpc_state`, :func:`ramp_reference`,
     :func:`centroidal_ab` (discrete, at x0's yaw) and :func:`dense_condensed` in sequence, with the
-    arguments of each (u_nom = ``u_nom_scale`` * ``fz_share``: m g or 0). Returns (x0, x_ref, A, B,
-    c, ok) and fills ``p_out``, ``q_out`` when ok; the same bits as the four calls made apart."""
+    arguments of each (u_nom = ``u_nom_scale`` * ``fz_share``: m g or 0). Returns (x0, x_ref, ok)
+    and fills ``p_out``, ``q_out`` when ok; the same bits as the four calls made apart (A, B, c
+    stay inside: returning arrays costs ~0.3 us each)."""
     x0 = mpc_state(rpy_rad, origin_m, base_pos_m, base_vel_m_s, base_ang_vel_rad_s, carry)
     x_ref = ramp_reference(x0[3], t_s, horizon, dt_s, start_s, ramp_s, v_des_m_s, path_y_m, height_m)
     a, b, c = centroidal_ab(x0[2], d_m, r_m, e, inv_inertia_body, mass_kg, gravity_m_s2, dt_s)
@@ -277,7 +278,7 @@ def dense_step(rpy_rad: np.ndarray, origin_m: np.ndarray, base_pos_m: np.ndarray
     for i in range(fz_share.shape[0]):
         u_nom[i] = u_nom_scale * fz_share[i]
     ok = dense_condensed(a, b, c, x0, x_ref, state_w, r_diag, u_nom, all_cols, var_step, p_out, q_out)
-    return x0, x_ref, a, b, c, ok
+    return x0, x_ref, ok
 
 
 @njit(cache=True)

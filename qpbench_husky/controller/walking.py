@@ -265,7 +265,7 @@ class WalkingController:
         P, q = np.empty((nu, nu)), np.empty(nu)
         model = self.model
         u_scale = model.mass_kg * GRAVITY_M_S2 if mpc.input_cost == "nominal" else 0.0
-        x0, x_ref, _, _, _, ok = build_kernels().dense_step(
+        x0, x_ref, ok = build_kernels().dense_step(
             state.rpy_rad, origin, state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s, com,
             d, r, e, model.inverse_inertia_body, model.mass_kg, GRAVITY_M_S2, float(state.t_s), mpc.horizon,
             mpc.dt_s, cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s, float(cfg.path_y_m), float(height),
