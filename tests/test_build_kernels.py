@@ -288,3 +288,14 @@ def test_walking_dense_step_is_the_separate_build_bit_for_bit() -> None:
             assert x0.tobytes() == x0_s.tobytes() and x_ref.tobytes() == x_ref_s.tobytes()
             for name in ("P", "q", "G", "h", "lb", "ub"):
                 assert getattr(problem, name).tobytes() == getattr(want, name).tobytes()
+
+
+def test_quat_rpy_kernel_is_roll_pitch_yaw_rad() -> None:
+    from qpbench_husky.controller.build_kernels import quat_rpy
+    from qpbench_husky.state import roll_pitch_yaw_rad
+
+    rng = np.random.default_rng(11)
+    quats = np.concatenate([rng.normal(size=(2000, 4)), [[0.0, 0.7071067811865476, 0.0, 0.7071067811865476]]])
+    for quat in quats:
+        quat = quat / np.linalg.norm(quat)
+        assert quat_rpy(quat).tobytes() == np.array(roll_pitch_yaw_rad(quat)).tobytes()

@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["centroidal_ab", "dense_condensed", "phase_schedule", "mpc_state", "ramp_reference", "dense_step",
+__all__ = ["centroidal_ab", "dense_condensed", "phase_schedule", "mpc_state", "ramp_reference", "quat_rpy", "dense_step",
            "max_violation_dense", "max_violation_csc",
            "box_violation", "warm_up"]
 
@@ -259,19 +259,32 @@ def ramp_reference(x_start_m: float, t_s: float, horizon: int, dt_s: float, star
 
 
 @njit(cache=True)
-def dense_step(rpy_rad: np.ndarray, origin_m: np.ndarray, base_pos_m: np.ndarray, base_vel_m_s: np.ndarray,
+def quat_rpy(quat_xyzw: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) (3,) in rad of a unit quaternion (x, y, z, w): the formula of
+    :func:`qpbench_husky.state.roll_pitch_yaw_rad`, compiled (the same bits, tested), so that the
+    dense re-plan needs no Python call for it."""
+    x, y, z, w = quat_xyzw[0], quat_xyzw[1], quat_xyzw[2], quat_xyzw[3]
+    out = np.empty(3)
+    out[0] = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    out[1] = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    out[2] = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return out
+
+
+@njit(cache=True)
+def dense_step(base_quat_xyzw: np.ndarray, origin_m: np.ndarray, base_pos_m: np.ndarray, base_vel_m_s: np.ndarray,
                base_ang_vel_rad_s: np.ndarray, carry: bool, d_m: np.ndarray, r_m: np.ndarray, e: np.ndarray,
                inv_inertia_body: np.ndarray, mass_kg: float, gravity_m_s2: float, t_s: float, horizon: int,
                dt_s: float, start_s: float, ramp_s: float, v_des_m_s: float, path_y_m: float, height_m: float,
                state_w: np.ndarray, r_diag: np.ndarray, fz_share: np.ndarray, u_nom_scale: float,
                all_cols: np.ndarray, var_step: np.ndarray, p_out: np.ndarray,
                q_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-    """One MPC step's dense build in one call: :func:`mpc_state`, :func:`ramp_reference`,
+    """One MPC step's dense build in one call: :func:`quat_rpy`, :func:`mpc_state`, :func:`ramp_reference`,
     :func:`centroidal_ab` (discrete, at x0's yaw) and :func:`dense_condensed` in sequence, with the
     arguments of each (u_nom = ``u_nom_scale`` * ``fz_share``: m g or 0). Returns (x0, x_ref, ok)
     and fills ``p_out``, ``q_out`` when ok; the same bits as the four calls made apart (A, B, c
     stay inside: returning arrays costs ~0.3 us each)."""
-    x0 = mpc_state(rpy_rad, origin_m, base_pos_m, base_vel_m_s, base_ang_vel_rad_s, carry)
+    x0 = mpc_state(quat_rpy(base_quat_xyzw), origin_m, base_pos_m, base_vel_m_s, base_ang_vel_rad_s, carry)
     x_ref = ramp_reference(x0[3], t_s, horizon, dt_s, start_s, ramp_s, v_des_m_s, path_y_m, height_m)
     a, b, c = centroidal_ab(x0[2], d_m, r_m, e, inv_inertia_body, mass_kg, gravity_m_s2, dt_s)
     u_nom = np.empty(fz_share.shape[0])
@@ -331,24 +344,35 @@ def max_violation_csc(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
     return worst
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a = a.copy()
+    a.setflags(write=False)
+    return a
+
+
 def warm_up() -> None:
-    """Run every kernel once on small inputs: loads (or compiles) their machine code now."""
+    """Run every kernel once on small inputs of the argument types the controller passes (numba
+    compiles one machine-code version per combination of dtypes, layouts and read-only flags):
+    loads (or compiles) their machine code now, not in the first MPC step. Solver answers and the
+    per-layout index arrays are read-only."""
     z43 = np.zeros((4, 3))
     a, b, c = centroidal_ab(0.0, z43, z43, z43, np.eye(3), 1.0, 9.81, 0.01)
     p, q = np.empty((1, 1)), np.empty(1)
-    dense_condensed(a, b, c, np.zeros(12), np.zeros((1, 12)), np.ones(12), np.ones(1), np.zeros(1),
-                    np.zeros(1, np.int64), np.zeros(1, np.int64), p, q)
-    v1, i1 = np.ones(1), np.zeros(1, np.int64)
-    dense_step(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), True, z43, z43, z43, np.eye(3), 1.0,
-               9.81, 0.0, 1, 0.01, 0.0, 0.5, 0.25, 0.0, 0.3, np.ones(12), v1, v1, 1.0, i1, i1, p, q)
-    phase_schedule(0.0, 1, 0.01, 0.0, 1.0, np.zeros(4), 0.5)
+    i1 = _read_only(np.zeros(1, np.int64))
+    dense_condensed(a, b, c, np.zeros(12), np.zeros((1, 12)), np.ones(12), np.ones(1), np.zeros(1), i1, i1, p, q)
+    v1 = np.ones(1)
+    dense_step(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), True, z43, z43,
+               z43, np.eye(3), 1.0, 9.81, 0.0, 1, 0.01, 0.0, 0.5, 0.25, 0.0, 0.3, np.ones(12), v1, v1, 1.0, i1, i1, p, q)
+    phase_schedule(0.0, 1, 0.01, 0.0, 1.0, _read_only(np.zeros(4)), 0.5)
     v3 = np.zeros(3)
     mpc_state(v3, v3, v3, v3, v3, True)
     ramp_reference(0.0, 0.0, 1, 0.01, 0.0, 0.5, 0.25, 0.0, 0.3)
-    x = np.zeros(2)
-    box_violation(x, x, x, 0.0)
-    max_violation_dense(np.zeros((1, 2)), x, np.zeros(1), False, 0.0)
-    max_violation_csc(np.zeros(1), np.zeros(1, np.int32), np.array([0, 1, 1], np.int32), x, np.zeros(1), True, 0.0)
+    quat_rpy(np.array([0.0, 0.0, 0.0, 1.0]))
+    for x in (np.zeros(2), _read_only(np.zeros(2))):
+        box_violation(x, np.zeros(2), np.zeros(2), 0.0)
+        max_violation_dense(np.zeros((1, 2)), x, np.zeros(1), False, 0.0)
+        max_violation_csc(np.zeros(1), np.zeros(1, np.int32), np.array([0, 1, 1], np.int32), x, np.zeros(1), True,
+                          0.0)
 
 
 # Importing this module loads (or, the first time on a machine, compiles and caches) every kernel.

@@ -419,19 +419,22 @@ def _build_dense(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, w: np
     Built by the compiled ``build_kernels.dense_condensed`` (closed-form powers of the centroidal
     model's A, two Gram matrices instead of S_u^T W S_u); dynamics without the structure it relies
     on take :func:`_build_dense_numpy`, the same QP to rounding."""
-    all_cols, var_step, _ = dense_kernel_inputs(layout)
+    all_cols, var_step, g_template = dense_kernel_inputs(layout)
     nu = all_cols.shape[0]
     P, q = np.empty((nu, nu)), np.empty(nu)
     if not build_kernels().dense_condensed(dyn.A, dyn.B, dyn.c, x0, x_ref, w, r_diag, u_nom, all_cols, var_step,
                                            P, q):
         return _build_dense_numpy(dyn, x0, x_ref, w, r_diag, u_nom, layout, lb, ub)
-    return dense_problem(P, q, layout)
+    return dense_problem(P, q, layout, g_template)
 
 
-def dense_problem(P: np.ndarray, q: np.ndarray, layout: DecisionLayout) -> qpsolvers.Problem:
+def dense_problem(P: np.ndarray, q: np.ndarray, layout: DecisionLayout,
+                  g_template: np.ndarray | None = None) -> qpsolvers.Problem:
     """The dense-formulation Problem of cost P (nu, nu), q (nu,) on ``layout``: the friction rows
-    (a copy of the layout's), h = 0 and the layout's input bounds."""
-    g_template = dense_kernel_inputs(layout)[2]
+    (a copy of the layout's, ``dense_kernel_inputs(layout)[2]``, passed by callers that hold it),
+    h = 0 and the layout's input bounds."""
+    if g_template is None:
+        g_template = dense_kernel_inputs(layout)[2]
     return qpsolvers.Problem(P, q, g_template.copy(), np.zeros(g_template.shape[0]), None, None,
                              layout.lb_u, layout.ub_u)
 

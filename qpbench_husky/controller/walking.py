@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
+from ..robot import lever_kernels as _lever_kernels_loaded_at_import  # noqa: F401 - see build_kernels below
 from ..robot.kinematics import IKError, Kinematics, solve_small
 from ..robot.params import DEFAULT_PARAMS, LEG_SIGN_Y, RobotParams
 from ..state import RobotState
@@ -246,13 +247,15 @@ class WalkingController:
                                               cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s,
                                               float(cfg.path_y_m), float(height))
 
-    def _dense_step(self, state: RobotState,
-                    layout: DecisionLayout) -> tuple[np.ndarray, np.ndarray, qpsolvers.Problem] | None:
+    def _dense_step(self, state: RobotState, layout: DecisionLayout,
+                    kernel_inputs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                    ) -> tuple[np.ndarray, np.ndarray, qpsolvers.Problem] | None:
         """(x0, x_ref, problem) of the dense formulation: what :meth:`_mpc_state`, lever arms,
         ``model.discrete``, :meth:`_reference` and ``build_mpc_problem`` give, the same bits, with
-        the four numeric steps in one compiled call (``build_kernels.dense_step``: each separate
-        call costs ~10 us here, the caches being cold after the physics steps). None when the
-        dynamics lack the structure the compiled build relies on (never for this model)."""
+        the numeric steps in one compiled call (``build_kernels.dense_step``: each separate call
+        costs ~10 us in the loop, the caches being cold after the physics steps).
+        ``kernel_inputs`` is ``dense_kernel_inputs(layout)`` when the caller holds it. None when
+        the dynamics lack the structure the compiled build relies on (never for this model)."""
         cfg, mpc = self.config, self.config.mpc
         com = cfg.lever_arm_origin == "com"
         origin = self.kin.com() if com else state.base_pos_m
@@ -260,27 +263,35 @@ class WalkingController:
         height = cfg.terrain_top_z_m + self.params.stand_height_m
         if com:
             height += self._com_drop_m
-        all_cols, var_step, _ = dense_kernel_inputs(layout)
+        all_cols, var_step, g_template = kernel_inputs or dense_kernel_inputs(layout)
         nu = all_cols.shape[0]
         P, q = np.empty((nu, nu)), np.empty(nu)
         model = self.model
         u_scale = model.mass_kg * GRAVITY_M_S2 if mpc.input_cost == "nominal" else 0.0
         x0, x_ref, ok = build_kernels().dense_step(
-            state.rpy_rad, origin, state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s, com,
+            state.base_quat_xyzw, origin, state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s, com,
             d, r, e, model.inverse_inertia_body, model.mass_kg, GRAVITY_M_S2, float(state.t_s), mpc.horizon,
             mpc.dt_s, cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s, float(cfg.path_y_m), float(height),
             layout.state_w, layout.r_diag, layout.fz_share, u_scale, all_cols, var_step, P, q)
         if not ok:
             return None
-        return x0, x_ref, dense_problem(P, q, layout)
+        return x0, x_ref, dense_problem(P, q, layout, g_template)
 
     def _replan(self, state: RobotState) -> None:
         cfg, mpc = self.config, self.config.mpc
         t_s = state.t_s
         t0 = time.perf_counter()
         schedule = cfg.gait.contact_schedule(t_s, mpc.horizon, mpc.dt_s)
-        layout = decision_layout(schedule, mpc, cfg.formulation)
-        built = self._dense_step(state, layout) if cfg.formulation == "dense" else None
+        # Layouts (and the dense kernel's per-layout inputs) by schedule: the config and the
+        # formulation are fixed per controller, so the schedule's bytes are the whole key.
+        layouts = self.__dict__.setdefault("_layouts_by_schedule", {})
+        key = schedule.tobytes()
+        cached = layouts.get(key)
+        if cached is None:
+            layout = decision_layout(schedule, mpc, cfg.formulation)
+            cached = layouts[key] = (layout, dense_kernel_inputs(layout) if cfg.formulation == "dense" else None)
+        layout, kernel_inputs = cached
+        built = self._dense_step(state, layout, kernel_inputs) if kernel_inputs is not None else None
         if built is None:
             x0, origin = self._mpc_state(state)
             d, r, e = self.kin.lever_arms(origin)

@@ -1,7 +1,8 @@
 """Compiled kernel of the MPC's lever arms (numba, ``@njit(cache=True)``) (layer: robot).
 
-Imported by :meth:`~qpbench_husky.robot.kinematics.Kinematics.lever_arms` on first use only (the
-replay and the reports import no numba).
+Imported by :meth:`~qpbench_husky.robot.kinematics.Kinematics.lever_arms` on first use (the replay
+and the reports import no numba) and by the walking controller's module, so that the import, which
+loads the machine code (:func:`warm_up`), happens at set-up.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["lever_arms_from_placements"]
+__all__ = ["lever_arms_from_placements", "warm_up"]
 
 
 @njit(cache=True)
@@ -33,3 +34,14 @@ def lever_arms_from_placements(f0: np.ndarray, f1: np.ndarray, f2: np.ndarray, f
             r[k, i] = t[i] - reference_m[i]
             e[k, i] = rot[i, 0] * local[k, 0] + rot[i, 1] * local[k, 1] + rot[i, 2] * local[k, 2]
     return d, r, e
+
+
+def warm_up() -> None:
+    """Call the kernel once with the argument types Pinocchio's placements have (C-contiguous
+    translations, F-contiguous rotations), which loads (or compiles) that version now."""
+    t = np.zeros(3)
+    rot = np.asfortranarray(np.eye(3))
+    lever_arms_from_placements(t, t, t, t, t, t, t, t, rot, rot, rot, rot, np.zeros((4, 3)), np.zeros(3))
+
+
+warm_up()
