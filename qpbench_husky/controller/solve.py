@@ -30,6 +30,7 @@ MAX_PRIMAL_VIOLATION = 1e-3
 
 
 _NO_BOUND = np.zeros(0)
+_DENSE_OR_NONE = (np.ndarray, type(None))
 
 
 def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
@@ -47,21 +48,22 @@ def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     ub = _NO_BOUND if problem.ub is None else problem.ub
     if not ((lb is _NO_BOUND or _is_vector(lb, n)) and (ub is _NO_BOUND or _is_vector(ub, n))):
         return _primal_violation_numpy(problem, x)
-    blocks = []
-    for m, v, equality in ((problem.G, problem.h, False), (problem.A, problem.b, True)):
-        if m is None or v is None or not np.size(v):
-            continue
-        if not (_is_vector(v, np.size(v)) and m.shape == (v.shape[0], n) and m.dtype == np.float64
-                and (type(m) is np.ndarray or sp.isspmatrix_csc(m))):
-            return _primal_violation_numpy(problem, x)
-        blocks.append((m, v, equality))
     k = build_kernels()
     worst = k.box_violation(x, lb, ub, 0.0)
-    for m, v, equality in blocks:
+    for m, v, equality in ((problem.G, problem.h, False), (problem.A, problem.b, True)):
+        if m is None or v is None:
+            continue
+        if type(v) is not np.ndarray or v.dtype != np.float64 or v.ndim != 1 or m.shape != (v.shape[0], n) \
+                or m.dtype != np.float64:
+            return _primal_violation_numpy(problem, x)
+        if not v.shape[0]:
+            continue
         if type(m) is np.ndarray:
             worst = k.max_violation_dense(m, x, v, equality, worst)
-        else:
+        elif sp.isspmatrix_csc(m):
             worst = k.max_violation_csc(m.data, m.indices, m.indptr, x, v, equality, worst)
+        else:
+            return _primal_violation_numpy(problem, x)
     return float(worst)
 
 
@@ -90,7 +92,11 @@ def as_solver_input(problem: qpsolvers.Problem, solver: str) -> qpsolvers.Proble
     """The problem in the matrix type ``solver`` accepts: solvers that take only dense matrices
     (quadprog, daqp) get the sparse formulation's CSC matrices as dense arrays; qpsolvers would
     refuse them. Anything else is returned unchanged."""
-    if solver in qpsolvers.sparse_solvers or not problem.has_sparse:
+    if solver in qpsolvers.sparse_solvers:
+        return problem
+    if type(problem.P) in _DENSE_OR_NONE and type(problem.G) in _DENSE_OR_NONE and type(problem.A) in _DENSE_OR_NONE:
+        return problem  # what has_sparse says, without its isinstance checks against scipy's classes
+    if not problem.has_sparse:
         return problem
     dense = [m.toarray() if sp.issparse(m) else m for m in (problem.P, problem.G, problem.A)]
     return qpsolvers.Problem(dense[0], problem.q, dense[1], problem.h, dense[2], problem.b, problem.lb, problem.ub)
