@@ -184,16 +184,38 @@ class Kinematics:
         ``reference_m`` is the point the centroidal model treats as its CoM (3,). Returns three
         (4, 3) arrays in the world frame.
         """
-        oMf, local = self.data.oMf, self.thrust_axes_local
-        d, r, e = np.empty((4, 3)), np.empty((4, 3)), np.empty((4, 3))
-        for k, (foot, thruster) in enumerate(zip(self._foot_ids, self._thruster_ids)):
-            d[k] = oMf[foot].translation
-            placement = oMf[thruster]
-            r[k] = placement.translation
-            e[k] = placement.rotation @ local[k]
-        d -= reference_m
-        r -= reference_m
-        return d, r, e
+        views = self.__dict__.get("_lever_views")
+        if views is None or views[0] is not self.data:
+            views = self.__dict__["_lever_views"] = self._placement_views()
+        _, kernel, views_or_none, local = views
+        if views_or_none is None:  # placements read afresh (see _placement_views)
+            oMf = self.data.oMf
+            views_or_none = ([oMf[f].translation for f in self._foot_ids]
+                             + [oMf[f].translation for f in self._thruster_ids]
+                             + [oMf[f].rotation for f in self._thruster_ids])
+        return kernel(*views_or_none, local, np.asarray(reference_m, dtype=float))
+
+    def _placement_views(self) -> tuple[Any, Any, list[np.ndarray] | None, np.ndarray]:
+        """(data, kernel, placement arrays, local thrust axes (4, 3)) for :meth:`lever_arms`; the
+        kernel (``robot/lever_kernels.py``, numba) takes the 4 foot and 4 thruster translations and
+        the 4 thruster rotations. Pinocchio hands these out as arrays over ``data.oMf``'s own memory,
+        which every :meth:`update` rewrites in place: holding them saves 12 conversions per call.
+        That is checked here (same memory on a second read); where a Pinocchio build copies instead,
+        the list is None and lever_arms reads the placements on each call."""
+        from .lever_kernels import lever_arms_from_placements
+
+        oMf = self.data.oMf
+        local = np.ascontiguousarray(self.thrust_axes_local, dtype=float)
+
+        def same_memory(a: np.ndarray, b: np.ndarray) -> bool:
+            return bool(a.__array_interface__["data"][0] == b.__array_interface__["data"][0])
+
+        views = ([oMf[f].translation for f in self._foot_ids] + [oMf[f].translation for f in self._thruster_ids]
+                 + [oMf[f].rotation for f in self._thruster_ids])
+        again = ([oMf[f].translation for f in self._foot_ids] + [oMf[f].translation for f in self._thruster_ids]
+                 + [oMf[f].rotation for f in self._thruster_ids])
+        shared = all(same_memory(a, b) for a, b in zip(views, again))
+        return self.data, lever_arms_from_placements, views if shared else None, local
 
     # -- inverse kinematics -------------------------------------------------------------------
     def leg_ik(self, leg: int, foot_target_m: np.ndarray, q_start_rad: np.ndarray,
