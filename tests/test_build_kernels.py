@@ -259,9 +259,33 @@ def test_replay_side_imports_no_numba() -> None:
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
 
-def test_walking_dense_step_is_the_separate_build_bit_for_bit() -> None:
-    """The controller's one-call dense re-plan gives the bits of x0, x_ref and the Problem that
-    _mpc_state, lever arms, discrete, _reference and build_mpc_problem give."""
+def _pinocchio_dense_step(ctrl, state, layout):
+    """The dense re-plan as it was before the closed-form kinematics: origin and lever arms from
+    Pinocchio (after ctrl.kin.update), then the one-call ``build_kernels.dense_step``."""
+    from qpbench_husky.controller.build_kernels import dense_step
+
+    cfg, mpc = ctrl.config, ctrl.config.mpc
+    com = cfg.lever_arm_origin == "com"
+    origin = ctrl.kin.com() if com else state.base_pos_m
+    d, r, e = ctrl.kin.lever_arms(origin)
+    height = cfg.terrain_top_z_m + ctrl.params.stand_height_m + (ctrl._com_drop_m if com else 0.0)
+    all_cols, var_step, g_template = mpc_qp.dense_kernel_inputs(layout)
+    nu = all_cols.shape[0]
+    P, q = np.empty((nu, nu)), np.empty(nu)
+    u_scale = ctrl.model.mass_kg * GRAVITY_M_S2 if mpc.input_cost == "nominal" else 0.0
+    x0, x_ref, ok = dense_step(
+        state.base_quat_xyzw, origin, state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s, com,
+        d, r, e, ctrl.model.inverse_inertia_body, ctrl.model.mass_kg, GRAVITY_M_S2, float(state.t_s), mpc.horizon,
+        mpc.dt_s, cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s, float(cfg.path_y_m), float(height),
+        layout.state_w, layout.r_diag, layout.fz_share, u_scale, all_cols, var_step, P, q)
+    assert ok
+    return x0, x_ref, mpc_qp.dense_problem(P, q, layout, g_template)
+
+
+def test_walking_dense_step_matches_the_separate_build() -> None:
+    """The one-call dense build from Pinocchio's lever arms gives the bits of x0, x_ref and the
+    Problem that _mpc_state, lever arms, discrete, _reference and build_mpc_problem give; the
+    controller's re-plan (closed-form kinematics in the same compiled call) gives them to 1e-12."""
     from qpbench_husky.controller.walking import WalkingConfig, WalkingController
     from qpbench_husky.state import RobotState
 
@@ -279,14 +303,20 @@ def test_walking_dense_step_is_the_separate_build_bit_for_bit() -> None:
             mpc = cfg.mpc
             schedule = cfg.gait.contact_schedule(state.t_s, mpc.horizon, mpc.dt_s)
             layout = mpc_qp.decision_layout(schedule, mpc, "dense")
-            x0, x_ref, problem = ctrl._dense_step(state, layout)
+            x0_p, x_ref_p, problem_p = _pinocchio_dense_step(ctrl, state, layout)
             x0_s, origin = ctrl._mpc_state(state)
             d, r, e = ctrl.kin.lever_arms(origin)
             dyn = ctrl.model.discrete(float(x0_s[2]), d, r, e, mpc.dt_s)
             x_ref_s = ctrl._reference(x0_s, state.t_s)
             want = mpc_qp.build_mpc_problem(dyn, x0_s, x_ref_s, schedule, mpc, ctrl.model.mass_kg, "dense", layout)
-            assert x0.tobytes() == x0_s.tobytes() and x_ref.tobytes() == x_ref_s.tobytes()
+            assert x0_p.tobytes() == x0_s.tobytes() and x_ref_p.tobytes() == x_ref_s.tobytes()
             for name in ("P", "q", "G", "h", "lb", "ub"):
+                assert getattr(problem_p, name).tobytes() == getattr(want, name).tobytes()
+            x0, x_ref, problem = ctrl._dense_step(state, layout)
+            assert _rel(x0, x0_s) < 1e-12 and _rel(x_ref, x_ref_s) < 1e-12
+            for name in ("P", "q"):
+                assert _rel(getattr(problem, name), getattr(want, name)) < 1e-12
+            for name in ("G", "h", "lb", "ub"):
                 assert getattr(problem, name).tobytes() == getattr(want, name).tobytes()
 
 

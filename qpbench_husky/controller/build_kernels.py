@@ -14,7 +14,10 @@ Kernels (float64 arrays, SI units; shapes in each docstring):
   centroidal model's structure: theta and p are driven by omega and p_dot only), so that
   A^m B = B + m N B in closed form and S_u^T W S_u reduces to two 16 x 16 Gram matrices.
 - :func:`mpc_state`, :func:`ramp_reference`: the MPC's x0 and reference trajectory.
-- :func:`dense_step`: the four above in one call (the walking controller's dense re-plan).
+- :func:`dense_step`: the four above in one call, from given lever arms.
+- :func:`dense_replan`: the walking controller's dense re-plan: the closed-form whole-body CoM and
+  lever arms (:func:`~qpbench_husky.robot.lever_kernels.lever_arms_closed_form`) and
+  :func:`dense_step`, in one call from the measured state.
 - :func:`phase_schedule`: a periodic gait's contact schedule over the horizon.
 - :func:`max_violation_dense`, :func:`max_violation_csc`, :func:`box_violation`: the largest violation of Gx <= h, Ax = b, lb <= x <= ub of an answer
   (dense or CSC matrices), for the in-loop acceptance check.
@@ -27,7 +30,15 @@ import math
 import numpy as np
 from numba import njit
 
+from ..robot import leg_kernels, lever_kernels
+from ..robot.leg_kernels import GEOM_COLS
+from ..robot.lever_kernels import BODY_COLS, lever_arms_closed_form
+
+# dense_replan calls the robot layer's compiled kinematics: its cache must follow those files.
+leg_kernels.drop_cache_if_dependencies_changed(__file__, [lever_kernels.__file__, leg_kernels.__file__])
+
 __all__ = ["centroidal_ab", "dense_condensed", "phase_schedule", "mpc_state", "ramp_reference", "quat_rpy", "dense_step",
+           "dense_replan",
            "max_violation_dense", "max_violation_csc",
            "box_violation", "warm_up"]
 
@@ -295,6 +306,26 @@ def dense_step(base_quat_xyzw: np.ndarray, origin_m: np.ndarray, base_pos_m: np.
 
 
 @njit(cache=True)
+def dense_replan(geom: np.ndarray, body: np.ndarray, base_pos_m: np.ndarray, base_quat_xyzw: np.ndarray,
+                 joint_q_rad: np.ndarray, base_vel_m_s: np.ndarray, base_ang_vel_rad_s: np.ndarray, about_com: bool,
+                 inv_inertia_body: np.ndarray, mass_kg: float, gravity_m_s2: float, t_s: float, horizon: int,
+                 dt_s: float, start_s: float, ramp_s: float, v_des_m_s: float, path_y_m: float, height_m: float,
+                 state_w: np.ndarray, r_diag: np.ndarray, fz_share: np.ndarray, u_nom_scale: float,
+                 all_cols: np.ndarray, var_step: np.ndarray, p_out: np.ndarray,
+                 q_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The dense re-plan from the measured state in one call: the lever-arm origin (the whole-body
+    CoM when ``about_com``, else the root position) and d, r, e in closed form from the root
+    position (3,), quaternion (4,) and joint angles (12,) with the leg table ``geom`` (4, GEOM_COLS)
+    and the body table ``body`` (5, BODY_COLS) of :mod:`~qpbench_husky.robot.lever_kernels`, then
+    :func:`dense_step` with them (the remaining arguments are :func:`dense_step`'s). Returns (x0,
+    x_ref, ok) and fills ``p_out``, ``q_out`` when ok."""
+    origin, d, r, e = lever_arms_closed_form(geom, body, base_pos_m, base_quat_xyzw, joint_q_rad, about_com)
+    return dense_step(base_quat_xyzw, origin, base_pos_m, base_vel_m_s, base_ang_vel_rad_s, about_com, d, r, e,
+                      inv_inertia_body, mass_kg, gravity_m_s2, t_s, horizon, dt_s, start_s, ramp_s, v_des_m_s,
+                      path_y_m, height_m, state_w, r_diag, fz_share, u_nom_scale, all_cols, var_step, p_out, q_out)
+
+
+@njit(cache=True)
 def _worse(worst: float, r: float) -> float:
     """max(worst, r), NaN if either is NaN (a NaN residual must not read as satisfied)."""
     if r != r or worst != worst:
@@ -363,6 +394,11 @@ def warm_up() -> None:
     v1 = np.ones(1)
     dense_step(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), True, z43, z43,
                z43, np.eye(3), 1.0, 9.81, 0.0, 1, 0.01, 0.0, 0.5, 0.25, 0.0, 0.3, np.ones(12), v1, v1, 1.0, i1, i1, p, q)
+    geom, body = np.zeros((4, GEOM_COLS)), np.zeros((5, BODY_COLS))  # as Kinematics holds them
+    body[4, 4] = 1.0
+    dense_replan(geom, _read_only(body), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(12), np.zeros(3),
+                 np.zeros(3), True, np.eye(3), 1.0, 9.81, 0.0, 1, 0.01, 0.0, 0.5, 0.25, 0.0, 0.3, np.ones(12), v1, v1,
+                 1.0, i1, i1, p, q)
     phase_schedule(0.0, 1, 0.01, 0.0, 1.0, _read_only(np.zeros(4)), 0.5)
     v3 = np.zeros(3)
     mpc_state(v3, v3, v3, v3, v3, True)

@@ -1,6 +1,7 @@
 """Thrust-aware centroidal MPC walking controller (paper, sections III-IV).
 
-Every ``mpc.dt_s`` it measures the state, updates d_i, r_i and e_i from Pinocchio, builds the MPC QP
+Every ``mpc.dt_s`` it measures the state, updates d_i, r_i and e_i (the dense re-plan: in closed form,
+inside its one compiled build call; the sparse one: from Pinocchio), builds the MPC QP
 (:func:`~qpbench_husky.controller.mpc_qp.build_mpc_problem`), solves it
 (:func:`~qpbench_husky.controller.solve.solve_checked`), hands (problem, outcome, meta) to its hooks,
 and holds u_0 until the next re-plan. Every simulator step it turns the held forces into joint torques:
@@ -149,6 +150,9 @@ class WalkingController:
             constants[f"gait_offset_{leg_name}"] = offset
         self._plan_constants = np.array([constants[name] for name in PLAN_CONSTANTS], dtype=float)
         self._load_kernels(q_nom)
+        # The dense re-plan computes the CoM and the lever arms in closed form inside its compiled
+        # build call (no Pinocchio in the MPC step); the sparse re-plan reads them from Pinocchio.
+        self._closed_form_replan = config.formulation == "dense"
         self._timing = {"kinematics": 0.0, "qp_build": 0.0, "solve": 0.0, "leg_control": 0.0, "hooks": 0.0}
         self._counts = {"mpc_steps": 0, "qp_failures": 0, "ik_failures": 0}
         self.mpc_trace: dict[str, list] = {"t_s": [], "u0": [], "contact": [], "status": []}
@@ -198,7 +202,7 @@ class WalkingController:
         return {**self._counts, "timing_s": dict(self._timing)}
 
     def reset(self, state: RobotState) -> None:
-        self._update_kinematics(state)
+        self.kin.update(state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad)
         self._swing_start = self.kin.foot_positions()
 
     def compute(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
@@ -229,6 +233,11 @@ class WalkingController:
 
     # -- internals -----------------------------------------------------------------------------
     def _update_kinematics(self, state: RobotState) -> None:
+        """Pinocchio's placements at ``state`` for the re-plan, timed as "kinematics". Not for the
+        dense re-plan, whose kinematics (CoM, feet, thrusters, axes) is part of its compiled build
+        call and so counted in "qp_build", as the lever arms were before."""
+        if self._closed_form_replan:
+            return
         t0 = time.perf_counter()
         self.kin.update(state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad)
         self._timing["kinematics"] += time.perf_counter() - t0
@@ -267,29 +276,32 @@ class WalkingController:
                     kernel_inputs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                     ) -> tuple[np.ndarray, np.ndarray, qpsolvers.Problem] | None:
         """(x0, x_ref, problem) of the dense formulation: what :meth:`_mpc_state`, lever arms,
-        ``model.discrete``, :meth:`_reference` and ``build_mpc_problem`` give, the same bits, with
-        the numeric steps in one compiled call (``build_kernels.dense_step``: each separate call
-        costs ~10 us in the loop, the caches being cold after the physics steps).
+        ``model.discrete``, :meth:`_reference` and ``build_mpc_problem`` give (the same QP to
+        rounding: the CoM, feet, thrusters and thrust axes come from the closed-form kinematics of
+        ``robot/lever_kernels.py`` instead of Pinocchio), with the kinematics and the numeric steps
+        in one compiled call (``build_kernels.dense_replan``: each separate call costs ~10 us in the
+        loop, the caches being cold after the physics steps). Its time is counted in "qp_build".
         ``kernel_inputs`` is ``dense_kernel_inputs(layout)`` when the caller holds it. None when
-        the dynamics lack the structure the compiled build relies on (never for this model)."""
+        the dynamics lack the structure the compiled build relies on (never for this model); then
+        Pinocchio is brought up to ``state`` here for the generic build that follows."""
         cfg, mpc = self.config, self.config.mpc
         com = cfg.lever_arm_origin == "com"
-        origin = self.kin.com() if com else state.base_pos_m
-        d, r, e = self.kin.lever_arms(origin)
         height = cfg.terrain_top_z_m + self.params.stand_height_m
         if com:
             height += self._com_drop_m
         all_cols, var_step, g_template = kernel_inputs or dense_kernel_inputs(layout)
         nu = all_cols.shape[0]
         P, q = np.empty((nu, nu)), np.empty(nu)
-        model = self.model
+        model, kin = self.model, self.kin
         u_scale = model.mass_kg * GRAVITY_M_S2 if mpc.input_cost == "nominal" else 0.0
-        x0, x_ref, ok = build_kernels().dense_step(
-            state.base_quat_xyzw, origin, state.base_pos_m, state.base_lin_vel_m_s, state.base_ang_vel_rad_s, com,
-            d, r, e, model.inverse_inertia_body, model.mass_kg, GRAVITY_M_S2, float(state.t_s), mpc.horizon,
-            mpc.dt_s, cfg.gait.start_s, cfg.speed_ramp_s, cfg.v_des_m_s, float(cfg.path_y_m), float(height),
-            layout.state_w, layout.r_diag, layout.fz_share, u_scale, all_cols, var_step, P, q)
+        x0, x_ref, ok = build_kernels().dense_replan(
+            kin.leg_geometry, kin.body_table, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad,
+            state.base_lin_vel_m_s, state.base_ang_vel_rad_s, com, model.inverse_inertia_body, model.mass_kg,
+            GRAVITY_M_S2, float(state.t_s), mpc.horizon, mpc.dt_s, cfg.gait.start_s, cfg.speed_ramp_s,
+            cfg.v_des_m_s, float(cfg.path_y_m), float(height), layout.state_w, layout.r_diag, layout.fz_share,
+            u_scale, all_cols, var_step, P, q)
         if not ok:
+            kin.update(state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad)
             return None
         return x0, x_ref, dense_problem(P, q, layout, g_template)
 

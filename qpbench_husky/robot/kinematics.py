@@ -5,7 +5,9 @@ leg (foot position with respect to that leg's abad, pitch and knee angles, world
 the base-velocity columns are not needed by the controller. Joint vectors use the package order
 :data:`~qpbench_husky.robot.urdf.JOINT_NAMES`; Pinocchio's own order is mapped by joint name.
 The leg IK, and the walking controller's leg plan, use the closed-form leg kinematics of
-:mod:`.leg_kernels` (numba), read from this Pinocchio model and checked against it.
+:mod:`.leg_kernels` (numba), read from this Pinocchio model and checked against it; the walking
+controller's dense re-plan takes the CoM and the lever arms from the closed form of
+:mod:`.lever_kernels` (tables :attr:`Kinematics.leg_geometry` and :attr:`Kinematics.body_table`).
 
 Layer: robot.
 """
@@ -85,19 +87,29 @@ class Kinematics:
         self.leg_geometry = _leg_geometry(self.model, self._foot_ids)
         #: Magnitude of the model's gravity (m/s^2), pointing along -z.
         self.gravity_m_s2 = float(-self.model.gravity.linear[2])
+        from . import lever_kernels
+
+        #: (5, lever_kernels.BODY_COLS) body table (m, kg) of this model: thrusters, thrust axes and
+        #: the base's mass, for the closed-form CoM and lever arms; read-only.
+        self.body_table = lever_kernels.body_table(
+            self.model, [self.model.getJointId(n) for n in JOINT_NAMES], self._thruster_ids, self.thrust_axes_local)
+        self.body_table.setflags(write=False)
+        # Whether data.J matches the configuration of the last update (see foot_jacobians).
+        self._jacobians_current = False
 
     # -- state ------------------------------------------------------------------------------
     def update(self, base_pos_m: np.ndarray, base_quat_xyzw: np.ndarray, joint_q_rad: np.ndarray) -> None:
         """Set the configuration: URDF-root position (3,), orientation quaternion (x, y, z, w) and
-        the 12 joint angles in package order; recomputes placements and Jacobians."""
+        the 12 joint angles in package order; recomputes the joint and frame placements. The
+        joint Jacobians follow on the first :meth:`foot_jacobians` after it (from these placements,
+        without a second forward pass), so callers that read only positions do not pay for them."""
         q = self._q
         q[0:3] = base_pos_m
         q[3:7] = base_quat_xyzw
         q[self._iq] = joint_q_rad
-        # computeJointJacobians runs the forward kinematics itself; a separate
-        # forwardKinematics call would repeat that work on every control step.
-        pin.computeJointJacobians(self.model, self.data, q)
+        pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
+        self._jacobians_current = False
 
     def pinocchio_q(self) -> np.ndarray:
         """The current Pinocchio configuration vector (copy)."""
@@ -142,6 +154,9 @@ class Kinematics:
     # -- Jacobians ----------------------------------------------------------------------------
     def foot_jacobians(self) -> np.ndarray:
         """d(foot position, world)/d(leg joint angles), shape (4, 3, 3): [leg, xyz, (abad, pitch, knee)]."""
+        if not self._jacobians_current:  # the placements are current: Jacobians without a new FK pass
+            pin.computeJointJacobians(self.model, self.data)
+            self._jacobians_current = True
         out = np.empty((4, 3, 3))
         for leg, fid in enumerate(self._foot_ids):
             j6 = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
