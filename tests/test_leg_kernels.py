@@ -70,7 +70,10 @@ def test_foot_positions_jacobians_and_gravity_torques_equal_pinocchio(kin: Kinem
             np.testing.assert_allclose(foot, feet[leg], rtol=0, atol=1e-12)
             np.testing.assert_allclose(jac, jacs[leg], rtol=0, atol=1e-12)
             np.testing.assert_allclose(tau, gravity[3 * leg:3 * leg + 3], rtol=1e-9, atol=1e-12)
-        assert leg_kernels.min_foot_z_m(kin.leg_geometry, pos, quat, q) == pytest.approx(feet[:, 2].min(), abs=1e-12)
+        all_feet = np.empty((4, 3))
+        lowest = leg_kernels.foot_positions_m(kin.leg_geometry, pos, quat, q, all_feet)
+        np.testing.assert_allclose(all_feet, feet, rtol=0, atol=1e-12)
+        assert lowest == all_feet[:, 2].min()
 
 
 def test_leg_ik_takes_the_same_steps_as_the_pinocchio_iteration(kin: Kinematics) -> None:
@@ -231,6 +234,7 @@ def test_leg_plan_equals_the_pinocchio_and_numpy_plan_along_a_beam_walk(monkeypa
 def test_step_check_equals_the_python_attitude_and_lags_pybullet_feet_by_one_step() -> None:
     geom = leg_geometry_of_urdf()
     rng = np.random.default_rng(8)
+    feet = np.empty((4, 3))
     with World(WorldConfig(terrain="beam", initial_foot_half_width_m=0.03)) as world:
         worst = moved = 0.0
         foot_z_before = None
@@ -240,7 +244,8 @@ def test_step_check_equals_the_python_attitude_and_lags_pybullet_feet_by_one_ste
             peak = rng.uniform(0.0, 3.0, 4)
             peak_np = np.maximum(peak, last)
             roll, pitch, yaw, base_z, foot_z = step_check(geom, state.base_pos_m, state.base_quat_xyzw,
-                                                          state.joint_q_rad, last, peak)
+                                                          state.joint_q_rad, last, peak, feet)
+            assert foot_z == feet[:, 2].min()
             assert (roll, pitch, yaw) == roll_pitch_yaw_rad(state.base_quat_xyzw)  # the same bits
             assert base_z == state.base_pos_m[2] and np.array_equal(peak, peak_np)
             # PyBullet's link states are those of the state before the last step (of this state
@@ -254,7 +259,8 @@ def test_step_check_equals_the_python_attitude_and_lags_pybullet_feet_by_one_ste
             world.step(rng.normal(0.0, 2.0, 12), rng.uniform(0.0, 5.0, 4))
     assert worst < 1e-7 < runner.FOOT_PRECHECK_MARGIN_M / 50 and moved > 1e-3
     peak = np.array([1.0, np.nan, 2.0, 0.0])
-    step_check(geom, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad, np.array([np.nan, 1.0, 3.0, 0.0]), peak)
+    step_check(geom, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad, np.array([np.nan, 1.0, 3.0, 0.0]), peak,
+               feet)
     assert np.array_equal(peak, np.maximum(np.array([1.0, np.nan, 2.0, 0.0]), [np.nan, 1.0, 3.0, 0.0]), equal_nan=True)
 
 

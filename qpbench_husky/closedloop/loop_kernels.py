@@ -1,6 +1,6 @@
 """The run loop's per-step bookkeeping in one compiled call (numba): the attitude of the measured
 state, its lowest foot (closed-form kinematics, for the beam's slip pre-check) and the running peak of
-the applied thrusts. ``tests/test_leg_kernels.py`` checks it against the Python and PyBullet values.
+the applied thrusts; it also writes the state's foot-sphere centres, which the trace samples. ``tests/test_leg_kernels.py`` checks it against the Python and PyBullet values.
 
 Imported by :func:`~qpbench_husky.closedloop.runner.run_scenario`'s loop only, so that importing the
 run loop (e.g. for its result type) does not load numba.
@@ -15,7 +15,7 @@ from numba import njit
 
 from .. import state
 from ..robot import leg_kernels
-from ..robot.leg_kernels import min_foot_z_m
+from ..robot.leg_kernels import foot_positions_m
 from ..state import roll_pitch_yaw_of
 
 __all__ = ["step_check"]
@@ -26,16 +26,17 @@ _roll_pitch_yaw = njit(cache=True)(roll_pitch_yaw_of)
 
 @njit(cache=True)
 def step_check(geom: np.ndarray, pos: np.ndarray, quat_xyzw: np.ndarray, q: np.ndarray, last_thrust_n: np.ndarray,
-               peak_thrust_n: np.ndarray) -> tuple[float, float, float, float, float]:
+               peak_thrust_n: np.ndarray, feet_out: np.ndarray) -> tuple[float, float, float, float, float]:
     """(roll, pitch, yaw) (rad, :func:`~qpbench_husky.state.roll_pitch_yaw_rad`'s very operations),
     the base height ``pos[2]`` (m) and the lowest foot-sphere centre (m, world; leg geometry table
     ``geom``, see :mod:`qpbench_husky.robot.leg_kernels`) of the state with root position ``pos``
     (3,), orientation ``quat_xyzw`` (4,) and joint angles ``q`` (12,). Also folds the thrusts applied
     over the last step, ``last_thrust_n`` (4,) (N), into ``peak_thrust_n`` (4,) in place, as
-    ``np.maximum(peak, last, out=peak)`` (a NaN wins)."""
+    ``np.maximum(peak, last, out=peak)`` (a NaN wins). The four foot-sphere centres (m, world) go
+    into ``feet_out`` (4, 3)."""
     for i in range(4):
         v = last_thrust_n[i]
         if v > peak_thrust_n[i] or v != v:
             peak_thrust_n[i] = v
     roll, pitch, yaw = _roll_pitch_yaw(quat_xyzw[0], quat_xyzw[1], quat_xyzw[2], quat_xyzw[3])
-    return roll, pitch, yaw, pos[2], min_foot_z_m(geom, pos, quat_xyzw, q)
+    return roll, pitch, yaw, pos[2], foot_positions_m(geom, pos, quat_xyzw, q, feet_out)

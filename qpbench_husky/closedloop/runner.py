@@ -257,8 +257,9 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
     geom = leg_geometry_of_urdf()
     perf = time.perf_counter
     world_state, world_step, compute = world.state, world.step, controller.compute
+    feet = np.empty((4, 3))  # the measured state's foot-sphere centres, written by step_check
     step_check(geom, out.state.base_pos_m, out.state.base_quat_xyzw, out.state.joint_q_rad, zero_thrust,
-               zero_thrust.copy())  # loads the kernel before the clock starts
+               zero_thrust.copy(), feet)  # loads the kernel before the clock starts
     foot_z_before = math.inf  # the previous state's lowest foot (none before the first step)
     t_loop0 = perf()
     k = 0
@@ -270,7 +271,7 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
         # Also folds the previous step's applied thrust into the peak (the zeros of a fresh world
         # at k = 0), so the peak covers every step, the last one included.
         roll, pitch, yaw, base_z, foot_z = step_check(geom, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad,
-                                                      world.last_thrust_n, peak_thrust)
+                                                      world.last_thrust_n, peak_thrust, feet)
         abs_roll, abs_pitch = abs(roll), abs(pitch)
         if abs_roll > max_roll:  # the value max(max_roll, abs_roll) picks, NaN included
             max_roll = abs_roll
@@ -288,7 +289,9 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
             trace.t_s[i] = state.t_s
             trace.base_pos_m[i] = state.base_pos_m
             trace.rpy_rad[i] = (roll, pitch, yaw)
-            trace.foot_pos_m[i] = world.foot_positions()
+            # The closed form of the measured state (Pinocchio's to 1e-12): PyBullet's link states
+            # would be those of the state before the last step.
+            trace.foot_pos_m[i] = feet
         t2 = perf()
         torque, thrust = compute(state)
         if not thrust_on:
@@ -345,7 +348,7 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = (),
 
     Trace (n samples, every 10 ms): t_s (n,), base_pos_m (n, 3) URDF root, rpy_rad (n, 3),
     thrust_n (n, 4) applied, contact_force_n (n, 4, 3) ground reaction per foot, world frame,
-    foot_pos_m (n, 4, 3) foot-sphere centres; plus ``controller/<key>`` arrays from the
+    foot_pos_m (n, 4, 3) foot-sphere centres of the measured state; plus ``controller/<key>`` arrays from the
     controller's ``trace`` when it has one, and ``controller/latency_s`` (per MPC step) when the
     latency is emulated.
     """

@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["GEOM_COLS", "drop_cache_if_dependencies_changed", "leg_geometry_table", "quat_to_rotation", "leg_foot_jacobian", "leg_gravity_torques",
-           "leg_ik_dls", "solve3", "min_foot_z_m"]
+           "leg_ik_dls", "solve3", "foot_positions_m"]
 
 #: Columns of the geometry table (see the module docstring).
 GEOM_COLS = 24
@@ -255,14 +255,16 @@ def leg_ik_dls(geom: np.ndarray, leg: int, rot: np.ndarray, pos: np.ndarray, tar
 
 
 @njit(cache=True)
-def min_foot_z_m(geom: np.ndarray, pos: np.ndarray, quat_xyzw: np.ndarray, q: np.ndarray) -> float:
-    """Lowest foot height (m, world) at the root position ``pos`` (3,), orientation ``quat_xyzw`` (4,)
-    and joint angles ``q`` (12,)."""
+def foot_positions_m(geom: np.ndarray, pos: np.ndarray, quat_xyzw: np.ndarray, q: np.ndarray,
+                     out: np.ndarray) -> float:
+    """Foot-sphere centres (4, 3) (m, world) at the root position ``pos`` (3,), orientation
+    ``quat_xyzw`` (4,) and joint angles ``q`` (12,), written into ``out``; returns the lowest
+    centre's height (m)."""
     x, y, z, w = quat_xyzw[0], quat_xyzw[1], quat_xyzw[2], quat_xyzw[3]
-    # Row 2 of the rotation matrix (see quat_to_rotation): world z of base-frame vectors.
-    r0 = 2.0 * (x * z - w * y)
-    r1 = 2.0 * (y * z + w * x)
-    r2 = 1.0 - 2.0 * (x * x + y * y)
+    # The rotation matrix of the quaternion, row by row (world coordinates of base-frame vectors).
+    r00, r01, r02 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)
+    r10, r11, r12 = 2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)
+    r20, r21, r22 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
     lowest = np.inf
     for leg in range(4):
         ca, sa = math.cos(q[3 * leg]), math.sin(q[3 * leg])
@@ -271,7 +273,10 @@ def min_foot_z_m(geom: np.ndarray, pos: np.ndarray, quat_xyzw: np.ndarray, q: np
         fb0 = g[_HIP] + foot[0]
         fb1 = g[_HIP + 1] + ca * foot[1] - sa * foot[2]
         fb2 = g[_HIP + 2] + sa * foot[1] + ca * foot[2]
-        z_foot = pos[2] + r0 * fb0 + r1 * fb1 + r2 * fb2
+        out[leg, 0] = pos[0] + r00 * fb0 + r01 * fb1 + r02 * fb2
+        out[leg, 1] = pos[1] + r10 * fb0 + r11 * fb1 + r12 * fb2
+        z_foot = pos[2] + r20 * fb0 + r21 * fb1 + r22 * fb2
+        out[leg, 2] = z_foot
         if z_foot < lowest:
             lowest = z_foot
     return lowest
