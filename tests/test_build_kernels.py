@@ -230,6 +230,10 @@ def test_violation_kernels_match_numpy_and_reject_nan() -> None:
         bad = x.copy()
         bad[2] = np.inf
         assert np.isnan(primal_violation(problem, bad))
+    for G, A, b, bounds in ((g, None, None, (None, None)), (sp.csc_matrix(g), None, None, (lb, None)),
+                            (None, a, rng.normal(size=3), (None, ub)), (g, sp.csc_matrix(a), np.zeros(3), (lb, ub))):
+        problem = qpsolvers.Problem(np.eye(5), np.zeros(5), G, None if G is None else rng.normal(size=7), A, b, *bounds)
+        assert primal_violation(problem, x) == pytest.approx(_primal_violation_numpy(problem, x), rel=1e-14)
     problem = qpsolvers.Problem(np.eye(5), np.zeros(5), g, np.full(7, np.nan), None, None, None, None)
     assert np.isnan(primal_violation(problem, x))  # a NaN residual never reads as satisfied
     csr = qpsolvers.Problem(np.eye(5), np.zeros(5), sp.csr_matrix(g), np.zeros(7))  # numpy path

@@ -330,6 +330,19 @@ def max_violation_dense(m: np.ndarray, x: np.ndarray, rhs: np.ndarray, equality:
 
 
 @njit(cache=True)
+def dense_primal_violation(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, g: np.ndarray, h: np.ndarray,
+                           a: np.ndarray, b: np.ndarray) -> float:
+    """:func:`box_violation`, then :func:`max_violation_dense` of G x <= h and of A x = b, in one
+    call (the in-loop check of a dense QP's answer). ``g`` (m, n) with ``h`` (m,), ``a`` (p, n) with
+    ``b`` (p,); zero rows for an absent block, empty ``lb``/``ub`` for no bound."""
+    worst = box_violation(x, lb, ub, 0.0)
+    if worst != worst:
+        return worst
+    worst = max_violation_dense(g, x, h, False, worst)
+    return max_violation_dense(a, x, b, True, worst)
+
+
+@njit(cache=True)
 def max_violation_csc(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, x: np.ndarray, rhs: np.ndarray,
                       equality: bool, worst: float) -> float:
     """The same as :func:`max_violation_dense` for a CSC matrix (data, indices, indptr) with
@@ -371,6 +384,8 @@ def warm_up() -> None:
     for x in (np.zeros(2), _read_only(np.zeros(2))):
         box_violation(x, np.zeros(2), np.zeros(2), 0.0)
         max_violation_dense(np.zeros((1, 2)), x, np.zeros(1), False, 0.0)
+        dense_primal_violation(x, np.zeros(2), np.zeros(2), np.zeros((1, 2)), np.zeros(1), np.zeros((0, 2)),
+                               np.zeros(0))
         max_violation_csc(np.zeros(1), np.zeros(1, np.int32), np.array([0, 1, 1], np.int32), x, np.zeros(1), True,
                           0.0)
 

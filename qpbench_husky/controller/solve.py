@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import logging
 import time
@@ -37,9 +38,10 @@ def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     """Largest violation (inf-norm) of Gx <= h, Ax = b and lb <= x <= ub; NaN when x has a NaN or
     inf entry or a residual is NaN.
 
-    Evaluated by compiled kernels (``build_kernels.max_violation_*``: one pass per constraint
-    block, no temporaries) for float64 dense or CSC matrices of matching shapes; anything else
-    through numpy (:func:`_primal_violation_numpy`, whose value this is up to rounding)."""
+    Evaluated by compiled kernels (``build_kernels``: one call for dense or absent G and A,
+    :func:`~.build_kernels.dense_primal_violation`; one pass per block for CSC matrices; no
+    temporaries) for float64 arrays of matching shapes; anything else through numpy
+    (:func:`_primal_violation_numpy`, whose value this is up to rounding)."""
     x = np.asarray(x)
     if x.dtype != np.float64 or x.ndim != 1:
         return _primal_violation_numpy(problem, x)
@@ -48,23 +50,40 @@ def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     ub = _NO_BOUND if problem.ub is None else problem.ub
     if not ((lb is _NO_BOUND or _is_vector(lb, n)) and (ub is _NO_BOUND or _is_vector(ub, n))):
         return _primal_violation_numpy(problem, x)
+    blocks = (_checked_block(problem.G, problem.h, n), _checked_block(problem.A, problem.b, n))
+    if blocks[0] is None or blocks[1] is None:
+        return _primal_violation_numpy(problem, x)
     k = build_kernels()
+    (g, h), (a, b) = blocks
+    if type(g) is np.ndarray and type(a) is np.ndarray:  # the dense formulation: one call
+        return float(k.dense_primal_violation(x, lb, ub, g, h, a, b))
     worst = k.box_violation(x, lb, ub, 0.0)
-    for m, v, equality in ((problem.G, problem.h, False), (problem.A, problem.b, True)):
-        if m is None or v is None:
-            continue
-        if type(v) is not np.ndarray or v.dtype != np.float64 or v.ndim != 1 or m.shape != (v.shape[0], n) \
-                or m.dtype != np.float64:
-            return _primal_violation_numpy(problem, x)
-        if not v.shape[0]:
-            continue
+    for (m, v), equality in zip(blocks, (False, True)):
         if type(m) is np.ndarray:
             worst = k.max_violation_dense(m, x, v, equality, worst)
-        elif sp.isspmatrix_csc(m):
-            worst = k.max_violation_csc(m.data, m.indices, m.indptr, x, v, equality, worst)
         else:
-            return _primal_violation_numpy(problem, x)
+            worst = k.max_violation_csc(m.data, m.indices, m.indptr, x, v, equality, worst)
     return float(worst)
+
+
+def _checked_block(m: Any, v: Any, n: int) -> tuple[Any, np.ndarray] | None:
+    """(matrix, rhs) of one constraint block as the violation kernels take it: a float64 dense or
+    CSC ``m`` (rows, n) with a float64 ``v`` (rows,); an absent block (either None) as zero rows.
+    None when the block is something else (the numpy path handles it)."""
+    if m is None or v is None:
+        return _no_rows(n)
+    if type(v) is not np.ndarray or v.dtype != np.float64 or v.ndim != 1 or m.shape != (v.shape[0], n) \
+            or m.dtype != np.float64:
+        return None
+    if type(m) is np.ndarray or sp.isspmatrix_csc(m):
+        return m, v
+    return None
+
+
+@functools.cache
+def _no_rows(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A (0, n) matrix and a (0,) right-hand side: an absent constraint block."""
+    return np.zeros((0, n)), np.zeros(0)
 
 
 def _is_vector(a: object, n: int) -> bool:
