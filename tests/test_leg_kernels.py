@@ -1,5 +1,6 @@
 """The compiled leg kernels against what they replace: Pinocchio (foot positions, Jacobians, gravity
-torques, the damped least-squares IK), the numpy formulas of the gait and the joint PD, and PyBullet
+torques, the damped least-squares IK; the whole-body CoM, thrusters, thrust axes and lever arms of
+robot/lever_kernels.py), the numpy formulas of the gait and the joint PD, and PyBullet
 (the run loop's foot pre-check)."""
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from qpbench_husky.controller import gait as gait_module
 from qpbench_husky.controller.gait import TrotGait
 from qpbench_husky.controller.leg_plan_kernels import KD, KP, Q_DES, QD_DES, TAU_FF, step_commands
 from qpbench_husky.controller.walking import WalkingController
-from qpbench_husky.robot import leg_kernels
+from qpbench_husky.robot import leg_kernels, lever_kernels
 from qpbench_husky.robot.kinematics import IKError, Kinematics, leg_geometry_of_urdf
 from qpbench_husky.robot.params import DEFAULT_PARAMS
 from qpbench_husky.robot.urdf import JOINT_NAMES
@@ -74,6 +75,46 @@ def test_foot_positions_jacobians_and_gravity_torques_equal_pinocchio(kin: Kinem
         lowest = leg_kernels.foot_positions_m(kin.leg_geometry, pos, quat, q, all_feet)
         np.testing.assert_allclose(all_feet, feet, rtol=0, atol=1e-12)
         assert lowest == all_feet[:, 2].min()
+
+
+def test_com_feet_thrusters_axes_and_lever_arms_equal_pinocchio(kin: Kinematics) -> None:
+    rng = np.random.default_rng(21)
+    com, feet, thrusters, axes = np.empty(3), np.empty((4, 3)), np.empty((4, 3)), np.empty((4, 3))
+    for _ in range(50):
+        pos, quat, q = _random_configuration(rng)
+        kin.update(pos, quat, q)
+        lever_kernels.body_kinematics(kin.leg_geometry, kin.body_table, pos, quat, q, com, feet, thrusters, axes)
+        np.testing.assert_allclose(com, kin.com(), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(feet, kin.foot_positions(), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(thrusters, kin.thruster_positions(), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(axes, kin.thrust_axes(), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(axes, axis=1), 1.0, rtol=0, atol=1e-12)
+        for about_com in (True, False):
+            reference, d, r, e = lever_kernels.lever_arms_closed_form(kin.leg_geometry, kin.body_table, pos, quat, q,
+                                                                      about_com)
+            want_ref = kin.com() if about_com else pos
+            np.testing.assert_allclose(reference, want_ref, rtol=0, atol=1e-12)
+            for got, want in zip((d, r, e), kin.lever_arms(want_ref)):
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # Pinocchio's CoM is the mass-weighted mean of every body: the base's own share is in the table.
+    assert kin.body_table[4, 4] == pytest.approx(kin.mass_kg, rel=1e-15)
+
+
+def test_foot_jacobians_follow_each_update(kin: Kinematics) -> None:
+    """update() defers the Jacobians to the first foot_jacobians(): they must be those of the
+    latest configuration, as computeFrameJacobian gives them on fresh data."""
+    rng = np.random.default_rng(22)
+    data = kin.model.createData()
+    for _ in range(5):
+        for _ in range(2):  # two updates in a row: the second one's configuration counts
+            pos, quat, q = _random_configuration(rng)
+            kin.update(pos, quat, q)
+        qp = kin.pinocchio_q()
+        for _call in range(2):  # computed once, then reused
+            jacs = kin.foot_jacobians()
+            for leg, fid in enumerate(kin._foot_ids):
+                want = pin.computeFrameJacobian(kin.model, data, qp, fid, pin.LOCAL_WORLD_ALIGNED)[:3, kin._iv[3 * leg:3 * leg + 3]]
+                np.testing.assert_allclose(jacs[leg], want, rtol=0, atol=1e-12)
 
 
 def test_leg_ik_takes_the_same_steps_as_the_pinocchio_iteration(kin: Kinematics) -> None:
