@@ -50,15 +50,15 @@ def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     ub = _NO_BOUND if problem.ub is None else problem.ub
     if not ((lb is _NO_BOUND or _is_vector(lb, n)) and (ub is _NO_BOUND or _is_vector(ub, n))):
         return _primal_violation_numpy(problem, x)
-    blocks = (_checked_block(problem.G, problem.h, n), _checked_block(problem.A, problem.b, n))
-    if blocks[0] is None or blocks[1] is None:
+    inequalities, equalities = _checked_block(problem.G, problem.h, n), _checked_block(problem.A, problem.b, n)
+    if inequalities is None or equalities is None:
         return _primal_violation_numpy(problem, x)
     k = build_kernels()
-    (g, h), (a, b) = blocks
+    (g, h), (a, b) = inequalities, equalities
     if type(g) is np.ndarray and type(a) is np.ndarray:  # the dense formulation: one call
         return float(k.dense_primal_violation(x, lb, ub, g, h, a, b))
     worst = k.box_violation(x, lb, ub, 0.0)
-    for (m, v), equality in zip(blocks, (False, True)):
+    for (m, v), equality in ((inequalities, False), (equalities, True)):
         if type(m) is np.ndarray:
             worst = k.max_violation_dense(m, x, v, equality, worst)
         else:
