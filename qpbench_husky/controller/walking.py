@@ -153,6 +153,8 @@ class WalkingController:
         # The dense re-plan computes the CoM and the lever arms in closed form inside its compiled
         # build call (no Pinocchio in the MPC step); the sparse re-plan reads them from Pinocchio.
         self._closed_form_replan = config.formulation == "dense"
+        #: Decision layouts (with the dense kernel's per-layout inputs) by contact schedule bytes.
+        self._layouts_by_schedule: dict[bytes, tuple[DecisionLayout, Any]] = {}
         self._timing = {"kinematics": 0.0, "qp_build": 0.0, "solve": 0.0, "leg_control": 0.0, "hooks": 0.0}
         self._counts = {"mpc_steps": 0, "qp_failures": 0, "ik_failures": 0}
         self.mpc_trace: dict[str, list] = {"t_s": [], "u0": [], "contact": [], "status": []}
@@ -312,7 +314,7 @@ class WalkingController:
         schedule = cfg.gait.contact_schedule(t_s, mpc.horizon, mpc.dt_s)
         # Layouts (and the dense kernel's per-layout inputs) by schedule: the config and the
         # formulation are fixed per controller, so the schedule's bytes are the whole key.
-        layouts = self.__dict__.setdefault("_layouts_by_schedule", {})
+        layouts = self._layouts_by_schedule
         key = schedule.tobytes()
         cached = layouts.get(key)
         if cached is None:
