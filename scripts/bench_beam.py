@@ -1,6 +1,6 @@
 """Benchmark: the 10 s beam walk with a solver in the loop; wall time and where it goes.
 
-Usage: python scripts/bench_beam.py [--solver quadprog] [--formulation dense] [--repeats 3] [--json]
+Usage: python scripts/bench_beam.py [--solver S] [--formulation dense] [--repeats 3] [--json]
 Threads pinned to 1. Reports the median over repeats of the run's wall time, its real-time factor
 and the split physics / kinematics / QP build / solve / leg control / rest. Targets (issue 12),
 each a ratio of two figures of the same run (the median run):
@@ -9,6 +9,10 @@ each a ratio of two figures of the same run (the median run):
   <= 1.4 (quadprog, dense);
 * QP build / solve of the same QPs (``timing_s.qp_build`` / ``timing_s.solve``) <= 0.5 dense,
   <= 1 sparse.
+
+The solver defaults to quadprog for the dense formulation and PIQP for the sparse one: quadprog
+needs a positive definite Hessian, which the sparse formulation's (zero on the states) is not, so
+every sparse quadprog solve fails and the walk falls.
 
 The exit status is 0 when the run survived and both targets hold.
 """
@@ -38,11 +42,13 @@ BUILD_OVER_SOLVE_MAX = {"dense": 0.5, "sparse": 1.0}
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--solver", default="quadprog")
+    ap.add_argument("--solver", default=None, help="default: quadprog (dense), piqp (sparse)")
     ap.add_argument("--formulation", default="dense")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    if args.solver is None:
+        args.solver = "piqp" if args.formulation == "sparse" else "quadprog"
     runs = [run_scenario(RunOptions("beam", solver=args.solver, formulation=args.formulation)).summary
             for _ in range(args.repeats)]
     walls = [r["wall_s"] for r in runs]
