@@ -359,6 +359,31 @@ def test_profile_independent_solver_is_timed_once_and_rows_say_so(box_run: Path,
     assert ((timed.runtime_ci_rel <= 0.02) | (timed.repeats == 50)).all()
 
 
+def test_solver_ignoring_warm_starts_is_timed_once_for_both_modes(box_run: Path, tmp_path: Path) -> None:
+    """quadprog ignores initvals on both paths: per instance one timed run serves its cold and warm
+    rows (native: one backend object, updated once per instance); DAQP uses the warm start, so each
+    of its rows is its own measurement. Shared rows name the profile and mode measured."""
+    config = CampaignConfig(solvers=("quadprog", "daqp"), modes=("cold", "warm"), paths=("qpsolvers", "native"),
+                            policy=FAST, reference=False)
+    replay([box_run], config, tmp_path / "r.parquet")
+    df, _ = read_results(tmp_path / "r.parquet")
+    assert len(df) == 3 * 2 * 2 * 2 and set(df.outcome) == {"solved"}
+    for (_, path), rows in df[df.solver == "quadprog"].groupby(["instance_id", "path"]):
+        own = rows[rows.timing_shared_with.isna()]
+        shared = rows[rows.timing_shared_with.notna()]
+        assert len(own) == 1 and len(shared) == 1, (path, rows)
+        assert shared.timing_shared_mode.iloc[0] == own["mode"].iloc[0] != shared["mode"].iloc[0]
+        assert shared.timing_shared_with.iloc[0] == own.profile.iloc[0]
+        assert shared.runtime_median_s.iloc[0] == own.runtime_median_s.iloc[0]
+        assert np.array_equal(shared.x.iloc[0], own.x.iloc[0])
+    native = df[(df.solver == "quadprog") & (df.path == "native") & df.timing_shared_with.isna()]
+    # one object for both modes: set up on the first instance, updated on each later one
+    assert (native.sort_values("instance_id").native_setup.tolist()) == [True, False, False]
+    assert df[df.solver == "daqp"].timing_shared_with.isna().all()
+    warm = df[(df["mode"] == "warm") & (df.instance_id != df.instance_id.min())]
+    assert set(warm.warm_start) == {"unshifted-layout-unknown"}  # warm rows still say what was offered
+
+
 def test_accuracy_lane_gives_the_rows_of_the_inline_path(box_run: Path) -> None:
     """References solved on the second worker and answers checked on the lane's thread: the same
     outcomes, residuals, references and solutions as doing it all in line, in the same order."""

@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from qpbench_husky.bench.warmstart import (
+    QPSOLVERS_INITVALS_IGNORED,
     WARM_COLD_NO_PREVIOUS,
     WARM_COLD_SIZE,
     WARM_SHIFTED,
     WARM_UNSHIFTED_LAYOUT,
+    ignores_initvals,
     layout_from_meta,
     shift_solution,
 )
@@ -82,3 +84,33 @@ def test_fallbacks_are_named() -> None:
     # a first_input_index that the schedule does not reproduce is not trusted
     bad = dict(meta0, first_input_index=np.arange(16))
     assert layout_from_meta(bad) is None
+
+
+@pytest.mark.parametrize("solver", sorted(QPSOLVERS_INITVALS_IGNORED))
+def test_solvers_declared_to_ignore_initvals_answer_bit_for_bit_the_same(solver: str) -> None:
+    """The replay times these solvers once for cold and warm: that holds only while qpsolvers drops
+    their initvals. A wrapper that starts using them fails here (any guess, even a far one)."""
+    import warnings
+
+    import qpsolvers
+
+    if solver not in qpsolvers.available_solvers:
+        pytest.skip(f"{solver} is not installed")
+    rng = np.random.default_rng(3)
+    m = rng.standard_normal((6, 6))
+    problem = qpsolvers.Problem(m @ m.T + np.eye(6), rng.standard_normal(6), G=rng.standard_normal((4, 6)),
+                                h=np.ones(4), lb=-np.ones(6), ub=np.ones(6))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cold = qpsolvers.solve_problem(problem, solver=solver)
+        warm = qpsolvers.solve_problem(problem, solver=solver, initvals=np.full(6, 0.7))
+    assert cold.found and warm.found
+    assert cold.x.tobytes() == warm.x.tobytes()
+    assert ignores_initvals(solver, "qpsolvers")
+
+
+def test_warm_start_users_are_not_declared_mode_free() -> None:
+    for solver in ("daqp", "osqp", "proxqp", "qpalm", "scs", "cvxopt"):
+        assert not ignores_initvals(solver, "qpsolvers")
+    assert ignores_initvals("quadprog", "native") and not ignores_initvals("daqp", "native")
+    assert not ignores_initvals("quadprog", "cvxpy")

@@ -32,7 +32,7 @@ from .paths import EXTRA_PATH_COLUMNS
 from .profiles import PROFILES, not_applicable_reason, solver_kwargs
 from .sources import ReplayInstance
 from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
-from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
+from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, ignores_initvals, shift_solution
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
 
 __all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
@@ -319,14 +319,33 @@ def _invalid_rows(task: InstanceTask, base: dict[str, Any], problems: list[str])
             for pos, c in task.cells]
 
 
-def _share_key(cell: CellSpec, kwargs: Mapping[str, Any]) -> tuple[Any, ...] | None:
-    """What makes two cells of one instance the same solver call: a solver whose settings do not
-    change between profiles (quadprog: no tolerance parameter) makes the same call under each of
-    them, so it is timed once and the other profiles' rows share that measurement. Only the
-    stateless qpsolvers path is shared (a native backend is set up per profile)."""
+def _share_key(cell: CellSpec, kwargs: Mapping[str, Any], mode_free: bool) -> tuple[Any, ...] | None:
+    """What makes two cells of one instance the same solver call:
+
+    * a solver whose settings do not change between profiles (quadprog: no tolerance parameter)
+      makes the same call under each of them, so it is timed once and the other profiles' rows
+      share that measurement (the stateless qpsolvers path only: a native backend is set up per
+      profile);
+    * a solver that ignores warm starts on a path (:func:`~.warmstart.ignores_initvals`) makes the
+      same call in cold and warm mode: timed once for both (native: on one backend object that sees
+      every instance in step order, see :func:`_chain`).
+
+    ``mode_free``: the cell's solver ignores warm starts on its path and both modes are replayed.
+    The key holds the mode when the call depends on it; None: the cell is never shared."""
+    mode = None if mode_free else cell.mode
+    if cell.path == "native":
+        return ("native", cell.solver, cell.profile) if mode_free else None
     if cell.path != "qpsolvers":
         return None
-    return (cell.solver, cell.mode, tuple(sorted((k, repr(v)) for k, v in kwargs.items())))
+    return (cell.solver, mode, tuple(sorted((k, repr(v)) for k, v in kwargs.items())))
+
+
+def _chain(dataset: str, run_id: Any, cell: CellSpec, mode_free: bool) -> str:
+    """Name of the native solver object a cell runs on: one per run and cell kind, so cold and warm
+    never share state, except for a backend without warm start (``mode_free``), whose cold and warm
+    steps are the same calls: one object then serves both modes."""
+    mode = "any" if mode_free else cell.mode
+    return f"{dataset}|{run_id}|{cell.solver}|{cell.profile}|{mode}"
 
 
 def _same_initvals(a: np.ndarray | None, b: np.ndarray | None) -> bool:
@@ -420,8 +439,9 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
 
     ``execution`` supplies the execution columns (session_id, backend, n_workers). Cells that would
     make the same solver call as one already run on the instance (see :func:`_share_key`; same
-    warm start too) reuse its reply; their rows name the profile measured in
-    ``timing_shared_with`` and are classified at their own profile's tolerance.
+    warm start too, unless the solver ignores warm starts) reuse its reply; their rows name the
+    profile and mode measured in ``timing_shared_with`` and ``timing_shared_mode`` and are
+    classified at their own profile's tolerance.
 
     With an ``accuracy`` lane, each instance's reference is solved ahead on the lane's worker and
     answers are evaluated on its thread while ``worker`` times the next cells; the rows are the same.
@@ -450,6 +470,7 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         return {**row, **columns, "finished_unix_s": time.time()}, x_next
 
     pending: list[Any] | None = None  # row futures of the previous instance
+    both_modes = len(set(config.modes)) > 1
     prefetch(0)
     for i, task in enumerate(tasks):
         inst = task.instance
@@ -467,26 +488,26 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         ref_future = refs.pop(i, None)
         prefetch(i + 1)
         futures = []
-        measured: dict[tuple[Any, ...], tuple[np.ndarray | None, str, SolveReply | WorkerFailure]] = {}
+        measured: dict[tuple[Any, ...], tuple[np.ndarray | None, CellSpec, SolveReply | WorkerFailure]] = {}
         for pos, cell in task.cells:
             initvals, warm_how, warm_from = _warm_start(task, cell, memory)
             kwargs = solver_kwargs(cell.solver, cell.profile)
-            share = _share_key(cell, kwargs)
-            shared_with = None
-            if share is not None and share in measured and _same_initvals(measured[share][0], initvals):
-                _, shared_with, reply = measured[share]
+            mode_free = both_modes and ignores_initvals(cell.solver, cell.path)
+            share = _share_key(cell, kwargs, mode_free)
+            shared_with = shared_mode = None
+            if share is not None and share in measured and (mode_free or _same_initvals(measured[share][0], initvals)):
+                _, source, reply = measured[share]
+                shared_with, shared_mode = source.profile, source.mode
             else:
                 reply = worker.solve(SolveRequest(
                     solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
                     initvals=initvals, kwargs=kwargs, timing=config.timing, policy=config.policy,
-                    # native solver objects live per run and cell kind, so cold and warm never share state
-                    chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}",
-                    meta=inst.meta))
+                    chain=_chain(task.dataset, inst.meta.get("run_id"), cell, mode_free), meta=inst.meta))
                 if share is not None:
-                    measured[share] = (initvals, cell.profile, reply)
+                    measured[share] = (initvals, cell, reply)
             row = {**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
                    "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance,
-                   "timing_shared_with": shared_with}
+                   "timing_shared_with": shared_with, "timing_shared_mode": shared_mode}
             future = lane.evaluate(evaluate, task, cell, reply, ref_future, row)
             futures.append(future)
             if cell.mode == "warm":  # the next step's warm start needs this answer's outcome now

@@ -80,8 +80,9 @@ RESULTS_SCHEMA = pa.schema([
     ("first_call_s", _F64), ("build_time_s", _F64), ("solve_time_s", _F64), ("setup_time_s", _F64),
     ("native_setup", _BOOL), ("native_update_kind", _STR),
     # adaptive repeats: the median's 95 % confidence half-width reached, relative; for a solver whose
-    # settings are the same under several profiles, the profile whose timed run this row shares
-    ("runtime_ci_rel", _F64), ("timing_shared_with", _STR),
+    # settings are the same under several profiles, or that ignores warm starts, the profile and the
+    # mode of the cell whose timed run this row shares
+    ("runtime_ci_rel", _F64), ("timing_shared_with", _STR), ("timing_shared_mode", _STR),
     # accuracy (our KKT check on the symmetrised problem)
     ("primal_residual", _F64), ("dual_residual", _F64), ("duality_gap", _F64),
     ("dual_infeasibility", _F64), ("primal_residual_scaled", _F64), ("dual_residual_scaled", _F64),
@@ -106,7 +107,7 @@ RESULTS_SCHEMA = pa.schema([
 LOCK_TIMEOUT_S = 600.0
 #: Nullable columns added after schema version 1 was first written: files without them are read
 #: with the column null.
-_LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with", "c_solve_time_s", "code_size_bytes",
+_LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with", "timing_shared_mode", "c_solve_time_s", "code_size_bytes",
                             "data_size_bytes", "allocates_after_setup"})
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 

@@ -134,17 +134,22 @@ def gc_disabled() -> Iterator[None]:
             gc.enable()
 
 
-def time_call(fn: Callable[[], T], policy: RepeatPolicy, record: Callable[[T], Any] | None = None) -> Timing:
+def time_call(fn: Callable[[], T], policy: RepeatPolicy, record: Callable[[T], Any] | None = None,
+              warmed_up: int = 0) -> Timing:
     """Time ``fn()`` under ``policy``: warm-up calls, then timed calls until ``min_repeats`` were
     made and the policy's stopping rule holds (total >= ``min_total_s``, or with ``ci_rel`` the
     median's confidence interval within +-ci_rel), at most ``max_repeats``. The interval is
     checked between calls, outside the timed region.
 
+    ``warmed_up`` counts untimed calls of this same ``fn`` the caller made just before (the replay's
+    evaluated call, whose answer is checked): they count towards ``policy.warmup``, so a cell pays
+    ``max(warmup - warmed_up, 0)`` more untimed calls instead of repeating a warm-up it already had.
+
     Only the call sits between the two clock reads. Each result is dropped before the next call
     (``record`` may keep a small summary of it): keeping whole results alive would make every call
     allocate fresh, cache-cold memory, which costs a solver like PIQP ~5 % on these QPs.
     """
-    for _ in range(policy.warmup):
+    for _ in range(max(policy.warmup - max(warmed_up, 0), 0)):
         fn()
     times: list[float] = []
     records: list[Any] = []

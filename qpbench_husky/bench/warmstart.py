@@ -18,17 +18,26 @@ Layer: bench.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..controller.mpc_qp import DecisionLayout, MPCConfig, decision_layout
-from ..controller.solve import shift_plan
-from ..controller.types import N_INPUT
 from ..vocabulary import FORMULATIONS
 
+if TYPE_CHECKING:
+    from ..controller.mpc_qp import DecisionLayout
+
 __all__ = ["shift_solution", "layout_from_meta", "WARM_SHIFTED", "WARM_UNSHIFTED_LAYOUT",
-           "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE"]
+           "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE", "QPSOLVERS_INITVALS_IGNORED",
+           "ignores_initvals"]
+
+#: Solvers whose qpsolvers wrapper never passes ``initvals`` to the solver: the only use of it in
+#: ``qpsolvers/solvers/<name>_.py`` (qpsolvers 4.x) is a warning (under ``verbose`` for clarabel,
+#: piqp and quadprog; always for ecos and highs, a ``warnings.warn`` the replay's worker filters
+#: out). A warm call to them is the cold call: the replay times it once for both modes.
+#: ``tests/test_replay_warmstart.py`` checks each installed one answers bit for bit the same with
+#: and without ``initvals``. (QPALM is not here: its wrapper forwards ``initvals`` as a setting.)
+QPSOLVERS_INITVALS_IGNORED: frozenset[str] = frozenset({"clarabel", "ecos", "highs", "piqp", "quadprog"})
 
 #: Values of the results' ``warm_start`` column.
 WARM_SHIFTED = "shifted"                 # previous solution moved one step, last block repeated
@@ -38,8 +47,27 @@ WARM_COLD_NO_PREVIOUS = "cold-no-previous"  # first step of a run, or previous s
 WARM_NOT_APPLICABLE = "none"             # cold-mode cell
 
 
+def ignores_initvals(solver: str, path: str) -> bool:
+    """Whether ``solver`` on solve ``path`` makes the same call with or without a warm start: its
+    qpsolvers wrapper drops ``initvals`` (:data:`QPSOLVERS_INITVALS_IGNORED`), or its native backend
+    has no warm start (``supports_warm_start`` False)."""
+    if path == "qpsolvers":
+        return solver in QPSOLVERS_INITVALS_IGNORED
+    if path == "native":
+        from .native import NATIVE_BACKENDS
+
+        backend = NATIVE_BACKENDS.get(solver)
+        return backend is not None and not backend.supports_warm_start
+    return False
+
+
 def layout_from_meta(meta: Mapping[str, Any]) -> DecisionLayout | None:
     """The decision layout of a logged MPC instance; None if the meta does not determine it."""
+    # The controller is imported only when an MPC layout is rebuilt (warm replays of our own logs):
+    # a cold replay, or one of foreign problems, never loads it.
+    from ..controller.mpc_qp import MPCConfig, decision_layout
+    from ..controller.types import N_INPUT
+
     schedule, first = meta.get("contact_schedule"), meta.get("first_input_index")
     if schedule is None or first is None or meta.get("formulation") not in FORMULATIONS:
         return None
@@ -66,5 +94,7 @@ def shift_solution(x_prev: np.ndarray | None, meta_prev: Mapping[str, Any],
         if x_prev.size == n_next:
             return x_prev.copy(), WARM_UNSHIFTED_LAYOUT
         return None, WARM_COLD_SIZE
+    from ..controller.solve import shift_plan
+
     states = prev.states(x_prev) if prev.formulation == "sparse" else None
     return shift_plan(prev.inputs(x_prev), states, nxt), WARM_SHIFTED

@@ -78,7 +78,9 @@ def _solve_qpsolvers(req: SolveRequest, chains: dict[str, Any], send: Callable[[
     splits: tuple[Any, ...] = (_qpsolvers_split(sol),)
     if req.timing:
         send(("first-call-done", first))
-        timing = time_call(call, req.policy, record=_qpsolvers_split)
+        # The evaluated call above was this very call: it is the warm-up (first-touch faults, lazy
+        # imports paid), so the timed repeats follow it directly.
+        timing = time_call(call, req.policy, record=_qpsolvers_split, warmed_up=1)
         times, splits = timing.times_s, timing.records
     builds = [b for b, _ in splits]
     solves = [s for _, s in splits]
@@ -120,6 +122,8 @@ def _solve_native(req: SolveRequest, chains: dict[str, Any], send: Callable[[obj
             backend.update(req.problem)
             return backend.solve(req.initvals)
 
+        # The evaluated call loaded new data (or set the backend up), a code path the timed steps
+        # (the same data pushed again) do not take: the policy's own warm-up step runs first.
         timing = time_call(step, req.policy, record=_native_split)
         times, splits = timing.times_s, timing.records
     updates = [u for u, _ in splits]
