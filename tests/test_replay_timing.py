@@ -34,6 +34,41 @@ def test_repeats_policy_minimum_count_and_minimum_total() -> None:
     assert len(timing.times_s) == 9
 
 
+def test_a_call_the_caller_already_made_counts_as_the_warm_up() -> None:
+    calls: list[int] = []
+    policy = RepeatPolicy(min_repeats=5, min_total_s=0.0, max_repeats=5, warmup=2)
+    assert len(time_call(lambda: calls.append(1), policy, warmed_up=1).times_s) == 5
+    assert len(calls) == 6  # one more untimed call, not two
+    calls.clear()
+    time_call(lambda: calls.append(1), policy, warmed_up=3)
+    assert len(calls) == 5  # never a negative warm-up
+
+
+def test_qpsolvers_cell_makes_one_untimed_call_before_its_repeats() -> None:
+    """The worker's evaluated call is the warm-up of the qpsolvers path: a cell costs 1 + repeats
+    solver calls (counted by wrapping qpsolvers.solve_problem in this process)."""
+    from qpbench_husky.bench.protocol import SolveRequest
+    from qpbench_husky.bench.worker_child import SOLVE_PATHS
+
+    calls: list[int] = []
+    real = qpsolvers.solve_problem
+
+    def counting(problem: object, **kwargs: object) -> object:
+        calls.append(1)
+        return real(problem, **kwargs)
+
+    problem = qpsolvers.Problem(np.eye(2), np.ones(2))
+    policy = RepeatPolicy(min_repeats=5, min_total_s=0.0, max_repeats=5)
+    req = SolveRequest(solver="quadprog", profile="default", path="qpsolvers", problem=problem, initvals=None,
+                       kwargs={}, timing=True, policy=policy, chain="c", meta={})
+    try:
+        qpsolvers.solve_problem = counting
+        reply = SOLVE_PATHS["qpsolvers"](req, {}, lambda _msg: None)
+    finally:
+        qpsolvers.solve_problem = real
+    assert len(reply.times_s) == 5 and len(calls) == 6
+
+
 def test_gc_is_off_while_timing_and_restored_after() -> None:
     seen = []
     assert gc.isenabled()
