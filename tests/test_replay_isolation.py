@@ -131,3 +131,28 @@ def test_replay_refuses_unknown_modes_and_paths(tmp_path, changes: dict, message
     run = write_npz_run(tmp_path / "box", [box_qp(np.array([0.5, 2.0, -1.0]))[0]])
     with pytest.raises(InputError, match=message):
         replay([run], CampaignConfig(solvers=("quadprog",), timing=False, **changes), tmp_path / "r.parquet")
+
+
+def test_child_keeps_one_instance_and_gives_each_cell_its_own_copy() -> None:
+    """The worker sends an instance's data once; the child answers later cells of it on fresh copies
+    (a solver that wrote into its input cannot touch the next one) and refuses a key it never got."""
+    import dataclasses
+
+    import numpy as np
+    import qpsolvers
+
+    from qpbench_husky.bench.protocol import SolveReply, SolveRequest
+    from qpbench_husky.bench.timing import RepeatPolicy
+    from qpbench_husky.bench.worker_child import _InstanceCache
+
+    problem = qpsolvers.Problem(np.eye(2), np.ones(2), G=np.ones((1, 2)), h=np.ones(1))
+    first = SolveRequest(solver="quadprog", profile="default", path="qpsolvers", problem=problem, initvals=None,
+                         kwargs={}, timing=False, policy=RepeatPolicy(), meta={"k": 1}, instance_key="ds|i0")
+    cache = _InstanceCache()
+    a = cache.resolve(first)
+    assert isinstance(a, SolveRequest) and a.problem is not problem and a.meta == {"k": 1}
+    a.problem.P[0, 0] = 99.0
+    b = cache.resolve(dataclasses.replace(first, problem=None, meta=None))
+    assert isinstance(b, SolveRequest) and b.problem.P[0, 0] == 1.0 and b.meta == {"k": 1}
+    refused = cache.resolve(dataclasses.replace(first, problem=None, instance_key="ds|i1"))
+    assert isinstance(refused, SolveReply) and "was not sent" in (refused.exception or "")

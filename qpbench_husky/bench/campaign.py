@@ -502,7 +502,8 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
                 reply = worker.solve(SolveRequest(
                     solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
                     initvals=initvals, kwargs=kwargs, timing=config.timing, policy=config.policy,
-                    chain=_chain(task.dataset, inst.meta.get("run_id"), cell, mode_free), meta=inst.meta))
+                    chain=_chain(task.dataset, inst.meta.get("run_id"), cell, mode_free), meta=inst.meta,
+                    instance_key=f"{task.dataset}|{inst.instance_id}"))
                 if share is not None:
                     measured[share] = (initvals, cell, reply)
             row = {**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,

@@ -47,6 +47,11 @@ class SolveRequest:
     chain: str | None = None
     #: The instance's meta (contact schedule, x0, ...): the cvxpy and C paths need the MPC layout.
     meta: Any = None
+    #: Names the instance (problem and meta) within a campaign. The worker sends an instance's data
+    #: to its child once: the following cells of it go with ``problem`` and ``meta`` None, and the
+    #: child answers each on its own copy of the arrays it kept (an MPC instance is ~100 kB pickled,
+    #: more than a fast solve costs).
+    instance_key: str | None = None
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ The child's side (solve paths, request loop) is :mod:`.worker_child`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import signal
@@ -72,6 +73,8 @@ class SolverWorker:
         self._stderr: IO[bytes] | None = None
         self._stderr_mark = 0  # where the current request's stderr output starts
         self.restarts = 0
+        #: ``instance_key`` of the instance the running child holds (see SolveRequest)
+        self._child_instance: str | None = None
 
     # lifecycle -----------------------------------------------------------------------------
     def _start(self) -> None:
@@ -134,6 +137,7 @@ class SolverWorker:
         self._proc = None
         self._stderr = None
         self._stderr_mark = 0
+        self._child_instance = None
 
     def close(self) -> None:
         """Stop the child (politely, then by force)."""
@@ -188,10 +192,15 @@ class SolverWorker:
         assert proc.stdin is not None and proc.stdout is not None
         self._mark_stderr()
         started = time.monotonic()
+        key = request.instance_key
+        wire = request
+        if key is not None and key == self._child_instance:
+            wire = dataclasses.replace(request, problem=None, meta=None)  # the child holds them
         try:
-            send_message(proc.stdin, request)
+            send_message(proc.stdin, wire)
         except (BrokenPipeError, OSError):
             return self._failure(started, timed_out=False)
+        self._child_instance = key
         fd = proc.stdout.fileno()
         deadline = started + self.timeout_s
         try:

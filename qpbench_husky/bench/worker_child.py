@@ -8,6 +8,8 @@ importable in the child.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import functools
 import logging
 import os
@@ -167,6 +169,37 @@ def _die_with_parent() -> None:
         os._exit(1)
 
 
+def _copy_problem(problem: Any) -> Any:
+    """A qpsolvers.Problem with copies of ``problem``'s arrays: each cell gets data no earlier solver
+    call can have touched, as when every cell brought its own pickled copy."""
+    clone = copy.copy(problem)
+    for name in ("P", "q", "G", "h", "A", "b", "lb", "ub"):
+        value = getattr(problem, name, None)
+        if value is not None:
+            setattr(clone, name, value.copy())
+    return clone
+
+
+class _InstanceCache:
+    """The instance (problem, meta) the parent sent last, under its ``instance_key``."""
+
+    def __init__(self) -> None:
+        self.key: str | None = None
+        self.problem: Any = None
+        self.meta: Any = None
+
+    def resolve(self, req: SolveRequest) -> SolveRequest | SolveReply:
+        """``req`` with its own copy of the instance's problem, or an error reply when ``req`` names an
+        instance this child was never sent (a protocol bug: never answered from other data)."""
+        if req.instance_key is None:
+            return req
+        if req.problem is not None:
+            self.key, self.problem, self.meta = req.instance_key, req.problem, req.meta
+        elif req.instance_key != self.key:
+            return SolveReply(exception=f"worker protocol: instance {req.instance_key!r} was not sent")
+        return dataclasses.replace(req, problem=_copy_problem(self.problem), meta=self.meta)
+
+
 def child_main() -> None:
     """Serve requests until the parent sends None or closes the pipe."""
     _die_with_parent()
@@ -200,6 +233,7 @@ def child_main() -> None:
 
     send(("ready", os.getpid()))
     chains: dict[str, Any] = {}
+    instances = _InstanceCache()
     while True:
         try:
             req = recv_blocking(proto_in)
@@ -216,11 +250,14 @@ def child_main() -> None:
                 send(WorkerFailure(outcome="failed", error=f"{type(exc).__name__}: {exc}"[:300], elapsed_s=0.0))
             continue
         assert isinstance(req, SolveRequest), f"unexpected request {type(req).__name__}"
+        resolved = instances.resolve(req)
         solve_path = SOLVE_PATHS.get(req.path)
-        if solve_path is None:
+        if isinstance(resolved, SolveReply):
+            reply = resolved
+        elif solve_path is None:
             reply = SolveReply(exception=f"path {req.path!r} is not available here")
         else:
-            reply = solve_path(req, chains, send)
+            reply = solve_path(resolved, chains, send)
         reply.worker_pid = os.getpid()
         send(reply)
 
