@@ -32,7 +32,7 @@ from .paths import EXTRA_PATH_COLUMNS
 from .profiles import PROFILES, not_applicable_reason, solver_kwargs
 from .sources import ReplayInstance
 from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
-from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, ignores_initvals, shift_solution
+from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, ignores_initvals, layout_from_meta, shift_solution
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
 
 __all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
@@ -275,11 +275,14 @@ def _validation_errors(problem: Any) -> list[str]:
     return validate_problem(problem)
 
 
-#: Warm-start memory of one chunk: (solver, profile, path) -> (instance id, its x or None, its meta).
-_WarmMemory = dict[tuple[str, str, str], tuple[str, "np.ndarray | None", dict[str, Any]]]
+#: Warm-start memory of one chunk: (solver, profile, path) -> (instance id, the future of its row
+#: (whose second item is the x to carry, or None), its meta). Resolved only when the next instance's
+#: cell needs it, so the timing worker never waits for an answer's KKT check.
+_WarmMemory = dict[tuple[str, str, str], tuple[str, Any, dict[str, Any]]]
 
 
-def _warm_start(task: InstanceTask, cell: CellSpec, memory: _WarmMemory) -> tuple[np.ndarray | None, str, str | None]:
+def _warm_start(task: InstanceTask, cell: CellSpec, memory: _WarmMemory,
+                layout_of: Any = None) -> tuple[np.ndarray | None, str, str | None]:
     """(initvals, how they were made, previous instance id) for a cell: None and "none" in cold mode;
     in warm mode the same solver's answer to the run's previous instance (from this chunk, or
     recorded by an earlier session) shifted by one step."""
@@ -288,13 +291,14 @@ def _warm_start(task: InstanceTask, cell: CellSpec, memory: _WarmMemory) -> tupl
     chain = (cell.solver, cell.profile, cell.path)
     x_prev, meta_prev = None, task.prev_meta
     if chain in memory and memory[chain][0] == task.prev_instance_id:
-        _, x_prev, meta_prev = memory[chain]
+        _, future, meta_prev = memory[chain]
+        x_prev = future.result()[1]
     elif chain in task.seeds:
         x_prev = task.seeds[chain]
     if x_prev is None or meta_prev is None:
         return None, WARM_COLD_NO_PREVIOUS, None
     n_var = int(np.asarray(task.instance.problem.q).size)
-    initvals, how = shift_solution(x_prev, meta_prev, task.instance.meta, n_var)
+    initvals, how = shift_solution(x_prev, meta_prev, task.instance.meta, n_var, layout_of)
     return initvals, how, task.prev_instance_id
 
 
@@ -471,6 +475,15 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
 
     pending: list[Any] | None = None  # row futures of the previous instance
     both_modes = len(set(config.modes)) > 1
+    layouts: dict[int, Any] = {}  # id(meta) -> its decision layout, for the metas of this chunk
+
+    def layout_of(meta: Mapping[str, Any]) -> Any:
+        # The chunk's tasks hold their metas for the whole chunk, so an id is never reused here.
+        key = id(meta)
+        if key not in layouts:
+            layouts[key] = layout_from_meta(meta)
+        return layouts[key]
+
     prefetch(0)
     for i, task in enumerate(tasks):
         inst = task.instance
@@ -490,7 +503,7 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         futures = []
         measured: dict[tuple[Any, ...], tuple[np.ndarray | None, CellSpec, SolveReply | WorkerFailure]] = {}
         for pos, cell in task.cells:
-            initvals, warm_how, warm_from = _warm_start(task, cell, memory)
+            initvals, warm_how, warm_from = _warm_start(task, cell, memory, layout_of)
             kwargs = solver_kwargs(cell.solver, cell.profile)
             mode_free = both_modes and ignores_initvals(cell.solver, cell.path)
             share = _share_key(cell, kwargs, mode_free)
@@ -511,8 +524,8 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
                    "timing_shared_with": shared_with, "timing_shared_mode": shared_mode}
             future = lane.evaluate(evaluate, task, cell, reply, ref_future, row)
             futures.append(future)
-            if cell.mode == "warm":  # the next step's warm start needs this answer's outcome now
-                memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, future.result()[1], inst.meta)
+            if cell.mode == "warm":  # the next step's warm start needs this answer's outcome
+                memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, future, inst.meta)
         if pending is not None:
             yield [f.result()[0] for f in pending]
         pending = futures

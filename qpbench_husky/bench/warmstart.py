@@ -17,7 +17,7 @@ Layer: bench.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -82,13 +82,18 @@ def layout_from_meta(meta: Mapping[str, Any]) -> DecisionLayout | None:
 
 
 def shift_solution(x_prev: np.ndarray | None, meta_prev: Mapping[str, Any],
-                   meta_next: Mapping[str, Any], n_next: int) -> tuple[np.ndarray | None, str]:
+                   meta_next: Mapping[str, Any], n_next: int,
+                   layout_of: Callable[[Mapping[str, Any]], DecisionLayout | None] | None = None
+                   ) -> tuple[np.ndarray | None, str]:
     """Initial guess (n_next,) for the next instance from the previous solution, and how it was made
-    (one of the ``WARM_*`` values). Eliminated inputs read as 0; inputs newly eliminated are dropped."""
+    (one of the ``WARM_*`` values). Eliminated inputs read as 0; inputs newly eliminated are dropped.
+    ``layout_of`` replaces :func:`layout_from_meta` (e.g. a cache of it: a replay shifts every
+    solver's answer between the same two instances)."""
     if x_prev is None or not np.all(np.isfinite(x_prev)):
         return None, WARM_COLD_NO_PREVIOUS
     x_prev = np.asarray(x_prev, dtype=float)
-    prev, nxt = layout_from_meta(meta_prev), layout_from_meta(meta_next)
+    layout_of = layout_of or layout_from_meta
+    prev, nxt = layout_of(meta_prev), layout_of(meta_next)
     if (prev is None or nxt is None or prev.horizon != nxt.horizon or prev.formulation != nxt.formulation
             or prev.n_var != x_prev.size or nxt.n_var != n_next):
         if x_prev.size == n_next:

@@ -3,7 +3,8 @@
 Each builder takes results DataFrames and returns a :class:`Figure` (PNG bytes, a title and a
 one-line caption saying what to read from it), or None when the results hold nothing to draw.
 Units are in every axis label; times in microseconds, forces in newtons, angles in radians.
-matplotlib runs on the Agg backend; nothing is written to disk here.
+matplotlib draws on its Agg canvas through :class:`matplotlib.figure.Figure` directly: pyplot (its
+figure manager, backends and widgets) is never imported, and nothing is written to disk here.
 """
 
 from __future__ import annotations
@@ -13,13 +14,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure as MplFigure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from .pick import instance_times_s  # noqa: E402
+from .pick import instance_times_s
 
 __all__ = ["Figure", "runtime_ecdf", "performance_profile", "solve_time_along_trajectory", "accuracy_runtime_pareto",
            "closed_loop_trajectories", "push_with_without_thrust", "max_push_bars", "max_slowdown_bars",
@@ -42,12 +43,37 @@ class Figure:
     png: bytes
 
 
-def _png(fig: plt.Figure) -> bytes:
+#: Fixed margins around the axes, inches. A computed layout (matplotlib's constrained one) measures
+#: every text of a figure in an extra pass, about half of the report's drawing time; these figures
+#: are all one column of panels of known labels, so fixed margins hold them.
+_LEFT_IN, _RIGHT_IN, _TOP_IN, _BOTTOM_IN = 1.0, 0.2, 0.35, 0.6
+#: Between stacked panels, inches: with a shared x axis only the next title; else tick labels and
+#: the x label too.
+_GAP_SHARED_IN, _GAP_IN = 0.35, 0.95
+
+
+def _subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], squeeze: bool = True,
+              sharex: bool = False, bottom_in: float = _BOTTOM_IN) -> tuple[MplFigure, Any]:
+    """A figure on an Agg canvas and its axes (as ``plt.subplots``), laid out with fixed margins;
+    ``bottom_in`` is the room under the lowest axes for tick labels and the x label."""
+    fig = MplFigure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=squeeze, sharex=sharex)
+    _place(fig, nrows, _GAP_SHARED_IN if sharex else _GAP_IN, bottom_in)
+    return fig, axes
+
+
+def _place(fig: MplFigure, nrows: int, gap_in: float, bottom_in: float) -> None:
+    width_in, height_in = fig.get_size_inches()
+    axis_in = (height_in - _TOP_IN - bottom_in - (nrows - 1) * gap_in) / nrows
+    fig.subplots_adjust(left=_LEFT_IN / width_in, right=1.0 - _RIGHT_IN / width_in, top=1.0 - _TOP_IN / height_in,
+                        bottom=bottom_in / height_in, hspace=gap_in / axis_in if nrows > 1 else 0.2)
+
+
+def _png(fig: MplFigure) -> bytes:
     buf = io.BytesIO()
-    # Figures use the constrained layout, which makes room for legends placed below the axes: one
-    # layout pass, no second draw for a tight bounding box.
+    # Fixed margins (see _subplots): one draw, no layout pass, no tight bounding box.
     fig.savefig(buf, format="png", dpi=_DPI)
-    plt.close(fig)
     return buf.getvalue()
 
 
@@ -76,7 +102,7 @@ _SOLVER_ORDER = ("clarabel", "daqp", "highs", "osqp", "piqp", "proxqp", "quadpro
 
 def _color(solver: str) -> tuple[float, ...]:
     k = _SOLVER_ORDER.index(solver) if solver in _SOLVER_ORDER else len(_SOLVER_ORDER) + abs(hash(solver)) % 2
-    return plt.get_cmap("tab10")(k % 10)
+    return matplotlib.colormaps["tab10"](k % 10)
 
 
 def _style(solver: str, path: str) -> dict:
@@ -85,21 +111,31 @@ def _style(solver: str, path: str) -> dict:
     return {"color": _color(solver), "ls": ls}
 
 
-def _legend_below(ax: plt.Axes, ncol: int = 4) -> None:
-    """One legend under the figure (the constrained layout makes room for it): the lines would hide
-    data inside the axes, and a phone-width image has no room beside them."""
+def _legend_below(ax: Axes, ncol: int = 4) -> None:
+    """One legend under the figure, which grows by its height: the lines would hide data inside the
+    axes, and a phone-width image has no room beside them."""
+    fig = ax.figure
     seen: dict[str, Any] = {}
-    for axes in ax.figure.axes:  # every panel's entries, once each
+    for axes in fig.axes:  # every panel's entries, once each
         for handle, label in zip(*axes.get_legend_handles_labels()):
             seen.setdefault(label, handle)
     # About 150 characters of 7-point text fit across the figure: fewer columns for long labels.
     longest = max((len(label) for label in seen), default=1)
     ncol = max(1, min(ncol, 150 // (longest + 8)))
-    ax.figure.legend(list(seen.values()), list(seen), fontsize=7, ncol=ncol, loc="outside lower center",
-                     frameon=False)
+    rows = -(-len(seen) // ncol)
+    legend_in = 0.16 * rows + 0.05
+    # Where the panels are now, in inches, to keep them as they are above the added room.
+    width_in, height_in = fig.get_size_inches()
+    pars = fig.subplotpars
+    nrows = len(fig.axes)
+    axis_in = (pars.top - pars.bottom) * height_in / (nrows + (nrows - 1) * pars.hspace) if nrows > 1 else 0.0
+    fig.set_size_inches(width_in, height_in + legend_in)
+    _place(fig, max(nrows, 1), pars.hspace * axis_in, pars.bottom * height_in + legend_in)
+    fig.legend(list(seen.values()), list(seen), fontsize=7, ncol=ncol, loc="lower center",
+               bbox_to_anchor=(0.5, 0.05 / (height_in + legend_in)), frameon=False)
 
 
-def _period_line(ax: plt.Axes, vertical: bool = True) -> None:
+def _period_line(ax: Axes, vertical: bool = True) -> None:
     (ax.axvline if vertical else ax.axhline)(PERIOD_S * _US, ls=":", color="r", lw=1.2, label="10 ms period")
 
 
@@ -109,7 +145,7 @@ def runtime_ecdf(replay: pd.DataFrame) -> Figure | None:
         return None
     sub, profile, mode = _cold(replay)
     forms = sorted(sub["formulation"].unique())
-    fig, axes = plt.subplots(len(forms), 1, layout="constrained", figsize=(_WIDTH_IN, 4.4 * len(forms)),
+    fig, axes = _subplots(len(forms), 1, figsize=(_WIDTH_IN, 4.4 * len(forms)),
                              squeeze=False)
     for ax, form in zip(axes[:, 0], forms):
         cells = sub[sub["formulation"] == form]
@@ -144,7 +180,7 @@ def performance_profile(replay: pd.DataFrame) -> Figure | None:
     sub = sub.assign(config=list(zip(sub["solver"], sub["path"])),
                      t=instance_times_s(sub).where(sub["outcome"] == "solved"))
     forms = sorted(sub["formulation"].unique())
-    fig, axes = plt.subplots(len(forms), 1, layout="constrained", figsize=(_WIDTH_IN, 4.4 * len(forms)),
+    fig, axes = _subplots(len(forms), 1, figsize=(_WIDTH_IN, 4.4 * len(forms)),
                              squeeze=False)
     drawn = False
     for ax, form in zip(axes[:, 0], forms):
@@ -169,7 +205,6 @@ def performance_profile(replay: pd.DataFrame) -> Figure | None:
         ax.grid(alpha=0.3, which="both")
     _legend_below(axes[0, 0])
     if not drawn:
-        plt.close(fig)
         return None
     return Figure("performance_profile", "Dolan-More performance profile",
                   "Read the value at tau = 1 as how often a solver is the fastest, and how quickly a curve reaches "
@@ -185,7 +220,7 @@ def solve_time_along_trajectory(replay: pd.DataFrame) -> Figure | None:
     sizes = sub.groupby("dataset")["instance_id"].nunique()
     dataset = str(sizes.idxmax())
     cells = sub[sub["dataset"] == dataset].sort_values("t_s")
-    fig, ax = plt.subplots(layout="constrained", figsize=(_WIDTH_IN, 4.2))
+    fig, ax = _subplots(figsize=(_WIDTH_IN, 4.2))
     answered = cells[cells["outcome"].isin(["solved", "inaccurate"])]
     answered = answered.assign(t=instance_times_s(answered))
     # One line per solver (its faster path) keeps the figure readable.
@@ -223,7 +258,7 @@ def accuracy_runtime_pareto(replay: pd.DataFrame) -> Figure | None:
     if points.empty:
         return None
     points["du0"] = points["du0"].clip(lower=1e-12)  # exact answers still show on a log axis
-    fig, ax = plt.subplots(layout="constrained", figsize=(_WIDTH_IN, 4.8))
+    fig, ax = _subplots(figsize=(_WIDTH_IN, 4.8))
     markers = dict(zip(sorted(points["profile"].unique()), "osD^v"))
     for (solver, profile), g in points.groupby(["solver", "profile"]):
         ax.scatter(g["t"] * _US, g["du0"], marker=markers[profile], s=28, color=_color(solver), alpha=0.85)
@@ -282,7 +317,7 @@ def closed_loop_trajectories(loop: pd.DataFrame) -> list[Figure]:
             sc = sc[sc["push_force_n"] == sc["push_force_n"].max()]
         # Name only the configuration columns that differ between the overlaid runs.
         varying = [c for c in ("formulation", "mode", "profile") if sc[c].nunique() > 1]
-        fig, axes = plt.subplots(3, 1, layout="constrained", figsize=(_WIDTH_IN, 7.2), sharex=True)
+        fig, axes = _subplots(3, 1, figsize=(_WIDTH_IN, 7.2), sharex=True)
         for _, row in sc.sort_values("solver").iterrows():
             label = _run_label(row, varying)
             style = {"lw": 1.1, "label": label, "color": _color(str(row["solver"])),
@@ -326,7 +361,7 @@ def push_with_without_thrust(loop: pd.DataFrame) -> Figure | None:
     for col, value in zip(pairs.index.names, key):
         mask &= (push[col].isna() if pd.isna(value) else push[col] == value).to_numpy()
     pair = push[mask]
-    fig, axes = plt.subplots(3, 1, layout="constrained", figsize=(_WIDTH_IN, 7.2), sharex=True)
+    fig, axes = _subplots(3, 1, figsize=(_WIDTH_IN, 7.2), sharex=True)
     for _, row in pair.sort_values("thrust", ascending=False).iterrows():
         style = "-" if row["thrust"] else "--"
         label = ("with thrust" if row["thrust"] else "without thrust") + (
@@ -348,8 +383,8 @@ def push_with_without_thrust(loop: pd.DataFrame) -> Figure | None:
                   "push where without them (dashed) it drifts or falls.", _png(fig))
 
 
-def _bars(table: pd.DataFrame, ylabel: str, title: str, ref: float | None = None) -> plt.Figure:
-    fig, ax = plt.subplots(layout="constrained", figsize=(_WIDTH_IN, 4.0))
+def _bars(table: pd.DataFrame, ylabel: str, title: str, ref: float | None = None) -> MplFigure:
+    fig, ax = _subplots(figsize=(_WIDTH_IN, 4.0), bottom_in=1.1)  # solver names at 30 degrees
     table.plot.bar(ax=ax, rot=30, width=0.75)
     if ref is not None:
         ax.axhline(ref, color="r", ls=":", lw=1)
