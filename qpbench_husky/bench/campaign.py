@@ -19,6 +19,7 @@ Layer: bench.
 from __future__ import annotations
 
 import logging
+import statistics
 import time
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
@@ -33,7 +34,7 @@ from .profiles import PROFILES, not_applicable_reason, solver_kwargs
 from .sources import ReplayInstance
 from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
 from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, ignores_initvals, layout_from_meta, shift_solution
-from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
+from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure, take_worker
 
 __all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
            "run_chunk", "cell_order", "reported_infeasible", "AccuracyLane"]
@@ -254,12 +255,14 @@ def _evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply, reference: 
 
 
 def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
-    times = np.asarray(reply.times_s, dtype=float)
+    # Plain Python on the few repeats: numpy's reductions cost more in call overhead than they save.
+    times = [float(t) for t in reply.times_s]
+    n = len(times)
     return {
-        "timed": bool(timed and times.size > 0), "repeats": int(times.size),
-        "runtime_min_s": float(times.min()) if times.size else None,
-        "runtime_median_s": float(np.median(times)) if times.size else None,
-        "runtime_ci_rel": _finite_or_none(median_ci_rel(times.tolist())) if times.size >= 2 else None,
+        "timed": bool(timed and n > 0), "repeats": n,
+        "runtime_min_s": min(times) if n else None,
+        "runtime_median_s": statistics.median(times) if n else None,
+        "runtime_ci_rel": _finite_or_none(median_ci_rel(times)) if n >= 2 else None,
         "first_call_s": _finite_or_none(reply.first_call_s),
         "build_time_s": reply.build_time_s, "solve_time_s": reply.solve_time_s,
         "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
@@ -377,7 +380,7 @@ class AccuracyLane:
     def _own_worker(self) -> SolverWorker:
         # Created and used on the reference thread only (the child dies with the thread that made it).
         if self._worker is None:
-            self._worker = SolverWorker(timeout_s=self._timeout_s)
+            self._worker = take_worker(self._timeout_s)
             self._worker._ensure()
         return self._worker
 

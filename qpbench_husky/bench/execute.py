@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import queue
 import threading
 import time
@@ -20,7 +19,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from .campaign import AccuracyLane, CampaignConfig, Chunk, run_chunk
-from .worker import SolverWorker
+from .worker import accuracy_lane_wanted, take_worker
 
 __all__ = ["run_local", "run_threads", "RowSink"]
 
@@ -83,13 +82,12 @@ def run_local(chunks: Sequence[Chunk], config: CampaignConfig, n_workers: int, s
 
     # One timing worker: reference solves and KKT checks go to an accuracy lane on the second core.
     # Several workers (accuracy-only replays) keep everything in their own thread, as before.
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    lane_wanted = n_workers == 1 and cores >= 2
+    lane_wanted = accuracy_lane_wanted(n_workers)
 
     def drive(put: Callable[[Any], None], stop: threading.Event) -> None:
         with contextlib.ExitStack() as stack:
             lane = stack.enter_context(AccuracyLane(config.timeout_s)) if lane_wanted else None
-            worker = stack.enter_context(SolverWorker(timeout_s=config.timeout_s))
+            worker = stack.enter_context(take_worker(config.timeout_s))
             while not stop.is_set():
                 try:
                     chunk = todo.get_nowait()

@@ -37,6 +37,7 @@ Layer: bench.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -127,19 +128,24 @@ def symmetrised_data(problem: qpsolvers.Problem) -> ProblemData:
         has_box=lb is not None or ub is not None)
 
 
+# These run ~25 times per answer checked: ndarray methods and Python floats, not np.max(), whose
+# argument handling costs more than the reduction on vectors this small.
 def _inf_norm(v: np.ndarray) -> float:
     """Infinity norm that propagates NaN (0 for an empty vector)."""
-    return float(np.max(np.abs(v))) if v.size else 0.0
+    return float(np.abs(v).max()) if v.size else 0.0
 
 
 def _max_pos(v: np.ndarray) -> float:
     """max(v)^+ propagating NaN (0 for an empty vector); -inf entries count as 0."""
-    return _max_of(float(np.max(v)), 0.0) if v.size else 0.0
+    return _max_of(float(v.max()), 0.0) if v.size else 0.0
 
 
 def _max_of(*values: float) -> float:
-    """Largest value, NaN if any is NaN (Python's max() would depend on the argument order)."""
-    return float(np.max(values))
+    """Largest value, NaN if any is NaN (Python's max() alone would depend on the argument order)."""
+    for value in values:
+        if value != value:  # NaN
+            return math.nan
+    return float(max(values))
 
 
 def _clean(value: float) -> float:

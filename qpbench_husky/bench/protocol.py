@@ -15,10 +15,12 @@ import select
 import struct
 import time
 from dataclasses import dataclass, field
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
-from ..answer import Answer
 from ..errors import QpbenchError
+
+if TYPE_CHECKING:  # the parent starts workers before it imports qpsolvers (see worker.prestart_workers)
+    from ..answer import Answer
 
 __all__ = ["SolveRequest", "SolveReply", "WorkerFailure", "ReferenceRequest", "send_message",
            "recv_blocking", "recv_deadline", "DeadlineExpired"]

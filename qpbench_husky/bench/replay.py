@@ -29,7 +29,7 @@ from .results import KEY_COLUMNS, ResultsStore
 from .sources import Source, load_source
 from .summary import SGM_SHIFT_S, summarize
 from .timing import harness_overhead_s, timer_resolution_s
-from .worker import child_environment
+from .worker import child_environment, close_prestarted, local_children, prestart_workers
 
 __all__ = ["ReplayReport", "replay", "FLUSH_INTERVAL_S"]
 
@@ -218,6 +218,18 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
     started = time.monotonic()
     if n_workers < 1:
         raise InputError(f"--workers must be >= 1, got {n_workers}")
+    if not scheduler:
+        # The children import their solvers while this process checks and loads the data.
+        prestart_workers(local_children(n_workers))
+    try:
+        return _replay(datasets, config, out, n_workers, scheduler, progress, limit, options, started)
+    finally:
+        close_prestarted()  # those not taken: the run stopped early, or had nothing to run
+
+
+def _replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int,
+            scheduler: str | None, progress: bool, limit: int | None, options: dict[str, Any] | None,
+            started: float) -> ReplayReport:
     _check_config(config)
     if scheduler:
         from .dask_backend import check_scheduler

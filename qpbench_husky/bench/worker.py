@@ -19,6 +19,7 @@ The child's side (solve paths, request loop) is :mod:`.worker_child`.
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import logging
 import os
@@ -40,7 +41,8 @@ from .protocol import (
 )
 
 __all__ = ["SolveRequest", "SolveReply", "WorkerFailure", "ReferenceRequest", "SolverWorker",
-           "child_environment"]
+           "child_environment", "prestart_workers", "take_worker", "close_prestarted", "accuracy_lane_wanted",
+           "local_children"]
 
 log = logging.getLogger(__name__)
 
@@ -75,14 +77,21 @@ class SolverWorker:
         self.restarts = 0
         #: ``instance_key`` of the instance the running child holds (see SolveRequest)
         self._child_instance: str | None = None
+        self._ready = False  # the running child said hello
 
     # lifecycle -----------------------------------------------------------------------------
-    def _start(self) -> None:
+    def _spawn(self) -> None:
+        """Start the child; it imports numpy, qpsolvers and every solver while we go on."""
         self._stderr = tempfile.TemporaryFile(prefix="qpbench-worker-")
         self._proc = subprocess.Popen(
             [sys.executable, "-m", self.child_module], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=self._stderr, env=child_environment(), close_fds=True)
-        assert self._proc.stdout is not None
+        self._ready = False
+
+    def _start(self) -> None:
+        if self._proc is None:
+            self._spawn()
+        assert self._proc is not None and self._proc.stdout is not None
         try:
             hello = recv_deadline(self._proc.stdout.fileno(), time.monotonic() + STARTUP_TIMEOUT_S)
         except (EOFError, DeadlineExpired) as exc:
@@ -91,6 +100,7 @@ class SolverWorker:
             from ..errors import SolverError
 
             raise SolverError(f"replay worker did not start: {tail or type(exc).__name__}") from None
+        self._ready = True
         log.debug("worker %s ready: %s", self._proc.pid, hello)
 
     @property
@@ -99,6 +109,8 @@ class SolverWorker:
         return self._proc.pid if self._proc is not None else None
 
     def _ensure(self) -> subprocess.Popen[bytes]:
+        if self._proc is not None and not self._ready and self._proc.poll() is None:
+            self._start()  # spawned ahead (prestart_workers): wait for its hello now
         if self._proc is None or self._proc.poll() is not None:
             if self._proc is not None:
                 self.restarts += 1
@@ -138,11 +150,14 @@ class SolverWorker:
         self._stderr = None
         self._stderr_mark = 0
         self._child_instance = None
+        self._ready = False
 
     def close(self) -> None:
-        """Stop the child (politely, then by force)."""
+        """Stop the child (politely, then by force; at once if it never said hello)."""
         if self._proc is None:
             return
+        if not self._ready:
+            self._kill()
         if self._proc.poll() is None:
             try:
                 assert self._proc.stdin is not None
@@ -241,3 +256,52 @@ class SolverWorker:
             return self._failure(started, timed_out=True)
         except (EOFError, BrokenPipeError):
             return self._failure(started, timed_out=False)
+
+
+# ------------------------------------------------------------------------- started ahead of use
+def accuracy_lane_wanted(n_workers: int) -> bool:
+    """Whether a local replay with ``n_workers`` runs its accuracy work (references, KKT checks) on a
+    second core beside its one timing worker: one worker, and a second core to run it on."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return n_workers == 1 and cores >= 2
+
+
+def local_children(n_workers: int) -> int:
+    """Worker children a local replay with ``n_workers`` runs: one per worker, plus the accuracy
+    lane's (see :func:`accuracy_lane_wanted`)."""
+    return n_workers + (1 if accuracy_lane_wanted(n_workers) else 0)
+
+
+#: Children spawned by :func:`prestart_workers` and not yet taken, oldest first.
+_PRESTARTED: list[SolverWorker] = []
+
+
+def prestart_workers(n: int) -> None:
+    """Have ``n`` worker children starting now (counting those already waiting), without waiting for
+    them: a child's import of numpy, qpsolvers and every solver (~0.5 s) then runs on the other core
+    while this process imports and loads its data. :func:`take_worker` hands them out; a child
+    never taken is stopped by :func:`close_prestarted` (or dies with this process).
+
+    Call it from the thread that will outlive the workers' use (on Linux a child is killed when the
+    thread that started it exits): the main thread."""
+    while len(_PRESTARTED) < n:
+        worker = SolverWorker()
+        worker._spawn()
+        _PRESTARTED.append(worker)
+
+
+def take_worker(timeout_s: float) -> SolverWorker:
+    """A worker whose child was started ahead (:func:`prestart_workers`), else a new one (its child
+    starts at its first request); ``timeout_s`` bounds one solver call."""
+    worker = _PRESTARTED.pop(0) if _PRESTARTED else SolverWorker()
+    worker.timeout_s = float(timeout_s)
+    return worker
+
+
+def close_prestarted() -> None:
+    """Stop every started-ahead child nobody took."""
+    while _PRESTARTED:
+        _PRESTARTED.pop().close()
+
+
+atexit.register(close_prestarted)  # whatever stops this process before they are taken

@@ -112,6 +112,12 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
     Every solver call runs in a worker subprocess (a crash or hang becomes an outcome); answers are
     judged by our own KKT check, never by the solver's flag. Results go to one Parquet file.
     """
+    from ..bench.worker import local_children, prestart_workers
+
+    if scheduler is None and n_workers >= 1:
+        # Start the worker children first: their imports (numpy, qpsolvers, every solver) then run on
+        # the other core while this process imports the harness and loads the data.
+        prestart_workers(local_children(n_workers))
     from ..bench.campaign import CampaignConfig
     from ..bench.profiles import not_applicable_reason, parse_profiles
     from ..bench.replay import replay

@@ -214,7 +214,7 @@ def import_npz_dir(src_dir: str | Path, out: str | Path, *, scenario: str | None
         raise InputError(f"{src}: no .npz files")
     report = ImportReport(Path(out))
     meta = {"source": "import", "source_dir": str(src.resolve()), "scenario": scenario}
-    with InstanceLogger(out, meta, chunk_instances=chunk_instances, max_chunk_sim_s=None) as logger:
+    with InstanceLogger(out, meta, chunk_instances=chunk_instances, max_chunk_sim_s=None, warm_up=False) as logger:
         for path in files:
             if on_file is not None:
                 on_file(path)

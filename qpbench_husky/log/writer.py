@@ -74,11 +74,14 @@ class InstanceLogger:
     (at most one in flight; a write error is raised at the next chunk or at ``close``). That
     moves the Parquet encoding off the caller's thread when a core is free, but then a crash
     during a write also loses the instances logged while it runs: up to one chunk plus those.
+    ``warm_up=False`` skips encoding a throw-away row at setup (done so that a control loop's first
+    chunk flush does not pay pyarrow's first-use cost): for writers outside a loop, e.g. ``import``.
     """
 
     def __init__(self, out_dir: str | Path, dataset_meta: dict[str, Any],
                  chunk_instances: int = DEFAULT_CHUNK_INSTANCES, *, max_chunk_sim_s: float | None = 1.0,
-                 compression: str = "none", fsync: bool = False, background: bool = False) -> None:
+                 compression: str = "none", fsync: bool = False, background: bool = False,
+                 warm_up: bool = True) -> None:
         if chunk_instances < 1:
             raise InputError(f"chunk_instances must be at least 1, got {chunk_instances}")
         self.out_dir = Path(out_dir)
@@ -116,7 +119,8 @@ class InstanceLogger:
         self._parquet_kv = {PARQUET_METADATA_KEY: json.dumps(
             {"format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "dataset": meta_json},
             sort_keys=True).encode()}
-        self._warm_up()
+        if warm_up:  # a writer outside a control loop (import) has no first flush to protect
+            self._warm_up()
 
     def _warm_up(self) -> None:
         """Encode and write one throw-away row in memory now, at setup: pyarrow imports pandas and
