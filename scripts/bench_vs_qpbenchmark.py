@@ -84,17 +84,18 @@ def _run(cmd: list[str], cwd: Path) -> float:
     return time.perf_counter() - t0
 
 
-def ours_s(foreign: Path, work: Path) -> float:
-    """Wall time of import + replay (4 profiles, timing, reference, KKT) + report, seconds."""
+def ours_s(foreign: Path, work: Path) -> dict[str, float]:
+    """Wall times of import, replay (4 profiles, timing, reference, KKT) and report, seconds."""
     if work.exists():
         shutil.rmtree(work)
     work.mkdir()
     exe = [sys.executable, "-c", "from qpbench_husky.cli.main import main; main()"]
-    total = _run([*exe, "import", str(foreign), "--out", str(work / "ds")], work)
-    total += _run([*exe, "replay", str(work / "ds"), "--solvers", ",".join(SOLVERS), "--settings", "all",
-                   "--out", str(work / "results.parquet"), "--no-progress"], work)
-    total += _run([*exe, "report", str(work / "results.parquet"), "--out", str(work / "report")], work)
-    return total
+    return {
+        "import": _run([*exe, "import", str(foreign), "--out", str(work / "ds")], work),
+        "replay": _run([*exe, "replay", str(work / "ds"), "--solvers", ",".join(SOLVERS), "--settings", "all",
+                        "--out", str(work / "results.parquet"), "--no-progress"], work),
+        "report": _run([*exe, "report", str(work / "results.parquet"), "--out", str(work / "report")], work),
+    }
 
 
 def theirs_s(foreign: Path, work: Path) -> float:
@@ -119,18 +120,21 @@ def main() -> int:
     if not sorted(args.foreign.glob("LIPMWALK*.npz")):
         print(f"bench_vs_qpbenchmark: error: {args.foreign}: no LIPMWALK*.npz problems", file=sys.stderr)
         return 2
-    ours, theirs = [], []
+    steps: list[dict[str, float]] = []
+    theirs: list[float] = []
     with tempfile.TemporaryDirectory(prefix="qpbench-vs-qpb-") as tmp:
         for r in range(args.rounds):
             # Alternate which side goes first, so a load change on this shared machine hits both.
             if r % 2 == 0:
-                ours.append(ours_s(args.foreign, Path(tmp) / "ours"))
+                steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
                 theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
             else:
                 theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
-                ours.append(ours_s(args.foreign, Path(tmp) / "ours"))
+                steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
+    ours = [sum(s.values()) for s in steps]
     ratios = [o / t for o, t in zip(ours, theirs)]
-    out = {"rounds": args.rounds, "solvers": list(SOLVERS), "ours_s": ours, "qpbenchmark_s": theirs,
+    out = {"rounds": args.rounds, "solvers": list(SOLVERS), "ours_s": ours, "ours_steps_s": steps,
+           "qpbenchmark_s": theirs,
            "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
            "target": TARGET_RATIO}
     out["ok"] = out["ratio_median"] <= TARGET_RATIO
@@ -141,6 +145,8 @@ def main() -> int:
               f"(min {out['ratio_min']:.3f}, max {out['ratio_max']:.3f}) over {args.rounds} rounds; "
               f"target <= {TARGET_RATIO}")
         print(f"  ours {', '.join(f'{v:.2f}' for v in ours)} s; qpbenchmark {', '.join(f'{v:.2f}' for v in theirs)} s")
+        for name in ("import", "replay", "report"):
+            print(f"  ours, {name}: {', '.join(f'{s[name]:.2f}' for s in steps)} s")
     return 0 if out["ok"] else 1
 
 

@@ -16,13 +16,15 @@ Layer: bench.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ..outcomes import OUTCOMES
 from .split import split_meaning
+
+if TYPE_CHECKING:  # pandas is imported by whoever builds the DataFrame: a replay needs it only at its end
+    import pandas as pd
 
 __all__ = ["SGM_SHIFT_S", "shifted_geometric_mean", "summarize", "GROUP_COLUMNS"]
 

@@ -14,17 +14,43 @@ import pyarrow as pa
 import qpsolvers
 import scipy.sparse as spa
 
-from .format import BINARY_DTYPES, MATRIX_FIELDS, MATRIX_NAMES, VECTOR_NAMES, triu_indices
+from .format import BINARY_DTYPES, LIST_DTYPES, MATRIX_FIELDS, MATRIX_NAMES, VECTOR_NAMES, triu_indices
 
 __all__ = ["ListColumn", "BinaryColumn", "batch_columns", "decode_problem", "decode_meta"]
+
+def _valid_mask(column: pa.Array) -> np.ndarray:
+    """(len(column),) bool, True where the column holds a value; read from the validity bitmap (a
+    boolean array's ``to_numpy`` would go through pandas, ~0.3 s to import in a replay's parent)."""
+    n = len(column)
+    if column.null_count == 0:
+        return np.ones(n, dtype=bool)
+    bits = np.unpackbits(np.frombuffer(column.buffers()[0], dtype=np.uint8), bitorder="little")
+    return bits[column.offset:column.offset + n].astype(bool)
+
+
+#: Element type of a list column -> its numpy dtype.
+_VALUE_DTYPES: dict[pa.DataType, np.dtype] = {typ.value_type: dtype for typ, dtype in LIST_DTYPES.items()}
+
+
+def _fixed_width(array: pa.Array, dtype: np.dtype) -> np.ndarray:
+    """Numpy view of a null-free fixed-width array (``to_numpy`` imports pandas); booleans, stored
+    as a bitmap, are unpacked (a copy)."""
+    if dtype == np.bool_:
+        bits = np.unpackbits(np.frombuffer(array.buffers()[1], dtype=np.uint8), bitorder="little")
+        return bits[array.offset:array.offset + len(array)].astype(bool)
+    return np.frombuffer(array.buffers()[1], dtype=dtype)[array.offset:array.offset + len(array)]
+
 
 class ListColumn:
     """Zero-copy view of a list column of one batch; ``row(i)`` copies one row out."""
 
     def __init__(self, column: pa.Array) -> None:
-        self._valid = ~np.asarray(column.is_null().to_numpy(zero_copy_only=False), dtype=bool)
-        self._offsets = column.offsets.to_numpy()
-        self._values = column.values.to_numpy(zero_copy_only=False)
+        self._valid = _valid_mask(column)
+        self._offsets = _fixed_width(column.offsets, np.dtype(np.int32))
+        values = column.values
+        dtype = _VALUE_DTYPES.get(column.type.value_type)  # list<item: ...> or list<element: ...>
+        self._values = (_fixed_width(values, dtype) if dtype is not None and values.null_count == 0
+                        else values.to_numpy(zero_copy_only=False))
 
     def row(self, i: int) -> np.ndarray | None:
         if not self._valid[i]:
@@ -37,7 +63,7 @@ class BinaryColumn:
 
     def __init__(self, column: pa.Array, dtype: np.dtype) -> None:
         self._dtype = dtype
-        self._valid = ~np.asarray(column.is_null().to_numpy(zero_copy_only=False), dtype=bool)
+        self._valid = _valid_mask(column)
         _, offsets, data = column.buffers()
         self._offsets = np.frombuffer(offsets, dtype=np.int32)[column.offset:column.offset + len(column) + 1]
         self._data = np.frombuffer(data, dtype=np.uint8) if data is not None else np.empty(0, np.uint8)
