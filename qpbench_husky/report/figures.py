@@ -19,6 +19,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure as MplFigure
+from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from .pick import instance_times_s
 
@@ -135,6 +136,15 @@ def _legend_below(ax: Axes, ncol: int = 4) -> None:
                bbox_to_anchor=(0.5, 0.05 / (height_in + legend_in)), frameon=False)
 
 
+def _log_axis(ax: Axes, which: str, base: float = 10.0) -> None:
+    """A log scale labelled 1, 10, 100, 1e+06... in plain text: matplotlib's default 10^k labels go
+    through its TeX-like math parser, a noticeable share of drawing a small figure."""
+    (ax.set_xscale if which == "x" else ax.set_yscale)("log", base=base)
+    axis = ax.xaxis if which == "x" else ax.yaxis
+    axis.set_major_formatter(FuncFormatter(lambda value, _pos: f"{value:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def _period_line(ax: Axes, vertical: bool = True) -> None:
     (ax.axvline if vertical else ax.axhline)(PERIOD_S * _US, ls=":", color="r", lw=1.2, label="10 ms period")
 
@@ -158,7 +168,7 @@ def runtime_ecdf(replay: pd.DataFrame) -> Figure | None:
             ax.step(t, np.arange(1, t.size + 1) / len(g), where="post", lw=1.3, label=_label(solver, path),
                     **_style(solver, path))
         _period_line(ax)
-        ax.set_xscale("log")
+        _log_axis(ax, "x")
         ax.set_ylim(0, 1.02)
         ax.set_xlabel("per-instance solve time [us] (log)")
         ax.set_ylabel("fraction of instances")
@@ -197,7 +207,7 @@ def performance_profile(replay: pd.DataFrame) -> Figure | None:
             r = ratios[config].to_numpy()
             ax.step(tau, [(r <= x).sum() / len(r) for x in tau], where="post", lw=1.3, label=_label(*config),
                     **_style(*config))
-        ax.set_xscale("log", base=2)
+        _log_axis(ax, "x", base=2)
         ax.set_ylim(0, 1.02)
         ax.set_xlabel("tau: solve time / best solver's time on the instance [-] (log2)")
         ax.set_ylabel("fraction solved within tau")
@@ -234,7 +244,7 @@ def solve_time_along_trajectory(replay: pd.DataFrame) -> Figure | None:
     for k, t in enumerate(switches):
         ax.axvline(t, color="0.6", lw=0.6, ls="--", label="contact switch" if k == 0 else None)
     _period_line(ax, vertical=False)
-    ax.set_yscale("log")
+    _log_axis(ax, "y")
     ax.set_xlabel("simulated time of the MPC step [s]")
     ax.set_ylabel("solve time [us] (log)")
     ax.set_title(f"{dataset.rstrip('/').split('/')[-1]}, profile {profile}, {mode} (each solver's faster path)",
@@ -276,8 +286,8 @@ def accuracy_runtime_pareto(replay: pd.DataFrame) -> Figure | None:
     front_df = pd.DataFrame(front)
     ax.plot(front_df["t"] * _US, front_df["du0"], "k--", lw=1, label="Pareto front")
     ax.axhline(1.0, color="r", ls=":", lw=1, label="|du0| = 1 N (pick bound)")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    _log_axis(ax, "x")
+    _log_axis(ax, "y")
     ax.set_xlabel("median solve time [us] (log)")
     ax.set_ylabel("max |du0| over instances [N] (log)")
     ax.grid(alpha=0.3, which="both")
