@@ -115,7 +115,8 @@ def _style(solver: str, path: str) -> dict:
 def _legend_below(ax: Axes, ncol: int = 4) -> None:
     """One legend under the figure, which grows by its height: the lines would hide data inside the
     axes, and a phone-width image has no room beside them."""
-    fig = ax.figure
+    fig = ax.get_figure(root=True)
+    assert isinstance(fig, MplFigure)
     seen: dict[str, Any] = {}
     for axes in fig.axes:  # every panel's entries, once each
         for handle, label in zip(*axes.get_legend_handles_labels()):
