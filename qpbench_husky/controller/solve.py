@@ -15,6 +15,7 @@ import scipy.sparse as sp
 
 from ..answer import Answer
 from ..outcomes import FAILED, INACCURATE, SOLVED
+from .lazy_kernels import build_kernels
 from .mpc_qp import DecisionLayout
 from .types import SolveOutcome
 
@@ -28,8 +29,53 @@ log = logging.getLogger(__name__)
 MAX_PRIMAL_VIOLATION = 1e-3
 
 
+_NO_BOUND = np.zeros(0)
+_DENSE_OR_NONE = (np.ndarray, type(None))
+
+
 def primal_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
-    """Largest violation (inf-norm) of Gx <= h, Ax = b and lb <= x <= ub."""
+    """Largest violation (inf-norm) of Gx <= h, Ax = b and lb <= x <= ub; NaN when x has a NaN or
+    inf entry or a residual is NaN.
+
+    Evaluated by compiled kernels (``build_kernels.max_violation_*``: one pass per constraint
+    block, no temporaries) for float64 dense or CSC matrices of matching shapes; anything else
+    through numpy (:func:`_primal_violation_numpy`, whose value this is up to rounding)."""
+    x = np.asarray(x)
+    if x.dtype != np.float64 or x.ndim != 1:
+        return _primal_violation_numpy(problem, x)
+    n = x.shape[0]
+    lb = _NO_BOUND if problem.lb is None else problem.lb
+    ub = _NO_BOUND if problem.ub is None else problem.ub
+    if not ((lb is _NO_BOUND or _is_vector(lb, n)) and (ub is _NO_BOUND or _is_vector(ub, n))):
+        return _primal_violation_numpy(problem, x)
+    k = build_kernels()
+    worst = k.box_violation(x, lb, ub, 0.0)
+    for m, v, equality in ((problem.G, problem.h, False), (problem.A, problem.b, True)):
+        if m is None or v is None:
+            continue
+        if type(v) is not np.ndarray or v.dtype != np.float64 or v.ndim != 1 or m.shape != (v.shape[0], n) \
+                or m.dtype != np.float64:
+            return _primal_violation_numpy(problem, x)
+        if not v.shape[0]:
+            continue
+        if type(m) is np.ndarray:
+            worst = k.max_violation_dense(m, x, v, equality, worst)
+        elif sp.isspmatrix_csc(m):
+            worst = k.max_violation_csc(m.data, m.indices, m.indptr, x, v, equality, worst)
+        else:
+            return _primal_violation_numpy(problem, x)
+    return float(worst)
+
+
+def _is_vector(a: object, n: int) -> bool:
+    """Whether ``a`` is a float64 ndarray of shape (n,) (what the violation kernels take)."""
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (n,)
+
+
+def _primal_violation_numpy(problem: qpsolvers.Problem, x: np.ndarray) -> float:
+    """:func:`primal_violation` in numpy, for any matrix type qpsolvers accepts."""
+    if not np.all(np.isfinite(x)):
+        return float("nan")
     worst = 0.0
     if problem.G is not None and problem.h is not None and problem.h.size:
         worst = max(worst, float(np.max(problem.G @ x - problem.h)))
@@ -46,7 +92,11 @@ def as_solver_input(problem: qpsolvers.Problem, solver: str) -> qpsolvers.Proble
     """The problem in the matrix type ``solver`` accepts: solvers that take only dense matrices
     (quadprog, daqp) get the sparse formulation's CSC matrices as dense arrays; qpsolvers would
     refuse them. Anything else is returned unchanged."""
-    if solver in qpsolvers.sparse_solvers or not problem.has_sparse:
+    if solver in qpsolvers.sparse_solvers:
+        return problem
+    if type(problem.P) in _DENSE_OR_NONE and type(problem.G) in _DENSE_OR_NONE and type(problem.A) in _DENSE_OR_NONE:
+        return problem  # what has_sparse says, without its isinstance checks against scipy's classes
+    if not problem.has_sparse:
         return problem
     dense = [m.toarray() if sp.issparse(m) else m for m in (problem.P, problem.G, problem.A)]
     return qpsolvers.Problem(dense[0], problem.q, dense[1], problem.h, dense[2], problem.b, problem.lb, problem.ub)
@@ -86,10 +136,10 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
         sol = Answer.from_solution(sol)
     if sol is None or sol.x is None or not sol.found:
         return SolveOutcome(sol, FAILED, elapsed, False, "solver returned no solution")
-    if not np.all(np.isfinite(sol.x)):
+    viol = primal_violation(problem, sol.x)  # NaN for a NaN/inf entry of x (or a NaN residual)
+    if viol != viol and not np.all(np.isfinite(sol.x)):
         return SolveOutcome(sol, FAILED, elapsed, False, "solution has NaN or inf")
-    viol = primal_violation(problem, sol.x)
-    if viol > MAX_PRIMAL_VIOLATION:
+    if not viol <= MAX_PRIMAL_VIOLATION:  # also rejects a NaN residual
         return SolveOutcome(sol, INACCURATE, elapsed, False, f"constraint violation {viol:.2e}")
     return SolveOutcome(sol, SOLVED, elapsed, False, None)
 
