@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from qpbench_husky.bench.campaign import ignores_initvals
 from qpbench_husky.bench.warmstart import (
     QPSOLVERS_INITVALS_IGNORED,
     WARM_COLD_NO_PREVIOUS,
     WARM_COLD_SIZE,
     WARM_SHIFTED,
     WARM_UNSHIFTED_LAYOUT,
-    ignores_initvals,
     layout_from_meta,
     shift_solution,
 )

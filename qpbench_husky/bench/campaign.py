@@ -33,11 +33,17 @@ from .paths import EXTRA_PATH_COLUMNS
 from .profiles import PROFILES, not_applicable_reason, solver_kwargs
 from .sources import ReplayInstance
 from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
-from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, ignores_initvals, layout_from_meta, shift_solution
+from .warmstart import (
+    QPSOLVERS_INITVALS_IGNORED,
+    WARM_COLD_NO_PREVIOUS,
+    WARM_NOT_APPLICABLE,
+    layout_from_meta,
+    shift_solution,
+)
 from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure, take_worker
 
 __all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
-           "run_chunk", "cell_order", "reported_infeasible", "AccuracyLane"]
+           "run_chunk", "cell_order", "reported_infeasible", "AccuracyLane", "ignores_initvals"]
 
 log = logging.getLogger(__name__)
 
@@ -326,6 +332,20 @@ def _invalid_rows(task: InstanceTask, base: dict[str, Any], problems: list[str])
             for pos, c in task.cells]
 
 
+def ignores_initvals(solver: str, path: str) -> bool:
+    """Whether ``solver`` on solve ``path`` makes the same call with or without a warm start: its
+    qpsolvers wrapper drops ``initvals`` (:data:`~.warmstart.QPSOLVERS_INITVALS_IGNORED`), or its
+    native backend has no warm start (``supports_warm_start`` False)."""
+    if path == "qpsolvers":
+        return solver in QPSOLVERS_INITVALS_IGNORED
+    if path == "native":
+        from .native import NATIVE_BACKENDS
+
+        backend = NATIVE_BACKENDS.get(solver)
+        return backend is not None and not backend.supports_warm_start
+    return False
+
+
 def _share_key(cell: CellSpec, kwargs: Mapping[str, Any], mode_free: bool) -> tuple[Any, ...] | None:
     """What makes two cells of one instance the same solver call:
 
@@ -333,7 +353,7 @@ def _share_key(cell: CellSpec, kwargs: Mapping[str, Any], mode_free: bool) -> tu
       makes the same call under each of them, so it is timed once and the other profiles' rows
       share that measurement (the stateless qpsolvers path only: a native backend is set up per
       profile);
-    * a solver that ignores warm starts on a path (:func:`~.warmstart.ignores_initvals`) makes the
+    * a solver that ignores warm starts on a path (:func:`ignores_initvals`) makes the
       same call in cold and warm mode: timed once for both (native: on one backend object that sees
       every instance in step order, see :func:`_chain`).
 

@@ -28,8 +28,7 @@ if TYPE_CHECKING:
     from ..controller.mpc_qp import DecisionLayout
 
 __all__ = ["shift_solution", "layout_from_meta", "WARM_SHIFTED", "WARM_UNSHIFTED_LAYOUT",
-           "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE", "QPSOLVERS_INITVALS_IGNORED",
-           "ignores_initvals"]
+           "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE", "QPSOLVERS_INITVALS_IGNORED"]
 
 #: Solvers whose qpsolvers wrapper never passes ``initvals`` to the solver: the only use of it in
 #: ``qpsolvers/solvers/<name>_.py`` (qpsolvers 4.x) is a warning (under ``verbose`` for clarabel,
@@ -37,6 +36,7 @@ __all__ = ["shift_solution", "layout_from_meta", "WARM_SHIFTED", "WARM_UNSHIFTED
 #: out). A warm call to them is the cold call: the replay times it once for both modes.
 #: ``tests/test_replay_warmstart.py`` checks each installed one answers bit for bit the same with
 #: and without ``initvals``. (QPALM is not here: its wrapper forwards ``initvals`` as a setting.)
+#: :func:`qpbench_husky.bench.campaign.ignores_initvals` adds the native backends without warm start.
 QPSOLVERS_INITVALS_IGNORED: frozenset[str] = frozenset({"clarabel", "ecos", "highs", "piqp", "quadprog"})
 
 #: Values of the results' ``warm_start`` column.
@@ -45,20 +45,6 @@ WARM_UNSHIFTED_LAYOUT = "unshifted-layout-unknown"  # same size, layout unknown:
 WARM_COLD_SIZE = "cold-size-changed"     # sizes differ and layout unknown: no usable warm start
 WARM_COLD_NO_PREVIOUS = "cold-no-previous"  # first step of a run, or previous solve failed
 WARM_NOT_APPLICABLE = "none"             # cold-mode cell
-
-
-def ignores_initvals(solver: str, path: str) -> bool:
-    """Whether ``solver`` on solve ``path`` makes the same call with or without a warm start: its
-    qpsolvers wrapper drops ``initvals`` (:data:`QPSOLVERS_INITVALS_IGNORED`), or its native backend
-    has no warm start (``supports_warm_start`` False)."""
-    if path == "qpsolvers":
-        return solver in QPSOLVERS_INITVALS_IGNORED
-    if path == "native":
-        from .native import NATIVE_BACKENDS
-
-        backend = NATIVE_BACKENDS.get(solver)
-        return backend is not None and not backend.supports_warm_start
-    return False
 
 
 def layout_from_meta(meta: Mapping[str, Any]) -> DecisionLayout | None:
