@@ -19,6 +19,7 @@ Layer: bench.
 from __future__ import annotations
 
 import logging
+import statistics
 import time
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
@@ -32,11 +33,17 @@ from .paths import EXTRA_PATH_COLUMNS
 from .profiles import PROFILES, not_applicable_reason, solver_kwargs
 from .sources import ReplayInstance
 from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
-from .warmstart import WARM_COLD_NO_PREVIOUS, WARM_NOT_APPLICABLE, shift_solution
-from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
+from .warmstart import (
+    QPSOLVERS_INITVALS_IGNORED,
+    WARM_COLD_NO_PREVIOUS,
+    WARM_NOT_APPLICABLE,
+    layout_from_meta,
+    shift_solution,
+)
+from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure, take_worker
 
 __all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
-           "run_chunk", "cell_order", "reported_infeasible", "AccuracyLane"]
+           "run_chunk", "cell_order", "reported_infeasible", "AccuracyLane", "ignores_initvals"]
 
 log = logging.getLogger(__name__)
 
@@ -254,12 +261,14 @@ def _evaluate(task: InstanceTask, cell: CellSpec, reply: SolveReply, reference: 
 
 
 def _timing_columns(reply: SolveReply, timed: bool) -> dict[str, Any]:
-    times = np.asarray(reply.times_s, dtype=float)
+    # Plain Python on the few repeats: numpy's reductions cost more in call overhead than they save.
+    times = [float(t) for t in reply.times_s]
+    n = len(times)
     return {
-        "timed": bool(timed and times.size > 0), "repeats": int(times.size),
-        "runtime_min_s": float(times.min()) if times.size else None,
-        "runtime_median_s": float(np.median(times)) if times.size else None,
-        "runtime_ci_rel": _finite_or_none(median_ci_rel(times.tolist())) if times.size >= 2 else None,
+        "timed": bool(timed and n > 0), "repeats": n,
+        "runtime_min_s": min(times) if n else None,
+        "runtime_median_s": statistics.median(times) if n else None,
+        "runtime_ci_rel": _finite_or_none(median_ci_rel(times)) if n >= 2 else None,
         "first_call_s": _finite_or_none(reply.first_call_s),
         "build_time_s": reply.build_time_s, "solve_time_s": reply.solve_time_s,
         "setup_time_s": reply.setup_time_s, "native_setup": reply.native_setup,
@@ -275,11 +284,14 @@ def _validation_errors(problem: Any) -> list[str]:
     return validate_problem(problem)
 
 
-#: Warm-start memory of one chunk: (solver, profile, path) -> (instance id, its x or None, its meta).
-_WarmMemory = dict[tuple[str, str, str], tuple[str, "np.ndarray | None", dict[str, Any]]]
+#: Warm-start memory of one chunk: (solver, profile, path) -> (instance id, the future of its row
+#: (whose second item is the x to carry, or None), its meta). Resolved only when the next instance's
+#: cell needs it, so the timing worker never waits for an answer's KKT check.
+_WarmMemory = dict[tuple[str, str, str], tuple[str, Any, dict[str, Any]]]
 
 
-def _warm_start(task: InstanceTask, cell: CellSpec, memory: _WarmMemory) -> tuple[np.ndarray | None, str, str | None]:
+def _warm_start(task: InstanceTask, cell: CellSpec, memory: _WarmMemory,
+                layout_of: Any = None) -> tuple[np.ndarray | None, str, str | None]:
     """(initvals, how they were made, previous instance id) for a cell: None and "none" in cold mode;
     in warm mode the same solver's answer to the run's previous instance (from this chunk, or
     recorded by an earlier session) shifted by one step."""
@@ -288,13 +300,14 @@ def _warm_start(task: InstanceTask, cell: CellSpec, memory: _WarmMemory) -> tupl
     chain = (cell.solver, cell.profile, cell.path)
     x_prev, meta_prev = None, task.prev_meta
     if chain in memory and memory[chain][0] == task.prev_instance_id:
-        _, x_prev, meta_prev = memory[chain]
+        _, future, meta_prev = memory[chain]
+        x_prev = future.result()[1]
     elif chain in task.seeds:
         x_prev = task.seeds[chain]
     if x_prev is None or meta_prev is None:
         return None, WARM_COLD_NO_PREVIOUS, None
     n_var = int(np.asarray(task.instance.problem.q).size)
-    initvals, how = shift_solution(x_prev, meta_prev, task.instance.meta, n_var)
+    initvals, how = shift_solution(x_prev, meta_prev, task.instance.meta, n_var, layout_of)
     return initvals, how, task.prev_instance_id
 
 
@@ -319,14 +332,47 @@ def _invalid_rows(task: InstanceTask, base: dict[str, Any], problems: list[str])
             for pos, c in task.cells]
 
 
-def _share_key(cell: CellSpec, kwargs: Mapping[str, Any]) -> tuple[Any, ...] | None:
-    """What makes two cells of one instance the same solver call: a solver whose settings do not
-    change between profiles (quadprog: no tolerance parameter) makes the same call under each of
-    them, so it is timed once and the other profiles' rows share that measurement. Only the
-    stateless qpsolvers path is shared (a native backend is set up per profile)."""
+def ignores_initvals(solver: str, path: str) -> bool:
+    """Whether ``solver`` on solve ``path`` makes the same call with or without a warm start: its
+    qpsolvers wrapper drops ``initvals`` (:data:`~.warmstart.QPSOLVERS_INITVALS_IGNORED`), or its
+    native backend has no warm start (``supports_warm_start`` False)."""
+    if path == "qpsolvers":
+        return solver in QPSOLVERS_INITVALS_IGNORED
+    if path == "native":
+        from .native import NATIVE_BACKENDS
+
+        backend = NATIVE_BACKENDS.get(solver)
+        return backend is not None and not backend.supports_warm_start
+    return False
+
+
+def _share_key(cell: CellSpec, kwargs: Mapping[str, Any], mode_free: bool) -> tuple[Any, ...] | None:
+    """What makes two cells of one instance the same solver call:
+
+    * a solver whose settings do not change between profiles (quadprog: no tolerance parameter)
+      makes the same call under each of them, so it is timed once and the other profiles' rows
+      share that measurement (the stateless qpsolvers path only: a native backend is set up per
+      profile);
+    * a solver that ignores warm starts on a path (:func:`ignores_initvals`) makes the
+      same call in cold and warm mode: timed once for both (native: on one backend object that sees
+      every instance in step order, see :func:`_chain`).
+
+    ``mode_free``: the cell's solver ignores warm starts on its path and both modes are replayed.
+    The key holds the mode when the call depends on it; None: the cell is never shared."""
+    mode = None if mode_free else cell.mode
+    if cell.path == "native":
+        return ("native", cell.solver, cell.profile) if mode_free else None
     if cell.path != "qpsolvers":
         return None
-    return (cell.solver, cell.mode, tuple(sorted((k, repr(v)) for k, v in kwargs.items())))
+    return (cell.solver, mode, tuple(sorted((k, repr(v)) for k, v in kwargs.items())))
+
+
+def _chain(dataset: str, run_id: Any, cell: CellSpec, mode_free: bool) -> str:
+    """Name of the native solver object a cell runs on: one per run and cell kind, so cold and warm
+    never share state, except for a backend without warm start (``mode_free``), whose cold and warm
+    steps are the same calls: one object then serves both modes."""
+    mode = "any" if mode_free else cell.mode
+    return f"{dataset}|{run_id}|{cell.solver}|{cell.profile}|{mode}"
 
 
 def _same_initvals(a: np.ndarray | None, b: np.ndarray | None) -> bool:
@@ -354,7 +400,7 @@ class AccuracyLane:
     def _own_worker(self) -> SolverWorker:
         # Created and used on the reference thread only (the child dies with the thread that made it).
         if self._worker is None:
-            self._worker = SolverWorker(timeout_s=self._timeout_s)
+            self._worker = take_worker(self._timeout_s)
             self._worker._ensure()
         return self._worker
 
@@ -420,8 +466,9 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
 
     ``execution`` supplies the execution columns (session_id, backend, n_workers). Cells that would
     make the same solver call as one already run on the instance (see :func:`_share_key`; same
-    warm start too) reuse its reply; their rows name the profile measured in
-    ``timing_shared_with`` and are classified at their own profile's tolerance.
+    warm start too, unless the solver ignores warm starts) reuse its reply; their rows name the
+    profile and mode measured in ``timing_shared_with`` and ``timing_shared_mode`` and are
+    classified at their own profile's tolerance.
 
     With an ``accuracy`` lane, each instance's reference is solved ahead on the lane's worker and
     answers are evaluated on its thread while ``worker`` times the next cells; the rows are the same.
@@ -450,6 +497,16 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         return {**row, **columns, "finished_unix_s": time.time()}, x_next
 
     pending: list[Any] | None = None  # row futures of the previous instance
+    both_modes = len(set(config.modes)) > 1
+    layouts: dict[int, Any] = {}  # id(meta) -> its decision layout, for the metas of this chunk
+
+    def layout_of(meta: Mapping[str, Any]) -> Any:
+        # The chunk's tasks hold their metas for the whole chunk, so an id is never reused here.
+        key = id(meta)
+        if key not in layouts:
+            layouts[key] = layout_from_meta(meta)
+        return layouts[key]
+
     prefetch(0)
     for i, task in enumerate(tasks):
         inst = task.instance
@@ -467,30 +524,31 @@ def run_chunk(chunk: Chunk, config: CampaignConfig, worker: SolverWorker,
         ref_future = refs.pop(i, None)
         prefetch(i + 1)
         futures = []
-        measured: dict[tuple[Any, ...], tuple[np.ndarray | None, str, SolveReply | WorkerFailure]] = {}
+        measured: dict[tuple[Any, ...], tuple[np.ndarray | None, CellSpec, SolveReply | WorkerFailure]] = {}
         for pos, cell in task.cells:
-            initvals, warm_how, warm_from = _warm_start(task, cell, memory)
+            initvals, warm_how, warm_from = _warm_start(task, cell, memory, layout_of)
             kwargs = solver_kwargs(cell.solver, cell.profile)
-            share = _share_key(cell, kwargs)
-            shared_with = None
-            if share is not None and share in measured and _same_initvals(measured[share][0], initvals):
-                _, shared_with, reply = measured[share]
+            mode_free = both_modes and ignores_initvals(cell.solver, cell.path)
+            share = _share_key(cell, kwargs, mode_free)
+            shared_with = shared_mode = None
+            if share is not None and share in measured and (mode_free or _same_initvals(measured[share][0], initvals)):
+                _, source, reply = measured[share]
+                shared_with, shared_mode = source.profile, source.mode
             else:
                 reply = worker.solve(SolveRequest(
                     solver=cell.solver, profile=cell.profile, path=cell.path, problem=inst.problem,
                     initvals=initvals, kwargs=kwargs, timing=config.timing, policy=config.policy,
-                    # native solver objects live per run and cell kind, so cold and warm never share state
-                    chain=f"{task.dataset}|{inst.meta.get('run_id')}|{cell.solver}|{cell.profile}|{cell.mode}",
-                    meta=inst.meta))
+                    chain=_chain(task.dataset, inst.meta.get("run_id"), cell, mode_free), meta=inst.meta,
+                    instance_key=f"{task.dataset}|{inst.instance_id}"))
                 if share is not None:
-                    measured[share] = (initvals, cell.profile, reply)
+                    measured[share] = (initvals, cell, reply)
             row = {**base, **_cell_key(cell), "order_in_instance": pos, "warm_start": warm_how,
                    "warm_from_instance": warm_from, "tolerance": PROFILES[cell.profile].tolerance,
-                   "timing_shared_with": shared_with}
+                   "timing_shared_with": shared_with, "timing_shared_mode": shared_mode}
             future = lane.evaluate(evaluate, task, cell, reply, ref_future, row)
             futures.append(future)
-            if cell.mode == "warm":  # the next step's warm start needs this answer's outcome now
-                memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, future.result()[1], inst.meta)
+            if cell.mode == "warm":  # the next step's warm start needs this answer's outcome
+                memory[(cell.solver, cell.profile, cell.path)] = (inst.instance_id, future, inst.meta)
         if pending is not None:
             yield [f.result()[0] for f in pending]
         pending = futures

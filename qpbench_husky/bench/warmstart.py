@@ -17,18 +17,27 @@ Layer: bench.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..controller.mpc_qp import DecisionLayout, MPCConfig, decision_layout
-from ..controller.solve import shift_plan
-from ..controller.types import N_INPUT
 from ..vocabulary import FORMULATIONS
 
+if TYPE_CHECKING:
+    from ..controller.mpc_qp import DecisionLayout
+
 __all__ = ["shift_solution", "layout_from_meta", "WARM_SHIFTED", "WARM_UNSHIFTED_LAYOUT",
-           "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE"]
+           "WARM_COLD_SIZE", "WARM_COLD_NO_PREVIOUS", "WARM_NOT_APPLICABLE", "QPSOLVERS_INITVALS_IGNORED"]
+
+#: Solvers whose qpsolvers wrapper never passes ``initvals`` to the solver: the only use of it in
+#: ``qpsolvers/solvers/<name>_.py`` (qpsolvers 4.x) is a warning (under ``verbose`` for clarabel,
+#: piqp and quadprog; always for ecos and highs, a ``warnings.warn`` the replay's worker filters
+#: out). A warm call to them is the cold call: the replay times it once for both modes.
+#: ``tests/test_replay_warmstart.py`` checks each installed one answers bit for bit the same with
+#: and without ``initvals``. (QPALM is not here: its wrapper forwards ``initvals`` as a setting.)
+#: :func:`qpbench_husky.bench.campaign.ignores_initvals` adds the native backends without warm start.
+QPSOLVERS_INITVALS_IGNORED: frozenset[str] = frozenset({"clarabel", "ecos", "highs", "piqp", "quadprog"})
 
 #: Values of the results' ``warm_start`` column.
 WARM_SHIFTED = "shifted"                 # previous solution moved one step, last block repeated
@@ -40,6 +49,11 @@ WARM_NOT_APPLICABLE = "none"             # cold-mode cell
 
 def layout_from_meta(meta: Mapping[str, Any]) -> DecisionLayout | None:
     """The decision layout of a logged MPC instance; None if the meta does not determine it."""
+    # The controller is imported only when an MPC layout is rebuilt (warm replays of our own logs):
+    # a cold replay, or one of foreign problems, never loads it.
+    from ..controller.mpc_qp import MPCConfig, decision_layout
+    from ..controller.types import N_INPUT
+
     schedule, first = meta.get("contact_schedule"), meta.get("first_input_index")
     if schedule is None or first is None or meta.get("formulation") not in FORMULATIONS:
         return None
@@ -54,17 +68,24 @@ def layout_from_meta(meta: Mapping[str, Any]) -> DecisionLayout | None:
 
 
 def shift_solution(x_prev: np.ndarray | None, meta_prev: Mapping[str, Any],
-                   meta_next: Mapping[str, Any], n_next: int) -> tuple[np.ndarray | None, str]:
+                   meta_next: Mapping[str, Any], n_next: int,
+                   layout_of: Callable[[Mapping[str, Any]], DecisionLayout | None] | None = None
+                   ) -> tuple[np.ndarray | None, str]:
     """Initial guess (n_next,) for the next instance from the previous solution, and how it was made
-    (one of the ``WARM_*`` values). Eliminated inputs read as 0; inputs newly eliminated are dropped."""
+    (one of the ``WARM_*`` values). Eliminated inputs read as 0; inputs newly eliminated are dropped.
+    ``layout_of`` replaces :func:`layout_from_meta` (e.g. a cache of it: a replay shifts every
+    solver's answer between the same two instances)."""
     if x_prev is None or not np.all(np.isfinite(x_prev)):
         return None, WARM_COLD_NO_PREVIOUS
     x_prev = np.asarray(x_prev, dtype=float)
-    prev, nxt = layout_from_meta(meta_prev), layout_from_meta(meta_next)
+    layout_of = layout_of or layout_from_meta
+    prev, nxt = layout_of(meta_prev), layout_of(meta_next)
     if (prev is None or nxt is None or prev.horizon != nxt.horizon or prev.formulation != nxt.formulation
             or prev.n_var != x_prev.size or nxt.n_var != n_next):
         if x_prev.size == n_next:
             return x_prev.copy(), WARM_UNSHIFTED_LAYOUT
         return None, WARM_COLD_SIZE
+    from ..controller.solve import shift_plan
+
     states = prev.states(x_prev) if prev.formulation == "sparse" else None
     return shift_plan(prev.inputs(x_prev), states, nxt), WARM_SHIFTED
