@@ -112,16 +112,7 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
     Every solver call runs in a worker subprocess (a crash or hang becomes an outcome); answers are
     judged by our own KKT check, never by the solver's flag. Results go to one Parquet file.
     """
-    from ..bench.worker import local_children, prestart_workers
-
-    if scheduler is None and n_workers >= 1:
-        # Start the worker children first: their imports (numpy, qpsolvers, every solver) then run on
-        # the other core while this process imports the harness and loads the data.
-        prestart_workers(local_children(n_workers))
-    from ..bench.campaign import CampaignConfig
-    from ..bench.profiles import not_applicable_reason, parse_profiles
-    from ..bench.replay import replay
-    from ..bench.timing import RepeatPolicy
+    from ..bench.worker import close_prestarted, local_children, prestart_workers
 
     if not math.isfinite(timeout_s) or timeout_s <= 0:
         raise InputError(f"--timeout must be a positive number of seconds, got {timeout_s}")
@@ -131,29 +122,41 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
         raise InputError(f"--min-time-ms must be >= 0, got {min_time_ms}")
     if not math.isfinite(ci_percent) or ci_percent < 0:
         raise InputError(f"--ci must be a percentage >= 0, got {ci_percent}")
-    config = CampaignConfig(
-        solvers=_parse_solvers(solvers), profiles=tuple(parse_profiles(settings)), modes=_parse_modes(modes),
-        paths=_parse_paths(paths), timing=timing,
-        policy=RepeatPolicy(min_repeats=min_repeats, min_total_s=min_time_ms * 1e-3, max_repeats=max_repeats,
-                            ci_rel=ci_percent * 1e-2 if ci_percent > 0 else None),
-        timeout_s=timeout_s, seed=seed, reference=reference)
-    options = {"datasets": [str(d) for d in datasets], "solvers": solvers, "settings": settings, "modes": modes,
-               "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
-               "ci_percent": ci_percent, "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
-               "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference}
-    report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler, progress=progress,
-                    limit=limit, options=options)
-    if as_json:
-        click.echo(json.dumps(report.to_json(), indent=2, default=str))
-        return
-    click.echo(f"{out}: {report.n_rows_written} cells run, {report.n_cells_skipped} already done, "
-               f"{report.wall_time_s:.1f} s")
-    timer = report.session["timer"]
-    click.echo(f"timer resolution {timer['min_step_s'] * 1e9:.0f} ns, harness overhead "
-               f"{timer['harness_overhead_s'] * 1e9:.0f} ns per timed call; sgm shift 10 us")
-    click.echo(_table(report.summary))
-    for solver in config.solvers:  # pairs left out of the results on purpose, with the reason
-        for profile in config.profiles:
-            reason = not_applicable_reason(solver, profile)
-            if reason is not None:
-                click.echo(f"profile {profile!r} does not apply to {solver} (not run): {reason}")
+    if scheduler is None and n_workers >= 1:
+        # Start the worker children first: their imports (numpy, qpsolvers, every solver) then run on
+        # the other core while this process imports the harness and loads the data.
+        prestart_workers(local_children(n_workers))
+    try:
+        from ..bench.campaign import CampaignConfig
+        from ..bench.profiles import not_applicable_reason, parse_profiles
+        from ..bench.replay import replay
+        from ..bench.timing import RepeatPolicy
+
+        config = CampaignConfig(
+            solvers=_parse_solvers(solvers), profiles=tuple(parse_profiles(settings)), modes=_parse_modes(modes),
+            paths=_parse_paths(paths), timing=timing,
+            policy=RepeatPolicy(min_repeats=min_repeats, min_total_s=min_time_ms * 1e-3, max_repeats=max_repeats,
+                                ci_rel=ci_percent * 1e-2 if ci_percent > 0 else None),
+            timeout_s=timeout_s, seed=seed, reference=reference)
+        options = {"datasets": [str(d) for d in datasets], "solvers": solvers, "settings": settings, "modes": modes,
+                   "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
+                   "ci_percent": ci_percent, "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
+                   "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference}
+        report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler, progress=progress,
+                        limit=limit, options=options)
+        if as_json:
+            click.echo(json.dumps(report.to_json(), indent=2, default=str))
+            return
+        click.echo(f"{out}: {report.n_rows_written} cells run, {report.n_cells_skipped} already done, "
+                   f"{report.wall_time_s:.1f} s")
+        timer = report.session["timer"]
+        click.echo(f"timer resolution {timer['min_step_s'] * 1e9:.0f} ns, harness overhead "
+                   f"{timer['harness_overhead_s'] * 1e9:.0f} ns per timed call; sgm shift 10 us")
+        click.echo(_table(report.summary))
+        for solver in config.solvers:  # pairs left out of the results on purpose, with the reason
+            for profile in config.profiles:
+                reason = not_applicable_reason(solver, profile)
+                if reason is not None:
+                    click.echo(f"profile {profile!r} does not apply to {solver} (not run): {reason}")
+    finally:
+        close_prestarted()  # children nobody took (e.g. bad input found after they were started)
