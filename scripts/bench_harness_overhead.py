@@ -21,7 +21,7 @@ replay's adaptive repeats); a solver whose bare loop itself drifts between round
 a stable ratio. "stable" means that interval is within +-2 % (more rounds narrow it). Usage::
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_harness_overhead.py \
-        [--instance PATH.npz] [--solvers all] [--rounds 7] [--calls 200] [--interleaved] [--json]
+        [--instance PATH.npz] [--solvers all] [--rounds N] [--calls N] [--interleaved] [--json]
 """
 
 from __future__ import annotations
@@ -122,12 +122,20 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--instance", type=Path, default=DEFAULT_INSTANCE, help="qpsolvers Problem .npz")
     parser.add_argument("--solvers", default="all", help="comma-separated, or 'all' installed")
-    parser.add_argument("--rounds", type=int, default=7)
-    parser.add_argument("--calls", type=int, default=200, help="timed calls per side per round")
+    # Interleaved defaults: many short batches (20 calls) cancel the load's drift, which moves a
+    # slow solver's bare loop by tens of percent within seconds; 200 rounds then put the 95 %
+    # interval of the median ratio within +-2 % for every solver, even on a loaded machine.
+    parser.add_argument("--rounds", type=int, default=None, help="default: 7, or 200 with --interleaved")
+    parser.add_argument("--calls", type=int, default=None,
+                        help="timed calls per side per round; default: 200, or 20 with --interleaved")
     parser.add_argument("--interleaved", action="store_true",
                         help="both sides in this process, batches alternating; median of per-round ratios")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    if args.rounds is None:
+        args.rounds = 200 if args.interleaved else 7
+    if args.calls is None:
+        args.calls = 20 if args.interleaved else 200
     if args.interleaved and args.rounds < MIN_INTERLEAVED_ROUNDS:
         print(f"bench_harness_overhead: error: --interleaved needs --rounds >= {MIN_INTERLEAVED_ROUNDS}",
               file=sys.stderr)
