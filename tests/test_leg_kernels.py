@@ -275,7 +275,7 @@ def test_leg_plan_equals_the_pinocchio_and_numpy_plan_along_a_beam_walk(monkeypa
 def test_step_check_equals_the_python_attitude_and_lags_pybullet_feet_by_one_step() -> None:
     geom = leg_geometry_of_urdf()
     rng = np.random.default_rng(8)
-    feet = np.empty((4, 3))
+    feet, pos_row, rpy_row = np.empty((4, 3)), np.empty(3), np.empty(3)
     with World(WorldConfig(terrain="beam", initial_foot_half_width_m=0.03)) as world:
         worst = moved = 0.0
         foot_z_before = None
@@ -285,7 +285,8 @@ def test_step_check_equals_the_python_attitude_and_lags_pybullet_feet_by_one_ste
             peak = rng.uniform(0.0, 3.0, 4)
             peak_np = np.maximum(peak, last)
             roll, pitch, yaw, base_z, foot_z = step_check(geom, state.base_pos_m, state.base_quat_xyzw,
-                                                          state.joint_q_rad, last, peak, feet)
+                                                          state.joint_q_rad, last, peak, pos_row, rpy_row, feet)
+            assert np.array_equal(pos_row, state.base_pos_m) and tuple(rpy_row) == (roll, pitch, yaw)
             assert foot_z == feet[:, 2].min()
             assert (roll, pitch, yaw) == roll_pitch_yaw_rad(state.base_quat_xyzw)  # the same bits
             assert base_z == state.base_pos_m[2] and np.array_equal(peak, peak_np)
@@ -301,7 +302,7 @@ def test_step_check_equals_the_python_attitude_and_lags_pybullet_feet_by_one_ste
     assert worst < 1e-7 < runner.FOOT_PRECHECK_MARGIN_M / 50 and moved > 1e-3
     peak = np.array([1.0, np.nan, 2.0, 0.0])
     step_check(geom, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad, np.array([np.nan, 1.0, 3.0, 0.0]), peak,
-               feet)
+               pos_row, rpy_row, feet)
     assert np.array_equal(peak, np.maximum(np.array([1.0, np.nan, 2.0, 0.0]), [np.nan, 1.0, 3.0, 0.0]), equal_nan=True)
 
 

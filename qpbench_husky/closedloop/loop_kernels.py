@@ -26,17 +26,21 @@ _roll_pitch_yaw = njit(cache=True)(roll_pitch_yaw_of)
 
 @njit(cache=True)
 def step_check(geom: np.ndarray, pos: np.ndarray, quat_xyzw: np.ndarray, q: np.ndarray, last_thrust_n: np.ndarray,
-               peak_thrust_n: np.ndarray, feet_out: np.ndarray) -> tuple[float, float, float, float, float]:
+               peak_thrust_n: np.ndarray, pos_out: np.ndarray, rpy_out: np.ndarray,
+               feet_out: np.ndarray) -> tuple[float, float, float, float, float]:
     """(roll, pitch, yaw) (rad, :func:`~qpbench_husky.state.roll_pitch_yaw_rad`'s very operations),
     the base height ``pos[2]`` (m) and the lowest foot-sphere centre (m, world; leg geometry table
     ``geom``, see :mod:`qpbench_husky.robot.leg_kernels`) of the state with root position ``pos``
     (3,), orientation ``quat_xyzw`` (4,) and joint angles ``q`` (12,). Also folds the thrusts applied
     over the last step, ``last_thrust_n`` (4,) (N), into ``peak_thrust_n`` (4,) in place, as
-    ``np.maximum(peak, last, out=peak)`` (a NaN wins). The four foot-sphere centres (m, world) go
-    into ``feet_out`` (4, 3)."""
+    ``np.maximum(peak, last, out=peak)`` (a NaN wins). Writes ``pos`` into ``pos_out`` (3,), the
+    attitude into ``rpy_out`` (3,) and the four foot-sphere centres (m, world) into ``feet_out``
+    (4, 3): the run loop's trace rows."""
     for i in range(4):
         v = last_thrust_n[i]
         if v > peak_thrust_n[i] or v != v:
             peak_thrust_n[i] = v
     roll, pitch, yaw = _roll_pitch_yaw(quat_xyzw[0], quat_xyzw[1], quat_xyzw[2], quat_xyzw[3])
+    pos_out[0], pos_out[1], pos_out[2] = pos[0], pos[1], pos[2]
+    rpy_out[0], rpy_out[1], rpy_out[2] = roll, pitch, yaw
     return roll, pitch, yaw, pos[2], foot_positions_m(geom, pos, quat_xyzw, q, feet_out)

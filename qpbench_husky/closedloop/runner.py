@@ -119,6 +119,13 @@ class _Trace:
         self.contact_force_rows = self.contact_force_n.reshape(n_max, 12)  # a view, for World.contact_forces(out)
         self.foot_pos_m = np.empty((n_max, 4, 3))
 
+    def next_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Views of row ``n`` (the next sample) of base_pos_m (3,), rpy_rad (3,) and foot_pos_m
+        (4, 3). The foot positions are the closed form of the measured state (Pinocchio's to
+        1e-12; PyBullet's link states would be those of the state before the last step)."""
+        n = self.n
+        return self.base_pos_m[n], self.rpy_rad[n], self.foot_pos_m[n]
+
     def arrays(self) -> dict[str, np.ndarray]:
         n = self.n
         return {"t_s": self.t_s[:n], "base_pos_m": self.base_pos_m[:n], "rpy_rad": self.rpy_rad[:n],
@@ -257,10 +264,16 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
     geom = leg_geometry_of_urdf()
     perf = time.perf_counter
     world_state, world_step, compute = world.state, world.step, controller.compute
-    feet = np.empty((4, 3))  # the measured state's foot-sphere centres, written by step_check
+    # step_check writes the measured state's base position, attitude and foot-sphere centres into
+    # the trace's next rows (views), every step: a sample step then only commits them (trace.n += 1).
+    pos_row, rpy_row, feet_row = trace.next_rows()
     step_check(geom, out.state.base_pos_m, out.state.base_quat_xyzw, out.state.joint_q_rad, zero_thrust,
-               zero_thrust.copy(), feet)  # loads the kernel before the clock starts
+               zero_thrust.copy(), pos_row, rpy_row, feet_row)  # loads the kernel before the clock starts
     foot_z_before = math.inf  # the previous state's lowest foot (none before the first step)
+    # A sample's contact forces are those PyBullet solved over the step after it: read once the
+    # next World.state() has fetched that step's contact points (which it does every step), so the
+    # trace adds no contact query of its own.
+    forces_row = None
     t_loop0 = perf()
     k = 0
     for k in range(n_steps + 1):
@@ -268,10 +281,13 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
         state = world_state()
         t1 = perf()
         t_physics += t1 - t0
+        if forces_row is not None:
+            world.contact_forces(forces_row)
+            forces_row = None
         # Also folds the previous step's applied thrust into the peak (the zeros of a fresh world
         # at k = 0), so the peak covers every step, the last one included.
         roll, pitch, yaw, base_z, foot_z = step_check(geom, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad,
-                                                      world.last_thrust_n, peak_thrust, feet)
+                                                      world.last_thrust_n, peak_thrust, pos_row, rpy_row, feet_row)
         abs_roll, abs_pitch = abs(roll), abs(pitch)
         if abs_roll > max_roll:  # the value max(max_roll, abs_roll) picks, NaN included
             max_roll = abs_roll
@@ -284,14 +300,9 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
                 break
         foot_z_before = foot_z
         sample = k % sample_every == 0
-        if sample:
+        if sample:  # base position, attitude and feet are in the rows already (step_check)
             i = trace.n
             trace.t_s[i] = state.t_s
-            trace.base_pos_m[i] = state.base_pos_m
-            trace.rpy_rad[i] = (roll, pitch, yaw)
-            # The closed form of the measured state (Pinocchio's to 1e-12): PyBullet's link states
-            # would be those of the state before the last step.
-            trace.foot_pos_m[i] = feet
         t2 = perf()
         torque, thrust = compute(state)
         if not thrust_on:
@@ -303,8 +314,9 @@ def _step_loop(world: World, controller: Controller, recorder: Any, n_steps: int
         t_controller += t3 - t2
         if sample:
             trace.thrust_n[i] = world.last_thrust_n
-            world.contact_forces(trace.contact_force_rows[i])
+            forces_row = trace.contact_force_rows[i]
             trace.n += 1
+            pos_row, rpy_row, feet_row = trace.next_rows()
         if recorder is not None:
             recorder.capture(world.t_s)
             t_record += perf() - t4
