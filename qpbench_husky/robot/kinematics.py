@@ -87,6 +87,8 @@ class Kinematics:
         self.leg_geometry = _leg_geometry(self.model, self._foot_ids)
         #: Magnitude of the model's gravity (m/s^2), pointing along -z.
         self.gravity_m_s2 = float(-self.model.gravity.linear[2])
+        #: What lever_arms reads, made on its first call (see _placement_views).
+        self._lever_views: tuple[Any, Any, list[np.ndarray] | None, np.ndarray] | None = None
         from . import lever_kernels
 
         #: (5, lever_kernels.BODY_COLS) body table (m, kg) of this model: thrusters, thrust axes and
@@ -199,9 +201,9 @@ class Kinematics:
         ``reference_m`` is the point the centroidal model treats as its CoM (3,). Returns three
         (4, 3) arrays in the world frame.
         """
-        views = self.__dict__.get("_lever_views")
+        views = self._lever_views
         if views is None or views[0] is not self.data:
-            views = self.__dict__["_lever_views"] = self._placement_views()
+            views = self._lever_views = self._placement_views()
         _, kernel, views_or_none, local = views
         if views_or_none is None:  # placements read afresh (see _placement_views)
             oMf = self.data.oMf
