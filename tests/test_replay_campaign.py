@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from qpbench_husky.bench.campaign import CampaignConfig
+from qpbench_husky.bench.campaign import CampaignConfig, cell_order
 from qpbench_husky.bench.profiles import PROFILES
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.results import KEY_COLUMNS, read_results
@@ -73,9 +73,21 @@ def test_outcomes_and_residuals_on_qps_with_known_solutions(box_run: Path, tmp_p
     assert session["environment"]["cpu_count"] >= 1 and "git_commit" in session["environment"]
     assert session["timer"]["min_step_s"] > 0 and session["timer"]["harness_overhead_s"] >= 0
     assert set(df["backend"]) == {"local"}
-    # cells of one instance ran in a random, seeded order, not solver after solver
-    orders = [tuple(df[df.instance_id == f"STEP{k}"].sort_values("order_in_instance")["solver"]) for k in range(3)]
-    assert len(set(orders)) > 1
+    # cells of one instance ran in the seeded random order drawn for that instance. The dataset label
+    # is the run's path, so the draw differs between test runs: compare with the draw, not with a
+    # fixed expectation (three draws of 5! orders can coincide, 1 run in 14 400)
+    for k in range(3):
+        rows = df[df.instance_id == f"STEP{k}"].sort_values("order_in_instance")
+        drawn = cell_order(str(rows["dataset"].iloc[0]), f"STEP{k}", 0, len(solvers))
+        assert tuple(rows["solver"]) == tuple(solvers[i] for i in drawn)
+        assert list(rows["order_in_instance"]) == list(range(len(solvers)))
+
+
+def test_cell_orders_differ_between_instances_of_one_dataset() -> None:
+    orders = {tuple(cell_order("box", f"STEP{k}", 0, 5)) for k in range(20)}
+    assert len(orders) > 10  # 20 draws of 5! = 120 orders: a fixed order would give 1
+    assert tuple(cell_order("box", "STEP3", 0, 5)) == tuple(cell_order("box", "STEP3", 0, 5))
+    assert sorted(cell_order("box", "STEP3", 7, 5)) == list(range(5))
 
 
 def test_invalid_instances_are_recorded_and_never_sent_to_a_solver(tmp_path: Path) -> None:
