@@ -126,3 +126,11 @@ def test_a_dask_local_cluster_runs_the_grid(tmp_path: Path) -> None:
     assert summary["ok"] == 2 and summary["backend"] == "dask"
     df, _ = read_closed_loop_results(tmp_path / "r.parquet")
     assert set(df["backend"]) == {"dask"} and df["survived"].all() and (df["worker_pid"] != os.getpid()).all()
+    # The in-process cluster's threads are gone and their run children with them; closing the kept
+    # workers (atexit does it) reaps those children instead of leaving them to interpreter exit.
+    from qpbench_husky.closedloop import execute
+
+    procs = [w._proc for w in execute._DASK_WORKERS.values() if w._proc is not None]
+    assert procs and {p.pid for p in procs} <= set(df["worker_pid"])
+    execute._close_dask_workers()
+    assert not execute._DASK_WORKERS and all(p.returncode is not None for p in procs)

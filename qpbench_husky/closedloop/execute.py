@@ -13,6 +13,7 @@ runs in this process and contains Python exceptions only.
 
 from __future__ import annotations
 
+import atexit
 import logging
 import os
 import queue
@@ -102,8 +103,20 @@ def run_local(configs: Sequence[RunConfig], n_workers: int, timeout_s: float, si
     run_threads(n_threads, drive, sink, "closed-loop")
 
 
+#: One child per Dask worker thread, kept across tasks (a run's child start-up is paid once).
 _DASK_WORKERS: dict[int, RunWorker] = {}
 _DASK_LOCK = threading.Lock()
+
+
+def _close_dask_workers() -> None:
+    """Stop (and reap) the children kept for Dask tasks. A child whose worker thread ended is dead
+    already (it dies with the thread that started it) but unreaped until closed here."""
+    with _DASK_LOCK:
+        while _DASK_WORKERS:
+            _DASK_WORKERS.popitem()[1].close()
+
+
+atexit.register(_close_dask_workers)  # a Dask worker process (or an in-process cluster's host) exits
 
 
 def _dask_task(config: RunConfig, timeout_s: float, n_workers: int) -> dict[str, Any]:
