@@ -4,16 +4,19 @@
 Both sides work on the same problems (``../shared/foreign/mpc_qpbenchmark/LIPMWALK*.npz``), the
 same six solvers and the four profiles, in this session, alternating which side goes first:
 
-* ours: ``qpbench-husky import DIR --out DS``, ``qpbench-husky replay DS --settings all`` (timing on:
-  >= 5 repeats per cell, reference solution per instance, our KKT check of every answer),
-  ``qpbench-husky report``;
+* ours, three commands: ``qpbench-husky import DIR --out DS``, ``qpbench-husky replay DS --settings
+  all`` (timing on: >= 5 repeats per cell, reference solution per instance, our KKT check of every
+  answer), ``qpbench-husky report``;
+* ours, one command: ``qpbench-husky replay DIR --settings all --report REPORT`` (the replay reads the
+  .npz folder with the import command's loader, validating every problem as ``import`` does, and
+  writes the same report at its end: the same work in one process);
 * qpbenchmark: ``qpbenchmark SET.py run`` (its single-shot timing, one call per cell; it writes
   its report at the end), on a test-set file this script writes (it loads the same .npz files and
   keeps the same six solvers).
 
 Each side is a fresh subprocess, so interpreter and import start-up is paid by both. The figure is
-the median over rounds of (our wall time / qpbenchmark's wall time), with its spread; target
-<= 0.5. Usage::
+the median over rounds of (our wall time / qpbenchmark's wall time), with its spread, for each of
+our two ways; target <= 0.5. Usage::
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_vs_qpbenchmark.py \
         [--rounds 3] [--foreign DIR] [--json]
@@ -35,6 +38,7 @@ import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 DEFAULT_FOREIGN = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
 SOLVERS = ("quadprog", "daqp", "piqp", "proxqp", "osqp", "clarabel")
@@ -98,6 +102,16 @@ def ours_s(foreign: Path, work: Path) -> dict[str, float]:
     }
 
 
+def ours_one_command_s(foreign: Path, work: Path) -> float:
+    """Wall time of ``replay DIR --report`` (the same work as :func:`ours_s`, one process), seconds."""
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir()
+    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import main; main()"]
+    return _run([*exe, "replay", str(foreign), "--solvers", ",".join(SOLVERS), "--settings", "all",
+                 "--out", str(work / "results.parquet"), "--report", str(work / "report"), "--no-progress"], work)
+
+
 def theirs_s(foreign: Path, work: Path) -> float:
     """Wall time of qpbenchmark's ``run`` (all settings, fresh results, report written), seconds."""
     if work.exists():
@@ -121,30 +135,36 @@ def main() -> int:
         print(f"bench_vs_qpbenchmark: error: {args.foreign}: no LIPMWALK*.npz problems", file=sys.stderr)
         return 2
     steps: list[dict[str, float]] = []
+    one: list[float] = []
     theirs: list[float] = []
     with tempfile.TemporaryDirectory(prefix="qpbench-vs-qpb-") as tmp:
         for r in range(args.rounds):
             # Alternate which side goes first, so a load change on this shared machine hits both.
-            if r % 2 == 0:
+            ours_first = r % 2 == 0
+            if ours_first:
                 steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
-                theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
-            else:
-                theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
+                one.append(ours_one_command_s(args.foreign, Path(tmp) / "ours-one"))
+            theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
+            if not ours_first:
+                one.append(ours_one_command_s(args.foreign, Path(tmp) / "ours-one"))
                 steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
     ours = [sum(s.values()) for s in steps]
-    ratios = [o / t for o, t in zip(ours, theirs)]
-    out = {"rounds": args.rounds, "solvers": list(SOLVERS), "ours_s": ours, "ours_steps_s": steps,
-           "qpbenchmark_s": theirs,
-           "ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios),
-           "target": TARGET_RATIO}
-    out["ok"] = out["ratio_median"] <= TARGET_RATIO
+    out: dict[str, Any] = {"rounds": args.rounds, "solvers": list(SOLVERS), "ours_s": ours, "ours_steps_s": steps,
+                           "ours_one_command_s": one, "qpbenchmark_s": theirs, "target": TARGET_RATIO}
+    for name, values in (("three_commands", ours), ("one_command", one)):
+        ratios = [o / t for o, t in zip(values, theirs)]
+        out[name] = {"ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios)}
+    out["ok"] = min(out["three_commands"]["ratio_median"], out["one_command"]["ratio_median"]) <= TARGET_RATIO
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"ours (import + replay + report) / qpbenchmark (run with report): median {out['ratio_median']:.3f} "
-              f"(min {out['ratio_min']:.3f}, max {out['ratio_max']:.3f}) over {args.rounds} rounds; "
-              f"target <= {TARGET_RATIO}")
-        print(f"  ours {', '.join(f'{v:.2f}' for v in ours)} s; qpbenchmark {', '.join(f'{v:.2f}' for v in theirs)} s")
+        for name, label in (("three_commands", "import + replay + report"), ("one_command", "replay DIR --report")):
+            r = out[name]
+            print(f"ours ({label}) / qpbenchmark (run with report): median {r['ratio_median']:.3f} "
+                  f"(min {r['ratio_min']:.3f}, max {r['ratio_max']:.3f}) over {args.rounds} rounds; "
+                  f"target <= {TARGET_RATIO}")
+        print(f"  ours, three commands {', '.join(f'{v:.2f}' for v in ours)} s; one command "
+              f"{', '.join(f'{v:.2f}' for v in one)} s; qpbenchmark {', '.join(f'{v:.2f}' for v in theirs)} s")
         for name in ("import", "replay", "report"):
             print(f"  ours, {name}: {', '.join(f'{s[name]:.2f}' for s in steps)} s")
     return 0 if out["ok"] else 1

@@ -239,6 +239,46 @@ def test_unreadable_dataset_is_reported_after_the_readable_ones_are_replayed(box
     assert len(df) == 3 and set(df["outcome"]) == {"solved"}
 
 
+def test_report_option_writes_the_report_of_the_results_in_the_same_run(box_run: Path, tmp_path: Path) -> None:
+    out, report_dir = tmp_path / "r.parquet", tmp_path / "rep"
+    res = run_cli("replay", str(box_run), "--solvers", "quadprog,daqp", "--out", str(out), "--report", str(report_dir),
+                  "--no-progress", "--no-reference")
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.strip().splitlines()
+    assert lines[-2] == f"report: {report_dir / 'report.md'}, {report_dir / 'report.html'}"
+    assert lines[-1].startswith("pick: ")  # the lines `qpbench-husky report` prints, after the replay's table
+    md = (report_dir / "report.md").read_text()
+    df, _ = read_results(out)
+    assert len(df) == 6 and "From `r.parquet` (replay-results): 6 replay cells on 3 MPC QP instances" in md
+    assert "daqp" in md and "quadprog" in md and (report_dir / "report.html").stat().st_size > 0
+    # --json: the replay's summary carries the report's
+    res = run_cli("replay", str(box_run), "--solvers", "quadprog,daqp", "--out", str(out), "--report", str(report_dir),
+                  "--no-progress", "--no-reference", "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["n_rows_written"] == 0 and doc["report"]["report_md"] == str(report_dir / "report.md")
+
+
+@pytest.mark.parametrize("name", ["report.md", "page.html", "a_file"])
+def test_bad_report_dir_is_refused_before_any_cell_runs(box_run: Path, tmp_path: Path, name: str) -> None:
+    target = tmp_path / name
+    if name == "a_file":
+        target.write_text("not a directory")
+    res = run_cli("replay", str(box_run), "--solvers", "quadprog", "--out", str(tmp_path / "r.parquet"),
+                  "--report", str(target), "--no-progress")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"qpbench-husky: error: --report {target}:")
+    assert not (tmp_path / "r.parquet").exists()  # refused before the replay, not after it
+
+
+def test_report_option_reports_the_readable_datasets_when_one_is_unreadable(box_run: Path, tmp_path: Path) -> None:
+    res = run_cli("replay", str(box_run), str(tmp_path / "nope"), "--solvers", "quadprog", "--out",
+                  str(tmp_path / "r.parquet"), "--report", str(tmp_path / "rep"), "--no-progress", "--no-reference")
+    assert res.returncode == 2 and "1 of 2 datasets not replayed" in res.stderr
+    assert (tmp_path / "rep" / "report.md").exists() and "report: " in res.stdout
+
+
 def test_cli_json_summary(box_run: Path, tmp_path: Path) -> None:
     res = run_cli("replay", str(box_run), "--solvers", "quadprog,daqp", "--settings", "default,high_accuracy",
                   "--out", str(tmp_path / "r.parquet"), "--json", "--no-progress")

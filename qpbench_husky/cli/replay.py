@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from ..errors import InputError
+from ..errors import DatasetError, InputError
 from ..vocabulary import MODES
 
 __all__ = ["command"]
@@ -51,6 +51,22 @@ def _parse_paths(text: str) -> tuple[str, ...]:
     if not names:
         raise InputError("--paths: no path given")
     return check_choice("--paths", "path", names, tuple(SOLVE_PATHS))
+
+
+def _write_report(out: Path, report_dir: Path) -> dict[str, Any]:
+    """Write the report of the results ``out`` into ``report_dir``; return its summary (the
+    ``report --json`` document)."""
+    from ..report.build import write_report
+
+    return write_report([out], report_dir, option="--report")
+
+
+def _echo_report(summary: dict[str, Any], as_json: bool) -> None:
+    """The report's lines of ``qpbench-husky report`` (none with ``--json``: the summary carries them)."""
+    if not as_json:
+        from .report import echo_report_summary
+
+        echo_report_summary(summary)
 
 
 def _us(value: float | None) -> str:
@@ -102,11 +118,14 @@ def _table(summary: list[dict[str, Any]]) -> str:
 @click.option("--reference/--no-reference", default=True,
               help="Compute a reference solution per instance (cost error, |delta u_0|).")
 @click.option("--progress/--no-progress", default=True, help="Progress bar on stderr.")
+@click.option("--report", "report_dir", default=None, type=click.Path(path_type=Path),
+              help="Also write the report of OUT (DIR/report.md, DIR/report.html, as `qpbench-husky report "
+                   "OUT --out DIR`) once the replay ends, in the same process.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable per-solver summary.")
 def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str, paths: str, out: Path,
             timeout_s: float, min_repeats: int, ci_percent: float, min_time_ms: float, max_repeats: int, timing: bool,
             n_workers: int, scheduler: str | None, seed: int, limit: int | None, reference: bool,
-            progress: bool, as_json: bool) -> None:
+            progress: bool, report_dir: Path | None, as_json: bool) -> None:
     """Replay logged QP instances across solvers: runtime, accuracy, warm start, isolation.
 
     Every solver call runs in a worker subprocess (a crash or hang becomes an outcome); answers are
@@ -122,6 +141,10 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
         raise InputError(f"--min-time-ms must be >= 0, got {min_time_ms}")
     if not math.isfinite(ci_percent) or ci_percent < 0:
         raise InputError(f"--ci must be a percentage >= 0, got {ci_percent}")
+    if report_dir is not None:
+        from ..report.out_dir import check_report_dir
+
+        check_report_dir(report_dir, "--report")  # before the long work, not after it
     if scheduler is None and n_workers >= 1:
         # Start the worker children first: their imports (numpy, qpsolvers, every solver) then run on
         # the other core while this process imports the harness and loads the data.
@@ -142,10 +165,19 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
                    "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
                    "ci_percent": ci_percent, "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
                    "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference}
-        report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler, progress=progress,
-                        limit=limit, options=options)
+        options["report"] = None if report_dir is None else str(report_dir)
+        try:
+            report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler,
+                            progress=progress, limit=limit, options=options)
+        except DatasetError:
+            # Unreadable datasets: the readable ones were replayed and saved; report those, then
+            # say what was not read (exit 2).
+            if report_dir is not None and out.exists():
+                _echo_report(_write_report(out, report_dir), as_json)
+            raise
+        written = None if report_dir is None else _write_report(out, report_dir)
         if as_json:
-            click.echo(json.dumps(report.to_json(), indent=2, default=str))
+            click.echo(json.dumps({**report.to_json(), "report": written}, indent=2, default=str))
             return
         click.echo(f"{out}: {report.n_rows_written} cells run, {report.n_cells_skipped} already done, "
                    f"{report.wall_time_s:.1f} s")
@@ -158,5 +190,7 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
                 reason = not_applicable_reason(solver, profile)
                 if reason is not None:
                     click.echo(f"profile {profile!r} does not apply to {solver} (not run): {reason}")
+        if written is not None:
+            _echo_report(written, as_json)
     finally:
         close_prestarted()  # children nobody took (e.g. bad input found after they were started)

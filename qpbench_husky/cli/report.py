@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import click
 
-__all__ = ["command"]
+__all__ = ["command", "echo_report_summary"]
 
 
 @click.command(name="report")
@@ -26,6 +27,11 @@ def command(results: tuple[Path, ...], out_dir: Path, as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps(summary, default=str))
         return
+    echo_report_summary(summary)
+
+
+def echo_report_summary(summary: dict[str, Any]) -> None:
+    """The written report's paths and its pick at the default target, two lines on stdout."""
     click.echo(f"report: {summary['report_md']}, {summary['report_html']}")
     best = summary["pick"]
     click.echo("pick: no configuration qualifies" if best is None else

@@ -20,6 +20,7 @@ from . import tables as T
 from .document import Document, Paragraph, Section, Table, render_html, render_markdown
 from .facts import facts_table
 from .inputs import ResultsSet, load_results
+from .out_dir import check_report_dir
 from .pick import PickRules, pick_configurations, rules_dict
 
 __all__ = ["build_document", "write_report", "SECTION_ANCHORS", "pick_table", "picks_by_profile"]
@@ -230,21 +231,19 @@ def _bytes_writer(data: bytes) -> Callable[[Path], None]:
     return write
 
 
-def write_report(paths: Sequence[str | Path], out_dir: str | Path, rules: PickRules | None = None) -> dict[str, Any]:
+def write_report(paths: Sequence[str | Path], out_dir: str | Path, rules: PickRules | None = None,
+                 option: str = "--out") -> dict[str, Any]:
     """Write ``out_dir/report.md`` (with ``figures/*.png``) and ``out_dir/report.html``; return the
-    summary of :func:`build_document` plus the written paths."""
-    out_dir = Path(out_dir)
-    if out_dir.suffix in (".md", ".html"):
-        raise InputError(f"--out {out_dir}: give a directory; report.md and report.html are written into it")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"--out {out_dir}: exists and is not a directory")
+    summary of :func:`build_document` plus the written paths. ``option`` names ``out_dir`` in the
+    error for a directory that cannot take the report (:func:`~.out_dir.check_report_dir`)."""
+    out_dir = check_report_dir(out_dir, option)
     results = load_results(paths)  # checks every file before anything is written
     doc, summary = build_document(results, rules)
     fig_dir = out_dir / "figures"
     try:
         fig_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"--out {out_dir}: cannot create the directory ({exc.strerror or exc})") from None
+        raise InputError(f"{option} {out_dir}: cannot create the directory ({exc.strerror or exc})") from None
     for fig in doc.figures():
         atomic_write(fig_dir / f"{fig.name}.png", _bytes_writer(fig.png))
     atomic_write_text(out_dir / "report.md", render_markdown(doc))
