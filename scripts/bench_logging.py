@@ -9,7 +9,10 @@ Figures: ``loop_wall_s`` is the runner's stepping-loop wall time (``summary["wal
 ``total_s`` also counts setup (world, controller, opening the logger) - the logger's one-off
 start-up cost shows there. Overhead = median(with) / median(without) - 1. The per-instance cost
 of the logger alone (append + chunk writes, no simulation) is measured on the QPs the run logged,
-and compared to the per-MPC-step wall time of the loop without logging.
+and compared to the per-MPC-step wall time of the loop without logging. The hook's own time in the
+loop (the controller's ``timing_s["hooks"]``) over the loop wall without logging is the steadiest
+figure of the logger's share: a difference of two loop walls moves with the machine's load by more
+than the logger costs.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         loop: dict[str, list[float]] = {m: [] for m in modes}
         total: dict[str, list[float]] = {m: [] for m in modes}
+        hooks: dict[str, list[float]] = {m: [] for m in modes}
         summaries = {}
         for r in range(args.repeats):
             for mode in modes:  # interleaved, so drift in machine load hits every mode alike
@@ -67,6 +71,7 @@ def main() -> None:
                         result = run_scenario(base, hooks=[logger])
                 total[mode].append(time.perf_counter() - start)
                 loop[mode].append(result.summary["wall_s"])
+                hooks[mode].append(result.summary["timing_s"].get("hooks", 0.0))
                 summaries[mode] = result.summary
         n_instances = len(open_dataset(Path(tmp) / "run0"))
 
@@ -94,6 +99,10 @@ def main() -> None:
         "loop_wall_s": loop, "total_s": total, "median_loop_wall_s": med["loop"], "median_total_s": med["total"],
         "loop_overhead": {m: med["loop"][m] / med["loop"]["off"] - 1.0 for m in modes[1:]},
         "total_overhead": {m: med["total"][m] / med["total"]["off"] - 1.0 for m in modes[1:]},
+        # The hook's own time, timed in the loop by the controller ("hooks"): steadier than a
+        # difference of two loop walls, which this VM's load moves by more than the logger costs.
+        "hook_in_loop_per_instance_s": {m: statistics.median(hooks[m]) / n_instances for m in modes[1:]},
+        "hook_in_loop_vs_loop": {m: statistics.median(hooks[m]) / med["loop"]["off"] for m in modes[1:]},
         "logger_alone_per_instance_s": statistics.median(per_instance),
         "loop_wall_per_mpc_step_s": step_wall_s,
         "logger_alone_vs_step_wall": statistics.median(per_instance) / step_wall_s,
@@ -109,6 +118,8 @@ def main() -> None:
         print(f"  {mode:<15} loop wall {med['loop'][mode]:.3f} s vs {med['loop']['off']:.3f} s without: "
               f"{100 * figures['loop_overhead'][mode]:+.1f} %; incl. setup {med['total'][mode]:.3f} s vs "
               f"{med['total']['off']:.3f} s: {100 * figures['total_overhead'][mode]:+.1f} %")
+        print(f"  {'':<15} its hook, timed in the loop: {1e6 * figures['hook_in_loop_per_instance_s'][mode]:.0f} us "
+              f"per QP = {100 * figures['hook_in_loop_vs_loop'][mode]:.1f} % of the loop without logging")
     print(f"  logger alone: {1e6 * figures['logger_alone_per_instance_s']:.0f} us per instance = "
           f"{100 * figures['logger_alone_vs_step_wall']:.1f} % of the {1e3 * step_wall_s:.2f} ms loop wall per MPC "
           f"step, {100 * figures['logger_alone_vs_1ms_budget']:.1f} % of a 1 ms step budget")
