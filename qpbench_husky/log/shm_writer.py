@@ -36,6 +36,7 @@ import mmap
 import multiprocessing
 import os
 import pickle
+import struct
 import tempfile
 import time
 from pathlib import Path
@@ -136,6 +137,11 @@ def _decode(head: bytes, raw: list[np.ndarray]) -> tuple[Any, Any, Any]:
                         x0=get(x0), x_ref=get(x_ref), solver=solver, solver_settings=settings,
                         first_input_index=get(first))
     return problem, outcome, meta
+
+
+#: A record's first 16 bytes: its total size and its pickled head's size (native uint64s, as the
+#: writer reads them through a numpy uint64 view).
+_RECORD_HEADER = struct.Struct("=QQ")
 
 
 def _aligned(n: int) -> int:
@@ -252,6 +258,7 @@ class SharedMemoryInstanceLogger:
             os.close(fd)
         self._control = np.ndarray((_CONTROL_BYTES // 8,), dtype=np.int64, buffer=self._mm)
         self._ring = np.ndarray((self._ring_bytes,), dtype=np.uint8, buffer=self._mm, offset=_CONTROL_BYTES)
+        self._ring_view = memoryview(self._ring)
         # Touch every page now: a first-touch page fault costs microseconds on this VM, and in the
         # loop they made each step's copy 5x slower.
         self._ring.fill(0)
@@ -288,7 +295,8 @@ class SharedMemoryInstanceLogger:
 
     def _put(self, head: bytes, arrays: list[np.ndarray]) -> None:
         ring, size = self._ring, self._ring_bytes
-        total = 16 + _aligned(len(head)) + sum(_aligned(a.nbytes) for a in arrays)
+        sizes = [a.nbytes for a in arrays]
+        total = 16 + _aligned(len(head)) + sum((n + 7) & ~7 for n in sizes)
         if total > size:
             raise InputError(f"instance of {total} bytes exceeds the {size}-byte log ring")
         off = self._pos % size
@@ -305,15 +313,17 @@ class SharedMemoryInstanceLogger:
                 ring[off:off + 8].view(np.uint64)[0] = 0  # wrap marker
             self._pos += pad
             off = 0
-        ring[off:off + 8].view(np.uint64)[0] = total
-        ring[off + 8:off + 16].view(np.uint64)[0] = len(head)
+        # Byte copies through a memoryview: half the cost of numpy slice assignment per array, and
+        # a record has ~15 arrays (this runs in the control loop, once per MPC step).
+        view = self._ring_view
+        _RECORD_HEADER.pack_into(view, off, total, len(head))
         cursor = off + 16
-        ring[cursor:cursor + len(head)] = np.frombuffer(head, dtype=np.uint8)
+        view[cursor:cursor + len(head)] = head
         cursor += _aligned(len(head))
-        for a in arrays:
-            n = a.nbytes
-            ring[cursor:cursor + n] = a.reshape(-1).view(np.uint8)
-            cursor += _aligned(n)
+        for a, n in zip(arrays, sizes):
+            if n:  # (a memoryview of an empty 2-D array cannot be cast to bytes)
+                view[cursor:cursor + n] = memoryview(a).cast("B")
+            cursor += (n + 7) & ~7  # _aligned(n), inline: this loop runs ~15 times per MPC step
         self._pos += total
         self._ready.release()  # publishes the record (and is the barrier after writing it)
 
