@@ -102,14 +102,33 @@ def ours_s(foreign: Path, work: Path) -> dict[str, float]:
     }
 
 
-def ours_one_command_s(foreign: Path, work: Path) -> float:
-    """Wall time of ``replay DIR --report`` (the same work as :func:`ours_s`, one process), seconds."""
+def ours_one_command_s(foreign: Path, work: Path) -> tuple[float, dict[str, float]]:
+    """Wall time of ``replay DIR --report`` (the same work as :func:`ours_s`, one process), seconds,
+    and where it went, from the results' own clocks: ``startup`` (process start to the first row),
+    ``cells`` (first to last row: the timing worker's busy span), ``after`` (last row to exit:
+    compaction, summary, the report), and within ``cells`` the solver calls' own time
+    (``timed_calls``: median x repeats of every measured cell; ``first_calls``: the evaluated calls)."""
+    from qpbench_husky.bench.results import read_results
+
     if work.exists():
         shutil.rmtree(work)
     work.mkdir()
     exe = [sys.executable, "-c", "from qpbench_husky.cli.main import main; main()"]
-    return _run([*exe, "replay", str(foreign), "--solvers", ",".join(SOLVERS), "--settings", "all",
+    started = time.time()
+    wall = _run([*exe, "replay", str(foreign), "--solvers", ",".join(SOLVERS), "--settings", "all",
                  "--out", str(work / "results.parquet"), "--report", str(work / "report"), "--no-progress"], work)
+    df, _ = read_results(work / "results.parquet")
+    measured = df[df["timing_shared_with"].isna() & df["timing_shared_mode"].isna()]
+    first, last = float(df["finished_unix_s"].min()), float(df["finished_unix_s"].max())
+    return wall, {"startup": first - started, "cells": last - first, "after": started + wall - last,
+                  "timed_calls": float((measured["runtime_median_s"] * measured["repeats"]).sum()),
+                  "first_calls": float(measured["first_call_s"].sum())}
+
+
+def _one(walls: list[float], splits: list[dict[str, float]], foreign: Path, work: Path) -> None:
+    wall, split = ours_one_command_s(foreign, work)
+    walls.append(wall)
+    splits.append(split)
 
 
 def theirs_s(foreign: Path, work: Path) -> float:
@@ -136,6 +155,7 @@ def main() -> int:
         return 2
     steps: list[dict[str, float]] = []
     one: list[float] = []
+    one_split: list[dict[str, float]] = []
     theirs: list[float] = []
     with tempfile.TemporaryDirectory(prefix="qpbench-vs-qpb-") as tmp:
         for r in range(args.rounds):
@@ -143,14 +163,17 @@ def main() -> int:
             ours_first = r % 2 == 0
             if ours_first:
                 steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
-                one.append(ours_one_command_s(args.foreign, Path(tmp) / "ours-one"))
+                _one(one, one_split, args.foreign, Path(tmp) / "ours-one")
             theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
             if not ours_first:
-                one.append(ours_one_command_s(args.foreign, Path(tmp) / "ours-one"))
+                _one(one, one_split, args.foreign, Path(tmp) / "ours-one")
                 steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
     ours = [sum(s.values()) for s in steps]
     out: dict[str, Any] = {"rounds": args.rounds, "solvers": list(SOLVERS), "ours_s": ours, "ours_steps_s": steps,
-                           "ours_one_command_s": one, "qpbenchmark_s": theirs, "target": TARGET_RATIO}
+                           "ours_one_command_s": one, "ours_one_command_split_s": one_split,
+                           "qpbenchmark_s": theirs, "target": TARGET_RATIO}
+    # The floor: the timing worker's busy span alone, over qpbenchmark's whole run.
+    out["cells_over_qpbenchmark"] = statistics.median(p["cells"] / t for p, t in zip(one_split, theirs))
     for name, values in (("three_commands", ours), ("one_command", one)):
         ratios = [o / t for o, t in zip(values, theirs)]
         out[name] = {"ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios)}
@@ -167,6 +190,10 @@ def main() -> int:
               f"{', '.join(f'{v:.2f}' for v in one)} s; qpbenchmark {', '.join(f'{v:.2f}' for v in theirs)} s")
         for name in ("import", "replay", "report"):
             print(f"  ours, {name}: {', '.join(f'{s[name]:.2f}' for s in steps)} s")
+        for name in ("startup", "cells", "after", "timed_calls", "first_calls"):
+            print(f"  ours, one command, {name}: {', '.join(f'{p[name]:.2f}' for p in one_split)} s")
+        print(f"  the cells alone (first to last result row) / qpbenchmark: median "
+              f"{out['cells_over_qpbenchmark']:.3f}")
     return 0 if out["ok"] else 1
 
 
