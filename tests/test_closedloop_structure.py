@@ -78,6 +78,9 @@ class _Recorder:
             self.steps += 1
         return hook
 
+    def before_loop(self) -> None:
+        self.ready_at_steps = self.steps  # the loop has not started: no MPC step yet
+
     def finish(self, result) -> None:  # noqa: ANN001
         self.result = result
 
@@ -85,7 +88,7 @@ class _Recorder:
 def test_observers_get_a_hook_per_mpc_step_and_the_result() -> None:
     rec = _Recorder()
     result = run_scenario(RunOptions("trot", duration_s=0.2), observers=[rec])
-    assert rec.steps == 20 and rec.result is result
+    assert rec.steps == 20 and rec.result is result and rec.ready_at_steps == 0
 
 
 def test_a_qp_log_observer_writes_one_dataset(tmp_path: Path) -> None:

@@ -108,3 +108,20 @@ def test_a_producer_that_never_closes_does_not_hang_and_loses_nothing(tmp_path: 
     subprocess.run([sys.executable, str(path), str(tmp_path / "ds")], check=True, timeout=60)
     assert len(open_dataset(tmp_path / "ds")) == 30
     assert (tmp_path / "ds" / "_manifest.json").exists()  # closed at interpreter exit
+
+
+def test_wait_ready_returns_once_the_writer_consumes_and_reports_a_dead_writer(tmp_path: Path) -> None:
+    from qpbench_husky.errors import DatasetError
+
+    logger = SharedMemoryInstanceLogger(tmp_path / "ok", {"seed": 1})
+    assert logger.wait_ready(timeout_s=60.0)
+    assert logger._control[1] == 3  # ready: the writer has opened the dataset
+    logger(*next(_steps(1, "dense")))
+    logger.close()
+    assert len(open_dataset(tmp_path / "ok")) == 1
+    # a writer killed while it starts: the producer's wait says so instead of waiting forever
+    dead = SharedMemoryInstanceLogger(tmp_path / "dead", {"seed": 1})
+    dead._proc.kill()
+    dead._proc.join()
+    with pytest.raises(DatasetError, match="log writer died"):
+        dead.wait_ready(timeout_s=60.0)

@@ -24,6 +24,9 @@ class _PlotObserver:
     def start(self, *args: object) -> None:
         return None
 
+    def before_loop(self) -> None:
+        return None
+
     def finish(self, result: object) -> None:
         if result is not None:
             from ..report.plots import plot_run  # the report module needs matplotlib

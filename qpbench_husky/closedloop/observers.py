@@ -37,6 +37,14 @@ class QPLogObserver:
         self._logger = logger_for_run(SimpleNamespace(log_dir=self.log_dir), meta)
         return self._logger
 
+    def before_loop(self) -> None:
+        """Wait for the log's writer process to be up (its imports must not share the machine with
+        the timed loop); part of the run's setup time."""
+        from ..log.shm_writer import SharedMemoryInstanceLogger
+
+        if isinstance(self._logger, SharedMemoryInstanceLogger):
+            self._logger.wait_ready()
+
     def finish(self, result: Any) -> None:
         if self._logger is not None:
             self._logger.close()

@@ -71,9 +71,15 @@ class RunResult:
 
 class RunObserver(Protocol):
     """Attaches to one run: :meth:`start` may return a step hook for the controller (called after
-    every MPC solve); :meth:`finish` gets the result, or None when the run raised."""
+    every MPC solve); :meth:`before_loop` runs when the run is set up; :meth:`finish` gets the
+    result, or None when the run raised."""
 
     def start(self, options: RunOptions, spec: ScenarioSpec, world_config: WorldConfig) -> StepHook | None: ...
+
+    def before_loop(self) -> None:
+        """Called once the world and the controller are built, just before the stepping loop
+        starts (its time counts as setup): e.g. wait for a helper process to be up."""
+        ...
 
     def finish(self, result: RunResult | None) -> None: ...
 
@@ -394,6 +400,8 @@ def run_scenario(options: RunOptions, hooks: Sequence[StepHook] = (),
 
             recorder = Recorder(world, options.record_path, fps=options.record_fps)
         controller.reset(world.state())
+        for observer in started:
+            observer.before_loop()
         setup_s = time.perf_counter() - t_setup0
         outcome = _step_loop(world, controller, recorder, n_steps, options, spec.name)
         encode_s = 0.0

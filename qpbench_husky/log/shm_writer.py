@@ -58,7 +58,9 @@ _log = logging.getLogger(__name__)
 
 #: Ring size: ~2000 dense horizon-5 MPC steps, 20 s of sim time of slack for the writer.
 RING_BYTES = 32 * 1024 * 1024
-_STATE_RUNNING, _STATE_FAILED = 1, 2
+#: Slot 1 of the control block: started (by the producer), failed, ready (the writer has imported
+#: its modules and opened the dataset: it consumes records from now on).
+_STATE_RUNNING, _STATE_FAILED, _STATE_READY = 1, 2, 3
 _ERRORS: dict[str, type[QpbenchError]] = {"InputError": InputError, "DatasetError": DatasetError}
 _POLL_S = 0.0005
 
@@ -167,6 +169,7 @@ def _writer_main(ring_path: str, ring_bytes: int, ready: Any, freed: Any, conn: 
         control[1] = _STATE_FAILED
         conn.send(("error", type(exc).__name__, str(exc)))
         return
+    control[1] = _STATE_READY
     pos = 0
     while True:
         if not ready.acquire(False):
@@ -283,6 +286,20 @@ class SharedMemoryInstanceLogger:
         # at exit (it would wait for records forever): close it first. Runs before multiprocessing's
         # own exit handler, which joins the children.
         atexit.register(self.close)
+
+    def wait_ready(self, timeout_s: float = 60.0) -> bool:
+        """Wait until the writer process has imported its modules and opened the dataset (~0.5 s
+        after this logger started), so that its start-up does not run beside the control loop on
+        a small machine. True once ready; False after ``timeout_s`` seconds (records then wait in
+        the ring, as before it is ready); the writer's error if it failed or died."""
+        deadline = time.monotonic() + timeout_s
+        while self._control[1] != _STATE_READY:
+            if self._control[1] == _STATE_FAILED or not self._proc.is_alive():
+                self._writer_failed()
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(_POLL_S)
+        return True
 
     def _writer_failed(self) -> None:
         self._shutdown()
