@@ -288,7 +288,7 @@ class SharedMemoryInstanceLogger:
         atexit.register(self.close)
 
     def wait_ready(self, timeout_s: float = 60.0) -> bool:
-        """Wait until the writer process has imported its modules and opened the dataset (~0.5 s
+        """Wait until the writer process has imported its modules and opened the dataset (~1 s
         after this logger started), so that its start-up does not run beside the control loop on
         a small machine. True once ready; False after ``timeout_s`` seconds (records then wait in
         the ring, as before it is ready); the writer's error if it failed or died."""
