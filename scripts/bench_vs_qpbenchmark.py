@@ -107,7 +107,8 @@ def ours_one_command_s(foreign: Path, work: Path) -> tuple[float, dict[str, floa
     and where it went, from the results' own clocks: ``startup`` (process start to the first row),
     ``cells`` (first to last row: the timing worker's busy span), ``after`` (last row to exit:
     compaction, summary, the report), and within ``cells`` the solver calls' own time
-    (``timed_calls``: median x repeats of every measured cell; ``first_calls``: the evaluated calls)."""
+    (``timed_calls``: median x repeats of every measured cell; ``first_calls``: the evaluated calls;
+    ``measured_cells`` and their ``repeats_median``)."""
     from qpbench_husky.bench.results import read_results
 
     if work.exists():
@@ -122,7 +123,8 @@ def ours_one_command_s(foreign: Path, work: Path) -> tuple[float, dict[str, floa
     first, last = float(df["finished_unix_s"].min()), float(df["finished_unix_s"].max())
     return wall, {"startup": first - started, "cells": last - first, "after": started + wall - last,
                   "timed_calls": float((measured["runtime_median_s"] * measured["repeats"]).sum()),
-                  "first_calls": float(measured["first_call_s"].sum())}
+                  "first_calls": float(measured["first_call_s"].sum()),
+                  "measured_cells": float(len(measured)), "repeats_median": float(measured["repeats"].median())}
 
 
 def _one(walls: list[float], splits: list[dict[str, float]], foreign: Path, work: Path) -> None:
@@ -192,6 +194,9 @@ def main() -> int:
             print(f"  ours, {name}: {', '.join(f'{s[name]:.2f}' for s in steps)} s")
         for name in ("startup", "cells", "after", "timed_calls", "first_calls"):
             print(f"  ours, one command, {name}: {', '.join(f'{p[name]:.2f}' for p in one_split)} s")
+        cells = ", ".join(f"{p['measured_cells']:.0f}" for p in one_split)
+        repeats = ", ".join(f"{p['repeats_median']:.0f}" for p in one_split)
+        print(f"  ours, one command: {cells} measured cells, median repeats {repeats}")
         print(f"  the cells alone (first to last result row) / qpbenchmark: median "
               f"{out['cells_over_qpbenchmark']:.3f}")
     return 0 if out["ok"] else 1
