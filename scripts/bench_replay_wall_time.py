@@ -40,7 +40,7 @@ from qpbench_husky.bench.replay import replay  # noqa: E402
 
 LIMIT_S = 300.0
 DEMO_LIMIT_S = 120.0
-_CLI = [sys.executable, "-c", "from qpbench_husky.cli.main import main; main()"]
+_CLI = [sys.executable, "-c", "from qpbench_husky.cli.main import console_main; console_main()"]
 
 
 def _log(out: Path, *args: str) -> Path:

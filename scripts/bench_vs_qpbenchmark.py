@@ -16,7 +16,9 @@ same six solvers and the four profiles, in this session, alternating which side 
 
 Each side is a fresh subprocess, so interpreter and import start-up is paid by both. The figure is
 the median over rounds of (our wall time / qpbenchmark's wall time), with its spread, for each of
-our two ways; target <= 0.5. Usage::
+our two ways; target <= 0.5. It also prints a floor: the solver calls the timing rules require (timed
+repeats and evaluated first calls, from the results) plus a bare interpreter importing qpsolvers,
+over qpbenchmark's run, and what the target leaves for every other cost. Usage::
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_vs_qpbenchmark.py \
         [--rounds 3] [--foreign DIR] [--json]
@@ -93,7 +95,7 @@ def ours_s(foreign: Path, work: Path) -> dict[str, float]:
     if work.exists():
         shutil.rmtree(work)
     work.mkdir()
-    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import main; main()"]
+    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import console_main; console_main()"]
     return {
         "import": _run([*exe, "import", str(foreign), "--out", str(work / "ds")], work),
         "replay": _run([*exe, "replay", str(work / "ds"), "--solvers", ",".join(SOLVERS), "--settings", "all",
@@ -114,7 +116,7 @@ def ours_one_command_s(foreign: Path, work: Path) -> tuple[float, dict[str, floa
     if work.exists():
         shutil.rmtree(work)
     work.mkdir()
-    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import main; main()"]
+    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import console_main; console_main()"]
     started = time.time()
     wall = _run([*exe, "replay", str(foreign), "--solvers", ",".join(SOLVERS), "--settings", "all",
                  "--out", str(work / "results.parquet"), "--report", str(work / "report"), "--no-progress"], work)
@@ -146,6 +148,12 @@ def theirs_s(foreign: Path, work: Path) -> float:
     return _run([*exe, *results, str(test_set), "run", "--author", "qpbench-husky"], work)
 
 
+def bare_start_s() -> float:
+    """Wall time of a bare interpreter importing qpsolvers (every solver) and exiting, seconds: what any
+    Python harness pays before its first solve, ours and qpbenchmark alike."""
+    return _run([sys.executable, "-c", "import qpsolvers"], Path.cwd())
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rounds", type=int, default=3)
@@ -159,6 +167,7 @@ def main() -> int:
     one: list[float] = []
     one_split: list[dict[str, float]] = []
     theirs: list[float] = []
+    bare: list[float] = []
     with tempfile.TemporaryDirectory(prefix="qpbench-vs-qpb-") as tmp:
         for r in range(args.rounds):
             # Alternate which side goes first, so a load change on this shared machine hits both.
@@ -167,6 +176,7 @@ def main() -> int:
                 steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
                 _one(one, one_split, args.foreign, Path(tmp) / "ours-one")
             theirs.append(theirs_s(args.foreign, Path(tmp) / "theirs"))
+            bare.append(bare_start_s())
             if not ours_first:
                 _one(one, one_split, args.foreign, Path(tmp) / "ours-one")
                 steps.append(ours_s(args.foreign, Path(tmp) / "ours"))
@@ -176,6 +186,13 @@ def main() -> int:
                            "qpbenchmark_s": theirs, "target": TARGET_RATIO}
     # The floor: the timing worker's busy span alone, over qpbenchmark's whole run.
     out["cells_over_qpbenchmark"] = statistics.median(p["cells"] / t for p, t in zip(one_split, theirs))
+    # A lower bound of any run under the timing rules: the solver calls they require (the timed
+    # repeats and the evaluated first calls, as measured) plus a bare interpreter's import of the
+    # solvers; every other cost (hand-offs, references, KKT checks, results, report) comes on top.
+    floors = [p["timed_calls"] + p["first_calls"] + b for p, b in zip(one_split, bare)]
+    out["bare_start_s"] = bare
+    out["floor_over_qpbenchmark"] = statistics.median(f / t for f, t in zip(floors, theirs))
+    out["budget_left_s"] = statistics.median(TARGET_RATIO * t - f for f, t in zip(floors, theirs))
     for name, values in (("three_commands", ours), ("one_command", one)):
         ratios = [o / t for o, t in zip(values, theirs)]
         out[name] = {"ratio_median": statistics.median(ratios), "ratio_min": min(ratios), "ratio_max": max(ratios)}
@@ -199,6 +216,10 @@ def main() -> int:
         print(f"  ours, one command: {cells} measured cells, median repeats {repeats}")
         print(f"  the cells alone (first to last result row) / qpbenchmark: median "
               f"{out['cells_over_qpbenchmark']:.3f}")
+        print(f"  bare interpreter importing qpsolvers: {', '.join(f'{b:.2f}' for b in bare)} s")
+        print(f"  floor (required solver calls + bare import) / qpbenchmark: median "
+              f"{out['floor_over_qpbenchmark']:.3f}; the target leaves {out['budget_left_s']:.2f} s for every "
+              "other cost (cell hand-offs, references, KKT checks, results, the report)")
     return 0 if out["ok"] else 1
 
 

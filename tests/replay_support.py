@@ -64,6 +64,6 @@ def write_dataset(directory: Path, n_steps: int, formulation: str = "dense", see
 
 def run_cli(*args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess[str]:
     """Run ``qpbench-husky ARGS`` in a subprocess (with the fake solvers importable)."""
-    code = "from qpbench_husky.cli.main import main; main()"
+    code = "from qpbench_husky.cli.main import console_main; console_main()"
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env_with_fakes(),
                           timeout=timeout_s, cwd=TESTS_DIR.parent)

@@ -22,7 +22,7 @@ FAST = ("--scenarios", "trot", "--duration", "0.3", "--no-progress")
 def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "PYTHONPATH": os.pathsep.join(p for p in (str(TESTS_DIR), os.environ.get("PYTHONPATH")) if p)}
-    entry = "import sys; from qpbench_husky.cli.main import main; main(sys.argv[1:])"
+    entry = "from qpbench_husky.cli.main import console_main; console_main()"
     return subprocess.run([sys.executable, "-c", entry, "closed-loop", *args], env=env, cwd=cwd,
                           capture_output=True, text=True, timeout=300)
 

@@ -88,8 +88,8 @@ def write_table(table, where, *args, **kwargs):
             raise OSError(errno.EROFS, "Read-only file system", str(where))
     return real_write(table, where, *args, **kwargs)
 pq.write_table = write_table
-from qpbench_husky.cli.main import main
-main(sys.argv[1:])
+from qpbench_husky.cli.main import console_main
+console_main()
 """
 
 
@@ -298,7 +298,7 @@ def _rings(pid: int) -> list[Path]:
 def test_sigkill_of_the_process_group_leaves_nothing_after_the_next_run(tmp_path: Path) -> None:
     from qpbench_husky.log.shm_segments import NAMES_OFFSET
 
-    code = "import sys; from qpbench_husky.cli.main import main; main(sys.argv[1:])"
+    code = "from qpbench_husky.cli.main import console_main; console_main()"
     log_dir = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-c", code, "simulate", "trot", "--duration", "60", "--log", str(log_dir),
                              "--no-progress"], env=env_with_fakes(), start_new_session=True,
@@ -344,7 +344,7 @@ def test_replaying_a_log_whose_writer_was_killed_warns_and_records_it(dataset: P
 def test_two_identical_replays_on_one_out_do_not_both_run_every_cell(tmp_path: Path) -> None:
     run = write_npz_run(tmp_path / "run", [box_qp(np.array([0.5, 2.0, -1.0]) + k)[0] for k in range(6)])
     out = tmp_path / "r.parquet"
-    code = "import sys; from qpbench_husky.cli.main import main; main(sys.argv[1:])"
+    code = "from qpbench_husky.cli.main import console_main; console_main()"
     args = [sys.executable, "-c", code, "replay", str(run), "--solvers", fake("slow_quadprog"), "--out", str(out),
             "--no-reference", "--repeats", "3", "--max-repeats", "3", "--min-time-ms", "0", "--no-progress"]
     procs = [subprocess.Popen(args, env=env_with_fakes(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -184,7 +184,7 @@ def test_resume_after_sigkill_of_the_replay_process(tmp_path: Path) -> None:
     out = tmp_path / "r.parquet"
     args = ["replay", str(run), "--solvers", fake("slow_quadprog"), "--out", str(out), "--no-timing", "--no-reference",
             "--no-progress"]
-    code = "from qpbench_husky.cli.main import main; main()"
+    code = "from qpbench_husky.cli.main import console_main; console_main()"
     proc = subprocess.Popen([sys.executable, "-c", code, *args], env=env_with_fakes(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
     parts = out.with_name(out.name + ".parts")

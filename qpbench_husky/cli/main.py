@@ -14,16 +14,20 @@ from ..threads import pin_threads_env
 
 pin_threads_env()  # before numpy or any solver is imported
 
+import atexit  # noqa: E402
 import errno  # noqa: E402
 import importlib  # noqa: E402
 import logging  # noqa: E402
+import os  # noqa: E402
 import sys  # noqa: E402
+import threading  # noqa: E402
+from typing import NoReturn  # noqa: E402
 
 import click  # noqa: E402
 
 from ..errors import InputError, QpbenchError  # noqa: E402
 
-__all__ = ["cli", "main", "run_command", "COMMANDS"]
+__all__ = ["cli", "main", "console_main", "run_command", "COMMANDS"]
 
 #: command name -> module under qpbench_husky.cli defining a click command called ``command``.
 COMMANDS: dict[str, str] = {
@@ -97,5 +101,42 @@ def run_command(command: click.Command, argv: list[str] | None = None, prog: str
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point."""
+    """Run the command line ``argv`` (default ``sys.argv[1:]``) and exit by ``SystemExit`` (tests and
+    scripts call this in-process)."""
     run_command(cli, argv)
+
+
+def console_main() -> NoReturn:
+    """The ``qpbench-husky`` executable: :func:`main`, then :func:`exit_without_teardown`."""
+    try:
+        main()
+    except SystemExit as exc:
+        exit_without_teardown(exc)
+    raise AssertionError("run_command always exits")  # pragma: no cover
+
+
+def exit_without_teardown(exc: SystemExit) -> NoReturn:
+    """End the process with ``exc``'s status after the atexit handlers and a flush of stdout and
+    stderr, but without the interpreter's teardown of every module and object.
+
+    Why: once a replay has loaded numpy, scipy, pandas, pyarrow, matplotlib and the solvers, that
+    teardown takes ~0.3 s (``scripts/bench_vs_qpbenchmark.py``) and frees memory the OS reclaims
+    anyway. Nothing is lost by skipping it: every file a command writes is closed before the command
+    returns (atomic renames, append-only logs), and the atexit handlers (worker children, logging's
+    flush, temporary directories) still run. When another thread is alive, or the status is not a
+    number, the normal exit runs instead: that thread may still be writing.
+    """
+    code = 0 if exc.code is None else exc.code
+    if not isinstance(code, int) or threading.active_count() > 1:
+        raise exc
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except ValueError:  # closed already: nothing left in its buffer
+                continue
+            except OSError:  # a closed pipe or full disk: the output is incomplete, say so by the status
+                code = code or 120  # the status CPython's own exit gives a failed flush
+        os._exit(code)
