@@ -120,8 +120,8 @@ def exit_without_teardown(exc: SystemExit) -> NoReturn:
     stderr, but without the interpreter's teardown of every module and object.
 
     Why: once a replay has loaded numpy, scipy, pandas, pyarrow, matplotlib and the solvers, that
-    teardown takes ~0.3 s (``scripts/bench_vs_qpbenchmark.py``) and frees memory the OS reclaims
-    anyway. Nothing is lost by skipping it: every file a command writes is closed before the command
+    teardown takes a few tenths of a second (``scripts/bench_exit.py`` measures it) and frees memory
+    the OS reclaims anyway. Nothing is lost by skipping it: every file a command writes is closed before the command
     returns (atomic renames, append-only logs), and the atexit handlers (worker children, logging's
     flush, temporary directories) still run. When another thread is alive, or the status is not a
     number, the normal exit runs instead: that thread may still be writing.
@@ -130,7 +130,7 @@ def exit_without_teardown(exc: SystemExit) -> NoReturn:
     if not isinstance(code, int) or threading.active_count() > 1:
         raise exc
     try:
-        atexit._run_exitfuncs()
+        atexit._run_exitfuncs()  # what the normal exit runs; os._exit below runs none of them
     finally:
         for stream in (sys.stdout, sys.stderr):
             try:
