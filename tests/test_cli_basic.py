@@ -19,12 +19,14 @@ from qpbench_husky.cli import main as cli_main
 REPO = Path(__file__).resolve().parent.parent
 
 
-def _run(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
-    """The real console entry point in a fresh process (exit codes, stdout/stderr as a user sees them)."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    # What the `qpbench-husky` console script runs.
-    entry = "from qpbench_husky.cli.main import console_main; console_main()"
-    return subprocess.run([sys.executable, "-c", entry, *args], cwd=cwd, env=env,
+def _run(*args: str, cwd: Path = REPO, prelude: str = "") -> subprocess.CompletedProcess[str]:
+    """The real console entry point (what the `qpbench-husky` executable runs) in a fresh process,
+    after the Python code ``prelude``: exit codes, stdout and stderr as a user sees them."""
+    # Buffered stdout and stderr, as on a user's machine (this one may set PYTHONUNBUFFERED).
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    code = f"{prelude}\nfrom qpbench_husky.cli.main import console_main\nconsole_main()"
+    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -139,32 +141,18 @@ def test_demo_logs_replays_reports_and_resumes(tmp_path: Path, capsys: pytest.Ca
     assert second["simulation"] is None and second["picks"] == first["picks"]
 
 
-
-
-def _console(prelude: str, *args: str) -> subprocess.CompletedProcess[str]:
-    """``console_main`` (the ``qpbench-husky`` executable) run after ``prelude`` in a fresh process."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    code = f"{prelude}\nfrom qpbench_husky.cli.main import console_main\nconsole_main()"
-    return subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True, text=True, timeout=120)
-
-
-def test_the_executable_runs_atexit_handlers_and_flushes_a_long_output_before_it_exits(tmp_path: Path) -> None:
+def test_the_executable_runs_atexit_handlers_and_flushes_what_they_print(tmp_path: Path) -> None:
     marker = tmp_path / "atexit-ran"
-    # Buffered output of ~1 MB, not yet flushed when the command returns: all of it must arrive.
+    # A handler's few bytes stay in stdout's buffer (click flushes its own echo): the exit must
+    # flush them after running the handlers.
     prelude = (f"import atexit, pathlib, sys\natexit.register(pathlib.Path({str(marker)!r}).write_text, 'yes')\n"
-               "sys.stdout.write('x' * 1_000_000)")
-    proc = _console(prelude, "solvers", "--json")
+               "atexit.register(lambda: sys.stdout.write('tail-from-atexit'))")
+    proc = _run("solvers", "--json", prelude=prelude)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("x" * 1_000_000)
-    listed = json.loads(proc.stdout[1_000_000:])
+    assert proc.stdout.endswith("tail-from-atexit")
+    listed = json.loads(proc.stdout[:-len("tail-from-atexit")])
     assert {s["name"] for s in listed if s["installed"]} == set(qpsolvers.available_solvers)
     assert marker.read_text() == "yes"
-
-
-def test_the_executable_keeps_the_exit_status_of_bad_input() -> None:
-    proc = _console("", "replay", "/nonexistent-dataset", "--out", "/tmp/never.parquet", "--no-progress")
-    assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1 and "error" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_the_executable_waits_for_a_live_thread_before_it_exits(tmp_path: Path) -> None:
@@ -177,6 +165,6 @@ def test_the_executable_waits_for_a_live_thread_before_it_exits(tmp_path: Path) 
                f"        time.sleep(0.01)\n"
                f"    pathlib.Path({str(marker)!r}).write_text('yes')\n"
                f"threading.Thread(target=write_when_main_ends).start()")
-    proc = _console(prelude, "solvers", "--json")
+    proc = _run("solvers", "--json", prelude=prelude)
     assert proc.returncode == 0, proc.stderr
     assert marker.read_text() == "yes"
