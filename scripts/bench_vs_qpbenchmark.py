@@ -45,6 +45,8 @@ from typing import Any  # noqa: E402
 DEFAULT_FOREIGN = Path(__file__).resolve().parents[2] / "shared" / "foreign" / "mpc_qpbenchmark"
 SOLVERS = ("quadprog", "daqp", "piqp", "proxqp", "osqp", "clarabel")
 TARGET_RATIO = 0.5
+#: Our side: what the qpbench-husky executable runs.
+_OURS = [sys.executable, "-c", "from qpbench_husky.cli.main import console_main; console_main()"]
 
 #: A qpbenchmark test set over a folder of .npz problems (written into the temporary directory).
 _TEST_SET = '''"""The LIPMWALK problems as a qpbenchmark test set (written by bench_vs_qpbenchmark.py)."""
@@ -95,7 +97,7 @@ def ours_s(foreign: Path, work: Path) -> dict[str, float]:
     if work.exists():
         shutil.rmtree(work)
     work.mkdir()
-    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import console_main; console_main()"]
+    exe = _OURS
     return {
         "import": _run([*exe, "import", str(foreign), "--out", str(work / "ds")], work),
         "replay": _run([*exe, "replay", str(work / "ds"), "--solvers", ",".join(SOLVERS), "--settings", "all",
@@ -116,7 +118,7 @@ def ours_one_command_s(foreign: Path, work: Path) -> tuple[float, dict[str, floa
     if work.exists():
         shutil.rmtree(work)
     work.mkdir()
-    exe = [sys.executable, "-c", "from qpbench_husky.cli.main import console_main; console_main()"]
+    exe = _OURS
     started = time.time()
     wall = _run([*exe, "replay", str(foreign), "--solvers", ",".join(SOLVERS), "--settings", "all",
                  "--out", str(work / "results.parquet"), "--report", str(work / "report"), "--no-progress"], work)
@@ -184,7 +186,7 @@ def main() -> int:
     out: dict[str, Any] = {"rounds": args.rounds, "solvers": list(SOLVERS), "ours_s": ours, "ours_steps_s": steps,
                            "ours_one_command_s": one, "ours_one_command_split_s": one_split,
                            "qpbenchmark_s": theirs, "target": TARGET_RATIO}
-    # The floor: the timing worker's busy span alone, over qpbenchmark's whole run.
+    # The timing worker's busy span alone, over qpbenchmark's whole run.
     out["cells_over_qpbenchmark"] = statistics.median(p["cells"] / t for p, t in zip(one_split, theirs))
     # A lower bound of any run under the timing rules: the solver calls they require (the timed
     # repeats and the evaluated first calls, as measured) plus a bare interpreter's import of the
