@@ -164,8 +164,8 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
         options = {"datasets": [str(d) for d in datasets], "solvers": solvers, "settings": settings, "modes": modes,
                    "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
                    "ci_percent": ci_percent, "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
-                   "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference}
-        options["report"] = None if report_dir is None else str(report_dir)
+                   "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference,
+                   "report": None if report_dir is None else str(report_dir)}
         try:
             report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler,
                             progress=progress, limit=limit, options=options)

@@ -18,14 +18,20 @@ from .format import BINARY_DTYPES, LIST_DTYPES, MATRIX_FIELDS, MATRIX_NAMES, VEC
 
 __all__ = ["ListColumn", "BinaryColumn", "batch_columns", "decode_problem", "decode_meta"]
 
+
+def _bitmap(buffer: pa.Buffer, offset: int, n: int) -> np.ndarray:
+    """(n,) bool of an Arrow bitmap (least significant bit first) from bit ``offset`` on."""
+    bits = np.unpackbits(np.frombuffer(buffer, dtype=np.uint8), bitorder="little")
+    return bits[offset:offset + n].astype(bool)
+
+
 def _valid_mask(column: pa.Array) -> np.ndarray:
     """(len(column),) bool, True where the column holds a value; read from the validity bitmap (a
     boolean array's ``to_numpy`` would go through pandas, ~0.3 s to import in a replay's parent)."""
     n = len(column)
     if column.null_count == 0:
         return np.ones(n, dtype=bool)
-    bits = np.unpackbits(np.frombuffer(column.buffers()[0], dtype=np.uint8), bitorder="little")
-    return bits[column.offset:column.offset + n].astype(bool)
+    return _bitmap(column.buffers()[0], column.offset, n)
 
 
 #: Element type of a list column -> its numpy dtype.
@@ -36,8 +42,7 @@ def _fixed_width(array: pa.Array, dtype: np.dtype) -> np.ndarray:
     """Numpy view of a null-free fixed-width array (``to_numpy`` imports pandas); booleans, stored
     as a bitmap, are unpacked (a copy)."""
     if dtype == np.bool_:
-        bits = np.unpackbits(np.frombuffer(array.buffers()[1], dtype=np.uint8), bitorder="little")
-        return bits[array.offset:array.offset + len(array)].astype(bool)
+        return _bitmap(array.buffers()[1], array.offset, len(array))
     return np.frombuffer(array.buffers()[1], dtype=dtype)[array.offset:array.offset + len(array)]
 
 
