@@ -81,7 +81,8 @@ def _dense_both(dyn: DiscreteDynamics, x0, x_ref, schedule, cfg: mpc_qp.MPCConfi
 
 
 @pytest.mark.parametrize("horizon,use_thrust,input_cost", [(5, True, "nominal"), (1, True, "nominal"),
-                                                           (8, False, "nominal"), (3, True, "absolute")])
+                                                           (8, False, "nominal"), (3, True, "absolute"),
+                                                           (20, True, "nominal"), (40, True, "nominal")])
 def test_dense_kernel_matches_numpy_build_on_random_states(horizon: int, use_thrust: bool, input_cost: str) -> None:
     cfg = mpc_qp.MPCConfig(horizon=horizon, use_thrust=use_thrust, input_cost=input_cost)
     model = CentroidalModel(6.6, INERTIA)

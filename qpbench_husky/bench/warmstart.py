@@ -2,7 +2,8 @@
 
 At step k+1 a receding-horizon controller re-plans over the window that starts one step later, so the
 natural initial guess is the previous plan moved forward: next u_j <- previous u_{j+1} and the last
-input repeated (and, in the sparse formulation, next x_j <- previous x_{j+1}, last state repeated).
+input repeated (and, for the state variables of the sparse and partially condensed formulations, next
+x_k <- previous x_{k+1}, the last state repeated; :func:`~qpbench_husky.controller.partial_qp.shift_states`).
 
 Which entry of the decision vector holds which input is the controller's own
 :class:`~qpbench_husky.controller.mpc_qp.DecisionLayout`, rebuilt from the instance meta
@@ -22,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..vocabulary import FORMULATIONS
+from ..vocabulary import block_size, is_formulation
 
 if TYPE_CHECKING:
     from ..controller.mpc_qp import DecisionLayout
@@ -59,11 +60,13 @@ def layout_from_meta(meta: Mapping[str, Any]) -> DecisionLayout | None:
     from ..controller.types import N_INPUT
 
     schedule, first = meta.get("contact_schedule"), meta.get("first_input_index")
-    if schedule is None or first is None or meta.get("formulation") not in FORMULATIONS:
+    if schedule is None or first is None or not is_formulation(meta.get("formulation")):
         return None
     schedule = np.asarray(schedule, dtype=bool)
     first = np.asarray(first, dtype=np.int64)
     if schedule.ndim != 2 or schedule.shape[1] != 4 or schedule.shape[0] < 1 or first.shape != (N_INPUT,):
+        return None
+    if block_size(str(meta["formulation"]), schedule.shape[0]) > schedule.shape[0]:
         return None
     config = MPCConfig(horizon=schedule.shape[0], use_thrust=bool(np.all(first[12:16] >= 0)))
     layout = decision_layout(schedule, config, str(meta["formulation"]))
@@ -91,5 +94,5 @@ def shift_solution(x_prev: np.ndarray | None, meta_prev: Mapping[str, Any],
         return None, WARM_COLD_SIZE
     from ..controller.solve import shift_plan
 
-    states = prev.states(x_prev) if prev.formulation == "sparse" else None
+    states = prev.states(x_prev) if prev.state_steps else None
     return shift_plan(prev.inputs(x_prev), states, nxt), WARM_SHIFTED

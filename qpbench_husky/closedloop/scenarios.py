@@ -20,6 +20,7 @@ from ..errors import InputError
 from ..output import OutputDir
 from ..sim.world import WorldConfig
 from ..solvers import check_solver
+from ..vocabulary import check_formulation
 from .scenarios_walking import walking_scenarios
 from .spec import FORMULATIONS, RunOptions, ScenarioSpec
 
@@ -126,10 +127,9 @@ def check_options(options: RunOptions) -> ScenarioSpec:
     if not isinstance(options.solver, str):
         raise InputError(f"solver must be a name, got {options.solver!r}")
     check_solver(options.solver, allow_test_solvers=True)  # a "module:function" must import and be callable
-    if options.formulation not in FORMULATIONS:
-        raise InputError(f"unknown formulation {options.formulation!r} (known: {', '.join(FORMULATIONS)})")
     if not isinstance(options.horizon, int) or isinstance(options.horizon, bool) or not 1 <= options.horizon <= MAX_HORIZON:
         raise InputError(f"horizon must be an integer >= 1 and <= {MAX_HORIZON}, got {options.horizon!r}")
+    check_formulation(options.formulation, options.horizon, "formulation")
     for name in ("thrust", "warm_start"):
         if not isinstance(getattr(options, name), bool):
             raise InputError(f"{name} must be true or false, got {getattr(options, name)!r}")

@@ -26,7 +26,8 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from ..controller.mpc_qp import _A_PATTERN, DecisionLayout
+from ..controller.centroidal import A_PATTERN
+from ..controller.mpc_qp import DecisionLayout
 
 __all__ = ["FixedStructure", "FixedValues", "fixed_structure", "MASKED_HESSIAN", "OSQP_INFINITY"]
 
@@ -199,7 +200,7 @@ def fixed_structure(formulation: str, horizon: int) -> FixedStructure:
     rows, cols = [], []
     n_dyn = nx
     if nx:
-        a_r, a_c = np.nonzero(_A_PATTERN)
+        a_r, a_c = np.nonzero(A_PATTERN)
         for k in range(horizon):
             rows.append(12 * k + np.arange(12))
             cols.append(12 * k + np.arange(12))          # +I on x_{k+1}

@@ -26,9 +26,17 @@ import numpy as np
 
 from .lazy_kernels import build_kernels
 
-__all__ = ["CentroidalModel", "DiscreteDynamics", "skew", "yaw_rotation", "GRAVITY_M_S2"]
+__all__ = ["CentroidalModel", "DiscreteDynamics", "skew", "yaw_rotation", "GRAVITY_M_S2", "A_PATTERN"]
 
 GRAVITY_M_S2 = 9.81
+
+#: Structural pattern (12, 12) bool of the discrete A = I + dt A_c: the diagonal, the 3 x 3
+#: theta-omega block (R_z^T: kept whole so the pattern does not change with yaw) and the p-p_dot
+#: diagonal. A = I + N with N^2 = 0, so every power A^m has this pattern too.
+A_PATTERN = np.eye(12, dtype=bool)
+A_PATTERN[0:3, 6:9] = True
+A_PATTERN[3:6, 9:12] |= np.eye(3, dtype=bool)
+A_PATTERN.setflags(write=False)
 
 
 def skew(v: np.ndarray) -> np.ndarray:

@@ -16,11 +16,13 @@ by default. The paper writes u' R u; with horizon 5 that drags the vertical forc
 robot sags (prototype finding 1; here the standing base sinks 7.5 cm in 2 s, ``scripts/ablations.py``),
 so ``input_cost="absolute"`` keeps the paper's form available but is not the default.
 
-Two formulations, chosen by name:
+Three formulations, chosen by name (:func:`~qpbench_husky.vocabulary.check_formulation`):
 
 - ``dense``: condensed, decision vector = the active inputs of u_0..u_{N-1}; P, G dense arrays.
 - ``sparse``: decision vector = [x_1..x_N, active inputs]; dynamics as equalities; P, A, G as
   ``scipy.sparse.csc_matrix``. Same optimum as ``dense``.
+- ``partial:B``: condensed in blocks of B steps, each block's end state kept
+  (:mod:`.partial_qp`); CSC matrices. B = 1 is the sparse QP, B = N the dense one.
 
 In qpsolvers' form: minimise 1/2 z'Pz + q'z s.t. Gz <= h, Az = b, lb <= z <= ub.
 
@@ -36,9 +38,10 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from ..vocabulary import FORMULATIONS
-from .centroidal import GRAVITY_M_S2, DiscreteDynamics
+from ..vocabulary import FORMULATIONS, PARTIAL_PREFIX, block_size, is_formulation
+from .centroidal import A_PATTERN, GRAVITY_M_S2, DiscreteDynamics
 from .lazy_kernels import build_kernels
+from .partial_qp import build_partial, kept_state_steps
 
 __all__ = ["MPCConfig", "DecisionLayout", "decision_layout", "build_mpc_problem", "nominal_inputs",
            "friction_pyramid_rows", "pyramid_friction_ratio", "FORMULATIONS", "DEFAULT_STATE_WEIGHTS"]
@@ -87,7 +90,8 @@ class DecisionLayout:
 
     ``input_index`` (N, 16) int: index into the decision vector, -1 if the input is eliminated
     (its value is 0). ``n_var`` is the decision vector's length, ``n_input_var`` the number of input
-    variables, ``input_offset`` where they start (0 dense, 12 N sparse).
+    variables, ``input_offset`` where they start (0 dense, 12 N sparse, 12 per kept state
+    partial), ``state_steps`` the steps k whose state x_k is a variable, in order.
     """
 
     formulation: str
@@ -109,6 +113,7 @@ class DecisionLayout:
     state_w: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     step_slices: tuple[slice, ...] = field(repr=False, default=())
     fz_share: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    state_steps: tuple[int, ...] = ()
 
     @property
     def horizon(self) -> int:
@@ -129,10 +134,11 @@ class DecisionLayout:
         return zz[self.input_index]  # index -1 picks the appended 0
 
     def states(self, z: np.ndarray) -> np.ndarray:
-        """Predicted states (N, 12) from a sparse-formulation decision vector."""
-        if self.formulation != "sparse":
-            raise ValueError("states are decision variables only in the sparse formulation")
-        return np.asarray(z[:self.input_offset]).reshape(self.horizon, 12)
+        """The state variables (len(state_steps), 12) of a decision vector: x_1..x_N in the sparse
+        formulation, the block ends in ``partial:B``."""
+        if not self.state_steps:
+            raise ValueError(f"the {self.formulation} formulation has no state variables")
+        return np.asarray(z[:self.input_offset]).reshape(len(self.state_steps), 12)
 
 
 #: Layouts by (schedule bytes, shape, formulation, id(config)), each stored with its config (an id
@@ -150,8 +156,9 @@ def decision_layout(contact_schedule: np.ndarray, config: MPCConfig, formulation
     hit = _LAYOUTS_BY_ID.get(key)
     if hit is not None and hit[0] is config:
         return hit[1]
-    if formulation not in FORMULATIONS:
-        raise ValueError(f"unknown formulation {formulation!r} (expected one of {FORMULATIONS})")
+    if not is_formulation(formulation) or block_size(formulation, schedule.shape[0]) > schedule.shape[0]:
+        raise ValueError(f"unknown formulation {formulation!r} for horizon {schedule.shape[0]} (expected one of "
+                         f"{FORMULATIONS} or {PARTIAL_PREFIX}B, 1 <= B <= N)")
     layout = _cached_layout(key[0], schedule.shape, config, formulation)
     if len(_LAYOUTS_BY_ID) >= 1024:
         _LAYOUTS_BY_ID.clear()
@@ -164,7 +171,8 @@ def _cached_layout(schedule_bytes: bytes, shape: tuple[int, int], config: MPCCon
                    formulation: str) -> DecisionLayout:
     contact_schedule = np.frombuffer(schedule_bytes, dtype=bool).reshape(shape)
     n = contact_schedule.shape[0]
-    offset = 12 * n if formulation == "sparse" else 0
+    state_steps = kept_state_steps(formulation, n)
+    offset = 12 * len(state_steps)
     index = np.full((n, 16), -1, dtype=np.int64)
     stance_ids, active_cols = [], []
     pos = offset
@@ -199,7 +207,7 @@ def _cached_layout(schedule_bytes: bytes, shape: tuple[int, int], config: MPCCon
         friction_coo=_friction_coo(index, stance_ids, config.mu),
         state_w=np.tile(np.asarray(config.state_weights, dtype=float), n),
         step_slices=tuple(slice(int(starts[k]), int(starts[k + 1])) for k in range(n)),
-        fz_share=fz_share)
+        fz_share=fz_share, state_steps=state_steps)
 
 
 def nominal_inputs(contact_schedule: np.ndarray, mass_kg: float) -> np.ndarray:
@@ -268,15 +276,12 @@ def build_mpc_problem(dyn: DiscreteDynamics, x0: np.ndarray, x_ref: np.ndarray, 
         u_nom = np.zeros(layout.n_input_var)
     if formulation == "dense":
         return _build_dense(dyn, x0, x_ref, w, r_diag, u_nom, layout, layout.lb_u, layout.ub_u)
-    return _build_sparse(dyn, x0, x_ref, w, r_diag, u_nom, layout)
+    if formulation == "sparse":
+        return _build_sparse(dyn, x0, x_ref, w, r_diag, u_nom, layout)
+    return build_partial(dyn, x0, x_ref, u_nom, layout)
 
 
-#: Structural pattern of A = I + dt A_c: the diagonal, the 3 x 3 theta-omega block (R_z^T: kept
-#: whole so the pattern does not change with yaw) and the p-p_dot diagonal.
-_A_PATTERN = np.eye(12, dtype=bool)
-_A_PATTERN[0:3, 6:9] = True
-_A_PATTERN[3:6, 9:12] |= np.eye(3, dtype=bool)
-_A_ROWS, _A_COLS = np.nonzero(_A_PATTERN)
+_A_ROWS, _A_COLS = np.nonzero(A_PATTERN)
 
 
 @functools.lru_cache(maxsize=256)

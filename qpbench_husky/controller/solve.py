@@ -19,6 +19,7 @@ from ..outcomes import FAILED, INACCURATE, SOLVED
 from ..solvers import resolve_test_solver
 from .lazy_kernels import build_kernels
 from .mpc_qp import DecisionLayout
+from .partial_qp import shift_states
 from .types import SolveOutcome
 
 __all__ = ["solve_checked", "as_solver_input", "shift_plan", "primal_violation"]
@@ -167,12 +168,14 @@ def solve_checked(problem: qpsolvers.Problem, solver: str, initvals: np.ndarray 
 
 def shift_plan(inputs_prev: np.ndarray, states_prev: np.ndarray | None, layout: DecisionLayout) -> np.ndarray:
     """Warm start for the next QP: the previous plan shifted one step (last step repeated), mapped
-    into ``layout``. ``inputs_prev`` (N, 16) and, for the sparse formulation, ``states_prev`` (N, 12)."""
+    into ``layout``. ``inputs_prev`` (N, 16) and, for a formulation with state variables, the
+    previous plan's ``states_prev`` (len(layout.state_steps), 12), shifted by
+    :func:`~.partial_qp.shift_states`."""
     u = np.concatenate([inputs_prev[1:], inputs_prev[-1:]])
     z = np.zeros(layout.n_var)
     for k in range(layout.horizon):
         cols = layout.active_cols[k]
         z[layout.input_index[k, cols]] = u[k, cols]
-    if layout.formulation == "sparse" and states_prev is not None:
-        z[:layout.input_offset] = np.concatenate([states_prev[1:], states_prev[-1:]]).reshape(-1)
+    if layout.state_steps and states_prev is not None:
+        z[:layout.input_offset] = shift_states(states_prev, layout.state_steps).reshape(-1)
     return z

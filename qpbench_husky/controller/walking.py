@@ -341,7 +341,7 @@ class WalkingController:
             latency_s = delay.latency_of(self._mpc_step, outcome.solve_time_s)
         if outcome.status == "solved":
             plan = layout.inputs(outcome.solution.x)
-            states = layout.states(outcome.solution.x) if cfg.formulation == "sparse" else None
+            states = layout.states(outcome.solution.x) if layout.state_steps else None
             if delay is not None:
                 verdict = delay.submit(self._step, self._mpc_step, latency_s, (plan, states))
             if verdict == "now":
@@ -374,7 +374,8 @@ class WalkingController:
         self._mpc_step += 1
 
     def _accept_plan(self, plan: np.ndarray, states: np.ndarray | None) -> None:
-        """Apply a solved plan: inputs (N, 16), states (N, 12) for the sparse formulation or None."""
+        """Apply a solved plan: inputs (N, 16), and the state variables (len(layout.state_steps), 12)
+        of a formulation that has them, else None."""
         self._plan, self._plan_states, self._plan_age = plan, states, 0
         self._u0 = plan[0]
 
