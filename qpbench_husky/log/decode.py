@@ -14,6 +14,7 @@ import pyarrow as pa
 import qpsolvers
 import scipy.sparse as spa
 
+from ..vocabulary import block_size, is_formulation
 from .format import BINARY_DTYPES, LIST_DTYPES, MATRIX_FIELDS, MATRIX_NAMES, VECTOR_NAMES, triu_indices
 
 __all__ = ["ListColumn", "BinaryColumn", "batch_columns", "decode_problem", "decode_meta"]
@@ -163,6 +164,8 @@ def decode_meta(cols: dict[str, Any], i: int) -> dict[str, Any]:
     settings = meta.pop("solver_settings_json", None)
     meta["solver_settings"] = json.loads(settings) if settings else {}
     horizon = meta.get("horizon")
+    if meta.get("block_size") is None and horizon and is_formulation(meta.get("formulation")):
+        meta["block_size"] = block_size(str(meta["formulation"]), int(horizon))  # a log from before the column
     if horizon:
         for key, width in (("contact_schedule", 4), ("x_ref", 12)):
             value = meta.get(key)

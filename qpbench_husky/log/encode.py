@@ -18,6 +18,7 @@ import qpsolvers
 import scipy.sparse as spa
 
 from ..controller.types import SolveOutcome, StepMeta
+from ..vocabulary import block_size, is_formulation
 from .format import INSTANCE_SCHEMA, LABEL_COLUMNS, LIST_DTYPES, MATRIX_NAMES, to_jsonable, triu_indices
 
 __all__ = ["RowBuffer"]
@@ -141,7 +142,9 @@ class RowBuffer:
         schedule = np.asarray(meta.contact_schedule, dtype=bool)
         row.update(
             run_id=meta.run_id, scenario=meta.scenario, formulation=meta.formulation,
-            horizon=int(meta.horizon), dt_s=float(meta.dt_s), step_index=int(meta.step_index),
+            horizon=int(meta.horizon),
+            block_size=block_size(meta.formulation, meta.horizon) if is_formulation(meta.formulation) else None,
+            dt_s=float(meta.dt_s), step_index=int(meta.step_index),
             t_s=float(meta.t_s), contact_schedule=schedule.ravel().copy(),
             contact_mask=schedule.reshape(-1, 4)[0].copy() if schedule.size else None,
             gait_phase=float(meta.gait_phase),

@@ -27,7 +27,7 @@ __all__ = [
     "FORMAT_NAME", "SCHEMA_VERSION", "PARQUET_METADATA_KEY", "DATASET_META_FILE", "MANIFEST_FILE",
     "CHUNK_PREFIX", "MATRIX_NAMES", "VECTOR_NAMES", "MATRIX_FIELDS", "INSTANCE_SCHEMA", "FILTER_COLUMNS",
     "LABEL_COLUMNS", "LIST_DTYPES", "BINARY_DTYPES", "to_jsonable", "chunk_file_name", "read_json_file",
-    "triu_indices", "CHECKSUM_KEY", "chunk_checksum",
+    "triu_indices", "CHECKSUM_KEY", "chunk_checksum", "OPTIONAL_COLUMNS",
 ]
 
 #: Value of the ``format`` key that marks a file as ours.
@@ -63,6 +63,7 @@ _META_FIELDS: list[tuple[str, pa.DataType]] = [
     ("scenario", pa.string()),
     ("formulation", pa.string()),
     ("horizon", pa.int32()),
+    ("block_size", pa.int32()),
     ("dt_s", pa.float64()),
     ("step_index", pa.int64()),
     ("t_s", pa.float64()),
@@ -104,6 +105,11 @@ _VECTOR_FIELDS: list[tuple[str, pa.DataType]] = [(v, _F64_LIST) for v in VECTOR_
 INSTANCE_SCHEMA: pa.Schema = pa.schema(
     [pa.field(name, typ, nullable=(name != "instance_id"))
      for name, typ in _META_FIELDS + MATRIX_FIELDS + _VECTOR_FIELDS])
+
+#: Nullable columns added after schema version 1 was first written: a version-1 reader that predates
+#: them ignores them, and chunks written before them lack them (read as null). Adding one does not
+#: change the schema version (problems/FORMAT.md, "Versioning").
+OPTIONAL_COLUMNS = frozenset({"block_size"})
 
 #: Scalar metadata columns a caller may set directly (``RowBuffer.append(labels=...)``).
 LABEL_COLUMNS = frozenset({"run_id", "scenario", "formulation", "solver"})

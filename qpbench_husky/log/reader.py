@@ -37,6 +37,7 @@ from .format import (
     FORMAT_NAME,
     INSTANCE_SCHEMA,
     MANIFEST_FILE,
+    OPTIONAL_COLUMNS,
     PARQUET_METADATA_KEY,
     SCHEMA_VERSION,
     chunk_checksum,
@@ -187,6 +188,8 @@ def _open_chunk(path: Path, expect_header: bool) -> tuple[_Chunk, dict[str, Any]
             _check_header(header, path)
         schema = parquet.schema_arrow
         for field in INSTANCE_SCHEMA:
+            if field.name not in schema.names and field.name in OPTIONAL_COLUMNS:
+                continue  # a chunk written before the column existed
             if field.name not in schema.names or not schema.field(field.name).type.equals(field.type):
                 raise DatasetError(f"{path}: column {field.name!r} is missing or has the wrong type")
         step_col = schema.get_field_index("step_index")
