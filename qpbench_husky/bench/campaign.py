@@ -209,11 +209,13 @@ def _instance_columns(task: InstanceTask) -> dict[str, Any]:
     mask = meta.get("contact_mask")
     step = meta.get("step_index")
     horizon = meta.get("horizon")
+    block = meta.get("block_size")
     t_s = meta.get("t_s")
     return {
         "dataset": task.dataset, "instance_id": task.instance.instance_id,
         "run_id": meta.get("run_id"), "scenario": meta.get("scenario"), "formulation": meta.get("formulation"),
         "horizon": int(horizon) if horizon is not None else None,
+        "block_size": int(block) if block is not None else None,
         "step_index": int(step) if step is not None else None,
         "t_s": float(t_s) if t_s is not None else None,
         "contact_mask": "".join("1" if m else "0" for m in np.asarray(mask).ravel()) if mask is not None else None,

@@ -121,7 +121,7 @@ def _prepare_extra_paths(config: CampaignConfig, loaded: Sequence[Source]) -> Ca
     prepare (e.g. build its C code) for the formulations present, before any worker starts."""
     from .paths import is_extra_path, path_module
 
-    limited = []
+    limited = list(config.path_solvers)  # limits the caller set (e.g. qpsolvers only where no native path)
     shapes = sorted({(str(inst.meta.get("formulation")), int(inst.meta.get("horizon") or 0))
                      for source in loaded for inst in source.instances})
     for path in config.paths:
@@ -141,7 +141,10 @@ def _prepare_extra_paths(config: CampaignConfig, loaded: Sequence[Source]) -> Ca
 
         plain = tuple(s for s in config.solvers if ":" in s or s in qpsolvers.available_solvers)
         if len(plain) < len(config.solvers):
-            limited += [(p, plain) for p in ("qpsolvers", "native") if p in config.paths]
+            given = dict(limited)
+            limited = [entry for entry in limited if entry[0] not in ("qpsolvers", "native")]
+            limited += [(p, tuple(s for s in plain if s in given.get(p, plain)))
+                        for p in ("qpsolvers", "native") if p in config.paths]
     return dataclasses.replace(config, path_solvers=tuple(limited)) if limited else config
 
 
@@ -157,14 +160,14 @@ def _stored_warm_solutions(table: Any) -> dict[tuple[str, ...], np.ndarray]:
     return out
 
 
-def _load_all(datasets: Sequence[str | Path], limit: int | None) -> tuple[list[Source], list[str]]:
+def _load_all(datasets: Sequence[str | Path], limit: int | None, every: int = 1) -> tuple[list[Source], list[str]]:
     """Readable datasets, and one message per unreadable one (or unreadable chunk of one); raises if
     none is readable. Warns about each incomplete dataset (its writer was killed or still runs)."""
     loaded: list[Source] = []
     unreadable: list[str] = []
     for path in datasets:
         try:
-            source = load_source(path, limit)
+            source = load_source(path, limit, every)
         except DatasetError as exc:
             log.info("skipping unreadable dataset: %s", exc)
             unreadable.append(str(exc))
@@ -186,7 +189,7 @@ def _load_all(datasets: Sequence[str | Path], limit: int | None) -> tuple[list[S
 
 def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int = 1,
            scheduler: str | None = None, progress: bool = False, limit: int | None = None,
-           options: dict[str, Any] | None = None) -> ReplayReport:
+           options: dict[str, Any] | None = None, every: int = 1) -> ReplayReport:
     """Run (or resume) the replay campaign that writes ``out``.
 
     Cells already in ``out`` are skipped; new rows are written incrementally (see
@@ -207,7 +210,9 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
     progress : bool
         Show a progress bar on stderr.
     limit : int or None
-        Keep only the first ``limit`` instances of each dataset.
+        Keep only the first ``limit`` instances of each dataset (after ``every``).
+    every : int
+        Keep every ``every``-th instance of each dataset, the first included (a long log thinned).
     options : dict or None
         Stored verbatim in the session record (the CLI passes its arguments).
 
@@ -231,14 +236,14 @@ def replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Pa
         # The children import their solvers while this process checks and loads the data.
         prestart_workers(local_children(n_workers))
     try:
-        return _replay(datasets, config, out, n_workers, scheduler, progress, limit, options, started)
+        return _replay(datasets, config, out, n_workers, scheduler, progress, limit, options, started, every)
     finally:
         close_prestarted()  # those not taken: the run stopped early, or had nothing to run
 
 
 def _replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | Path, n_workers: int,
             scheduler: str | None, progress: bool, limit: int | None, options: dict[str, Any] | None,
-            started: float) -> ReplayReport:
+            started: float, every: int = 1) -> ReplayReport:
     _check_config(config)
     if scheduler:
         from .dask_backend import check_scheduler
@@ -247,7 +252,9 @@ def _replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | P
     store = ResultsStore(out)
     if limit is not None and limit < 1:
         raise InputError(f"--limit must be >= 1, got {limit}")
-    loaded, unreadable = _load_all(datasets, limit)
+    if not (isinstance(every, int) and not isinstance(every, bool) and every >= 1):
+        raise InputError(f"--every must be an integer >= 1, got {every!r}")
+    loaded, unreadable = _load_all(datasets, limit, every)
     with store.exclusive():  # a second identical campaign waits, then skips what this one finished
         return _run(store, loaded, unreadable, datasets, config, out, n_workers, scheduler, progress, options,
                     started)

@@ -72,6 +72,7 @@ RESULTS_SCHEMA = pa.schema([
     ("path", _STR),  # "qpsolvers" (solve_problem) or "native" (set up once, update per step)
     # instance
     ("run_id", _STR), ("scenario", _STR), ("formulation", _STR), ("horizon", _I64),
+    ("block_size", _I64),  # MPC steps condensed per block (dense H, sparse 1, partial:B B)
     ("step_index", _I64), ("t_s", _F64), ("contact_mask", _STR),
     ("n_var", _I64), ("n_eq", _I64), ("n_ineq", _I64), ("has_box", _BOOL),
     # outcome
@@ -121,7 +122,7 @@ LOCK_TIMEOUT_S = 600.0
 #: Nullable columns added after schema version 1 was first written: files without them are read
 #: with the column null.
 _LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with", "timing_shared_mode", "c_solve_time_s", "code_size_bytes",
-                            "data_size_bytes", "allocates_after_setup"}
+                            "data_size_bytes", "allocates_after_setup", "block_size"}
                            | {name for name in RESULTS_SCHEMA.names if name.startswith("target_")})
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
@@ -189,8 +190,9 @@ class ResultsStore:
     are the replay's (:data:`RESULTS_SCHEMA`, ``replay-results``, :data:`KEY_COLUMNS`,
     :data:`SCHEMA_VERSION`); other results (e.g. closed-loop runs) pass their own, and their
     ``rules`` (:mod:`~qpbench_husky.bench.results_check`: every file read is checked against them).
-    ``writable`` False opens for reading only (no writability check, no lock file created); a
-    writable store needs its folder to exist and checks its files against the output policy
+    ``later_defaults`` names columns added to ``schema`` after files of it were written (key columns
+    among them) with the value an older file's rows are read with. ``writable`` False opens for reading
+    only (no writability check, no lock file created); a writable store needs its folder to exist and checks its files against the output policy
     (:func:`check_results_output`: an existing file not of its own kind is refused) before any lock
     exists.
 
@@ -200,7 +202,8 @@ class ResultsStore:
 
     def __init__(self, path: str | Path, *, schema: pa.Schema = RESULTS_SCHEMA, kind: str = KIND,
                  key_columns: tuple[str, ...] = KEY_COLUMNS, schema_version: int = SCHEMA_VERSION,
-                 writable: bool = True, rules: ValueRules = REPLAY_RULES) -> None:
+                 writable: bool = True, rules: ValueRules = REPLAY_RULES,
+                 later_defaults: Mapping[str, Any] | None = None) -> None:
         self.path = Path(path)
         self.parts_dir = self.path.with_name(self.path.name + ".parts")
         self.schema = schema
@@ -209,6 +212,7 @@ class ResultsStore:
         self.schema_version = int(schema_version)
         self.writable = writable
         self.rules = rules
+        self.later_defaults = dict(later_defaults or {})
         missing = [k for k in self.key_columns if k not in schema.names]
         if missing:
             raise ValueError(f"key column {missing[0]!r} is not in the schema")
@@ -264,11 +268,14 @@ class ResultsStore:
         except (OSError, pa.ArrowException) as exc:
             raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
         missing = [f.name for f in self.schema if f.name not in table.column_names]
-        required = [name for name in missing if name not in _LATER_COLUMNS]
+        required = [name for name in missing if name not in _LATER_COLUMNS and name not in self.later_defaults]
         if required:
             raise DatasetError(f"{path}: results file lacks column {required[0]!r}")
         for name in missing:
-            table = table.append_column(name, pa.nulls(table.num_rows, self.schema.field(name).type))
+            typ = self.schema.field(name).type
+            fill = self.later_defaults.get(name)
+            table = table.append_column(name, pa.nulls(table.num_rows, typ) if fill is None
+                                        else pa.array([fill] * table.num_rows, type=typ))
         try:
             table = table.select(self.schema.names).cast(self.schema)
         except (pa.ArrowException, ValueError) as exc:

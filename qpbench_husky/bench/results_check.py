@@ -60,7 +60,7 @@ REPLAY_RULES = ValueRules(
     nonnegative=("primal_residual", "dual_residual", "duality_gap", "dual_infeasibility", "primal_residual_scaled",
                  "dual_residual_scaled", "duality_gap_scaled", "first_input_error_n", "tolerance", "runtime_ci_rel"),
     positive=("target_clock_hz",),
-    counts=("repeats", "n_var", "n_eq", "n_ineq", "horizon", "code_size_bytes", "data_size_bytes",
+    counts=("repeats", "n_var", "n_eq", "n_ineq", "horizon", "block_size", "code_size_bytes", "data_size_bytes",
             "target_instructions", "target_cycles_low", "target_cycles_high", "target_iterations",
             "target_systick_instructions", "target_code_bytes", "target_const_bytes", "target_static_ram_bytes",
             "target_heap_peak_bytes", "target_stack_peak_bytes", "target_qp_data_bytes"),

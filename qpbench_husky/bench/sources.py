@@ -85,7 +85,7 @@ def _load_npz(path: Path) -> Iterator[ReplayInstance]:
             yield ReplayInstance(problem=None, meta=meta, instance_id=stem, invalid=(str(exc),))
 
 
-def _load_dataset(p: Path, label: str, limit: int | None) -> Source:
+def _load_dataset(p: Path, label: str, limit: int | None, every: int = 1) -> Source:
     from ..log.reader import (
         ChunkChecksumError,
         DuplicateInstanceError,
@@ -97,9 +97,11 @@ def _load_dataset(p: Path, label: str, limit: int | None) -> Source:
     dataset = open_dataset(p)
     dataset.check_not_empty()
     source = Source(label, [], len(dataset), dataset.complete)
-    for item in dataset.iter_checked(verify=True):
+    for k, item in enumerate(dataset.iter_checked(verify=True)):
         if limit is not None and len(source.instances) >= limit:
             break
+        if k % every:
+            continue
         if isinstance(item, ChunkChecksumError):
             log.warning("%s", item)  # its instances follow, each marked invalid
         elif isinstance(item, DuplicateInstanceError):
@@ -124,8 +126,9 @@ def _load_dataset(p: Path, label: str, limit: int | None) -> Source:
     return source
 
 
-def load_source(path: str | Path, limit: int | None = None) -> Source:
-    """One DATASET argument, the first ``limit`` instances only if given; ``DatasetError`` if it
+def load_source(path: str | Path, limit: int | None = None, every: int = 1) -> Source:
+    """One DATASET argument: every ``every``-th item (instance or bad row, in the dataset's order,
+    the first included), the first ``limit`` of those only if given; ``DatasetError`` if it
     cannot be opened at all or holds no instance. Undecodable rows and rows of a chunk failing its
     checksum become invalid instances; the rest is loaded.
 
@@ -137,6 +140,6 @@ def load_source(path: str | Path, limit: int | None = None) -> Source:
         raise DatasetError(f"{p}: no such file or directory")
     label = str(p.resolve())
     if is_npz_source(p):
-        instances = list(islice(_load_npz(p), limit))
+        instances = list(islice(islice(_load_npz(p), 0, None, every), limit))
         return Source(label, instances, len(instances), True)
-    return _load_dataset(p, label, limit)
+    return _load_dataset(p, label, limit, every)

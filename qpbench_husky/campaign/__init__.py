@@ -12,15 +12,19 @@ Format (paths relative to the directory the command runs in)::
     scenario = "beam"                        # required; other keys are RunOptions fields:
     log = "out/beam-dense"                   #   required: the dataset directory
     duration_s = 10.0                        #   optional, and solver, formulation, horizon, seed, thrust, ...
+    # formulations = ["dense", "partial:4"]  #   lists instead of formulation / horizon: one logged run per
+    # horizons = [5, 10]                     #   combination, log = a folder of datasets SCENARIO-FORM-hH
     [replay]                                 # required unless there are [[closed_loop]] sections
     datasets = ["problems/beam-dense"]       # optional: more datasets besides the simulate logs
     solvers = "all"                          # or a list of names
     settings = ["default"]
     modes = ["cold"]
     paths = ["qpsolvers"]
+    # every = 10; repeats = 3; timeout_s = 1.0  # optional: every k-th instance, timed repeats, per-call timeout
+    # prefer_native = true                   # optional: native path where a solver has one, else qpsolvers
     out = "out/beam-replay.parquet"          # required
     [[closed_loop]]                          # zero or more closed-loop benchmark grids
-    solvers = "all"                          # or a list; settings, formulations, modes, scenarios,
+    solvers = "all"                          # or a list; settings, formulations, horizons, modes, scenarios,
     thrust = ["on", "off"]                   #   seeds, push_force_n, latency, slowdown, period_ms,
     out = "out/closed_loop.parquet"          #   on_miss, max_push, max_slowdown, duration_s (see
                                              #   qpbench_husky.closedloop.benchmark.Grid); out required
@@ -32,6 +36,9 @@ Format (paths relative to the directory the command runs in)::
 The closed-loop tables (Markdown) go to ``DIR/closed_loop.md`` beside the report, or without a
 directory ``[report]`` beside each ``[[closed_loop]]`` results file (``.md``).
 
+``qpbench-husky campaign FILE --horizons 5,10`` replaces the ``horizons`` list of every entry that has
+one (a short trial of a horizon sweep; its results resume into the full run's files).
+
 Every value is type-checked when the file is read (a key of the wrong type or an unknown key is one
 line naming the file, the section and the key), and every output of the campaign (logs, results
 files, report, tables) is checked against the output policy (:mod:`qpbench_husky.output`) before
@@ -42,8 +49,11 @@ Layer: campaign.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import time
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -51,11 +61,13 @@ from ..errors import InputError
 from .checks import check_distinct_logs, check_inputs_and_outputs, log_is_complete, report_target, table_targets
 from .spec import (
     CLOSED_LOOP_TYPES,
+    REPLAY_TUNING_TYPES,
     REPLAY_TYPES,
     RUN_OPTION_KEYS,
     SECTIONS,
     SIMULATE_TYPES,
     STRING,
+    SWEEP_TYPES,
     TOP_TYPES,
     Campaign,
     ClosedLoopSection,
@@ -76,8 +88,9 @@ def _strings(value: Any, key: str, source: str) -> tuple[str, ...]:
     return tuple(value)
 
 
-def load_campaign(path: Path) -> Campaign:
-    """Parse and check a campaign file; :class:`InputError` names the file and the problem."""
+def load_campaign(path: Path, horizons: Sequence[int] | None = None) -> Campaign:
+    """Parse and check a campaign file; :class:`InputError` names the file and the problem.
+    ``horizons`` replaces every ``horizons`` list of the file (see the module docstring)."""
     from ..output import special_file
 
     path = Path(path)
@@ -91,16 +104,48 @@ def load_campaign(path: Path) -> Campaign:
     except UnicodeDecodeError as exc:
         raise InputError(f"{path}: not a UTF-8 text file (byte {exc.object[exc.start]:#04x} at offset "
                          f"{exc.start}); a campaign is TOML") from None
-    return parse_campaign(text, str(path))
+    return parse_campaign(text, str(path), horizons)
 
 
-def parse_campaign(text: str, source: str) -> Campaign:
-    """Parse and check a campaign's TOML text; errors name ``source``."""
+def _override_horizons(data: dict[str, Any], horizons: Sequence[int], src: str) -> None:
+    """Put ``horizons`` in place of every ``horizons`` list of the campaign's entries."""
+    entries = [e for key in ("simulate", "closed_loop") if isinstance(data.get(key), list)
+               for e in data[key] if isinstance(e, dict) and "horizons" in e]
+    if not entries:
+        raise InputError(f"{src}: --horizons: no [[simulate]] or [[closed_loop]] entry of this campaign sweeps "
+                         "horizons (a horizons list)")
+    for entry in entries:
+        entry["horizons"] = list(horizons)
+
+
+def _simulate_steps(sim: dict[str, Any], src: str) -> list[SimulateStep]:
+    """The logged runs of one [[simulate]] entry: one, or one per (formulation, horizon) of its lists."""
+    options = {k: v for k, v in sim.items() if k in RUN_OPTION_KEYS}
+    if not set(SWEEP_TYPES) & set(sim):
+        return [SimulateStep(sim["scenario"], Path(sim["log"]), options)]
+    from ..closedloop.benchmark import check_horizons
+
+    for single, many in (("formulation", "formulations"), ("horizon", "horizons")):
+        if single in sim and many in sim:
+            raise InputError(f"{src}: give {single} or {many}, not both")
+    formulations = _strings(sim.get("formulations", options.get("formulation", "dense")), "formulations", src)
+    horizons = sim.get("horizons", options.get("horizon", 5))
+    horizons = check_horizons(horizons if isinstance(horizons, list) else [horizons], f"{src}: horizons")
+    # The log is a folder of datasets, one per combination, named by it (':' is no part of a name).
+    return [SimulateStep(sim["scenario"], Path(sim["log"]) / f"{sim['scenario']}-{f.replace(':', '')}-h{h}",
+                         {**options, "formulation": f, "horizon": h}) for h in horizons for f in formulations]
+
+
+def parse_campaign(text: str, source: str, horizons: Sequence[int] | None = None) -> Campaign:
+    """Parse and check a campaign's TOML text; errors name ``source``. ``horizons`` replaces every
+    ``horizons`` list of the campaign (a short trial of a horizon sweep)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{source}: not valid TOML ({exc})") from None
     src = source
+    if horizons is not None:
+        _override_horizons(data, horizons, src)
     if not isinstance(data.get("name"), str):
         raise InputError(f"{src}: a campaign needs a name")
     check_types({k: v for k, v in data.items() if k not in SECTIONS}, TOP_TYPES, src)
@@ -127,8 +172,7 @@ def parse_campaign(text: str, source: str) -> Campaign:
         if not isinstance(sim, dict) or not isinstance(sim.get("scenario"), str) or not isinstance(sim.get("log"), str):
             raise InputError(f"{src}: [[simulate]] entry {i + 1} needs a scenario and a log path")
         check_types(sim, SIMULATE_TYPES, f"{src}: [[simulate]] entry {i + 1}")
-        steps.append(SimulateStep(sim["scenario"], Path(sim["log"]),
-                                  {k: v for k, v in sim.items() if k in RUN_OPTION_KEYS}))
+        steps += _simulate_steps(sim, f"{src}: [[simulate]] entry {i + 1}")
     check_distinct_logs(steps, src)
     report = data.get("report", {})
     if not isinstance(report, dict):
@@ -145,12 +189,27 @@ def parse_campaign(text: str, source: str) -> Campaign:
         settings=_strings(replay.get("settings", ["default"]), "settings", src),
         modes=_strings(replay.get("modes", ["cold"]), "modes", src),
         paths=_strings(replay.get("paths", ["qpsolvers"]), "paths", src),
+        replay_tuning=_replay_tuning(replay, src),
         report_out=Path(report["out"]) if isinstance(report.get("out"), str) else None)
+
+
+def _replay_tuning(replay: dict[str, Any], src: str) -> dict[str, Any]:
+    """The [replay] section's every / repeats / timeout_s, each checked (one line naming the key)."""
+    tuning = {k: replay[k] for k in REPLAY_TUNING_TYPES if k in replay}
+    for key in ("every", "repeats"):
+        if key in tuning and tuning[key] < 1:
+            raise InputError(f"{src}: [replay] {key} must be >= 1, got {tuning[key]}")
+    if tuning.get("prefer_native") and not {"qpsolvers", "native"} <= set(_strings(replay.get("paths", []), "paths", src)):
+        raise InputError(f"{src}: [replay] prefer_native needs paths with both qpsolvers and native")
+    if "timeout_s" in tuning and not 0 < tuning["timeout_s"] <= 3600:
+        raise InputError(f"{src}: [replay] timeout_s must be a positive number of seconds (at most 3600), "
+                         f"got {tuning['timeout_s']}")
+    return tuning
 
 
 def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[str, Any]]:
     """The :class:`~qpbench_husky.closedloop.benchmark.Grid` of a section, and its run options."""
-    from ..closedloop.benchmark import Grid, resolve_solvers
+    from ..closedloop.benchmark import Grid, check_horizons, resolve_solvers
 
     v = section.values
 
@@ -167,7 +226,10 @@ def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[s
     grid = Grid(solvers=resolve_solvers(v.get("solvers", "all") if v.get("solvers", "all") == "all"
                                         else list(_strings(v["solvers"], "solvers", src))),
                 profiles=tuple(parse_profiles(",".join(strings("settings", ("default",))))),
-                formulations=strings("formulations", ("dense",)), modes=strings("modes", ("cold",)),
+                formulations=strings("formulations", ("dense",)),
+                horizons=check_horizons(v["horizons"] if isinstance(v.get("horizons"), list) else [v.get("horizons", 5)],
+                                        f"{src}: [[closed_loop]] horizons"),
+                modes=strings("modes", ("cold",)),
                 scenarios=strings("scenarios", ("beam",)), thrust=tuple(thrust), seeds=v.get("seeds", 1),
                 push_force_n=v.get("push_force_n"), latency=str(v.get("latency", "off")),
                 slowdown=v.get("slowdown", 1.0), period_ms=float(v.get("period_ms", 10.0)),
@@ -214,8 +276,27 @@ def _run_closed_loop_sections(campaign: Campaign, progress: bool, force: bool) -
 
 def run_campaign(campaign: Campaign, progress: bool = False, force: bool = False) -> dict[str, Any]:
     """Run (or resume) every step; returns the simulation summaries, the report summary and the
-    closed-loop summaries. Every option and every output is checked before the first step;
-    ``force`` lets the report and the tables replace files qpbench-husky did not write."""
+    closed-loop summaries, with the wall time of the whole campaign (``wall_s``) and of each stage
+    (``stage_wall_s``: simulate, replay, closed_loop, report; seconds). Every option and every output
+    is checked before the first step; ``force`` lets the report and the tables replace files
+    qpbench-husky did not write."""
+    started = time.monotonic()
+    stages: dict[str, float] = {}
+    result = _run_stages(campaign, progress, force, stages)
+    result["stage_wall_s"] = {k: round(v, 1) for k, v in stages.items()}
+    result["wall_s"] = round(time.monotonic() - started, 1)
+    return result
+
+
+def _run_stages(campaign: Campaign, progress: bool, force: bool, stages: dict[str, float]) -> dict[str, Any]:
+    """:func:`run_campaign`'s steps; the wall time of each lands in ``stages`` as it ends."""
+    mark = [time.monotonic()]
+
+    def done(stage: str) -> None:
+        now = time.monotonic()
+        stages[stage] = now - mark[0]
+        mark[0] = now
+
     from ..bench.campaign import CampaignConfig
     from ..bench.replay import replay
     from ..closedloop.observers import QPLogObserver
@@ -241,15 +322,28 @@ def run_campaign(campaign: Campaign, progress: bool = False, force: bool = False
             continue
         step.log.parent.mkdir(parents=True, exist_ok=True)
         simulations.append(run_scenario(options, observers=[QPLogObserver(step.log)]).summary)
+    done("simulate")
     result: dict[str, Any] = {"campaign": campaign.name, "simulations": simulations, "report": None, "picks": []}
     if campaign.replay_out is not None:
+        tuning = campaign.replay_tuning
         config = CampaignConfig(solvers=solvers, profiles=campaign.settings, modes=campaign.modes,
-                                paths=campaign.paths)
+                                paths=campaign.paths, timeout_s=float(tuning.get("timeout_s", 1.0)))
+        if "repeats" in tuning:
+            config = dataclasses.replace(config, policy=dataclasses.replace(config.policy,
+                                                                            min_repeats=tuning["repeats"]))
+        if tuning.get("prefer_native"):
+            from ..bench.native import NATIVE_BACKENDS
+
+            config = dataclasses.replace(config, path_solvers=(
+                ("qpsolvers", tuple(s for s in solvers if s not in NATIVE_BACKENDS)),))
         datasets = [s.log for s in campaign.simulate] + list(campaign.datasets)
         campaign.replay_out.parent.mkdir(parents=True, exist_ok=True)
-        replay(datasets, config, campaign.replay_out, progress=progress, options={"campaign": campaign.name})
+        replay(datasets, config, campaign.replay_out, progress=progress, every=int(tuning.get("every", 1)),
+               options={"campaign": campaign.name, **tuning})
+        done("replay")
     if campaign.closed_loop:
         result["closed_loop"] = _run_closed_loop_sections(campaign, progress, force)
+        done("closed_loop")
     report_out = report_target(campaign)
     if report_out is None:
         return result
@@ -257,6 +351,7 @@ def run_campaign(campaign: Campaign, progress: bool = False, force: bool = False
         assert campaign.replay_out is not None  # parse_campaign refuses a .md report without a replay
         summary = write_replay_report(campaign.replay_out, report_out, force=force)
         result.update(report=str(report_out), picks=summary["picks"])
+        done("report")
         return result
     # [report] out = DIR: report.md and report.html from every results file of the campaign.
     from ..report.build import write_report
@@ -266,6 +361,7 @@ def run_campaign(campaign: Campaign, progress: bool = False, force: bool = False
                            force=force)
     result.update(report=summary["report_md"], report_html=summary["report_html"], picks=summary["picks"],
                   pick=summary["pick"], configurations=summary["configurations"])
+    done("report")
     return result
 
 

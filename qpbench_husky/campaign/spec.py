@@ -12,19 +12,26 @@ from typing import Any
 from ..errors import InputError
 
 __all__ = ["Campaign", "SimulateStep", "ClosedLoopSection", "check_types", "is_kind", "STRING", "STRINGS", "NUMBER",
-           "INTEGER", "BOOLEAN", "RUN_OPTION_TYPES", "RUN_OPTION_KEYS", "SIMULATE_TYPES", "REPLAY_TYPES", "TOP_TYPES",
-           "SECTIONS", "CLOSED_LOOP_TYPES", "CLOSED_LOOP_KEYS"]
+           "INTEGER", "INTEGERS", "BOOLEAN", "SWEEP_TYPES", "RUN_OPTION_TYPES", "RUN_OPTION_KEYS", "SIMULATE_TYPES", "REPLAY_TYPES", "TOP_TYPES",
+           "SECTIONS", "CLOSED_LOOP_TYPES", "CLOSED_LOOP_KEYS", "REPLAY_TUNING_TYPES"]
 
 #: What each key's value must be: one of the kinds of :func:`is_kind`.
 STRING, STRINGS, NUMBER, INTEGER, BOOLEAN = ("a string", "a string or a list of strings", "a number",
                                                   "an integer", "true or false")
+INTEGERS = "an integer or a list of integers"
 RUN_OPTION_TYPES = {"duration_s": NUMBER, "seed": INTEGER, "solver": STRING, "formulation": STRING,
                      "horizon": INTEGER, "thrust": BOOLEAN, "warm_start": BOOLEAN, "push_force_n": NUMBER,
                      "path_half_width_m": NUMBER}
 RUN_OPTION_KEYS = set(RUN_OPTION_TYPES)
-SIMULATE_TYPES = {"scenario": STRING, "log": STRING, **RUN_OPTION_TYPES}
+#: Lists a [[simulate]] entry may sweep instead of one value: one logged run per combination.
+SWEEP_TYPES = {"formulations": STRINGS, "horizons": INTEGERS}
+SIMULATE_TYPES = {"scenario": STRING, "log": STRING, **RUN_OPTION_TYPES, **SWEEP_TYPES}
+#: Replay keys passed on as they are (``every``: every k-th instance; ``repeats``: minimum timed
+#: repeats per cell; ``timeout_s``: per-call timeout; the replay command's --every, --repeats, --timeout;
+#: ``prefer_native``: a solver with a native backend on the native path only, the others through qpsolvers).
+REPLAY_TUNING_TYPES = {"every": INTEGER, "repeats": INTEGER, "timeout_s": NUMBER, "prefer_native": BOOLEAN}
 REPLAY_TYPES = {"datasets": STRINGS, "solvers": STRINGS, "settings": STRINGS, "modes": STRINGS,
-                 "paths": STRINGS, "out": STRING}
+                 "paths": STRINGS, "out": STRING, **REPLAY_TUNING_TYPES}
 TOP_TYPES = {"name": STRING, "description": STRING}
 SECTIONS = ("simulate", "replay", "closed_loop", "report")
 
@@ -38,6 +45,9 @@ def is_kind(value: Any, kind: str) -> bool:
         return isinstance(value, bool)
     if kind == INTEGER:
         return isinstance(value, int) and not isinstance(value, bool)
+    if kind == INTEGERS:
+        values = value if isinstance(value, list) else [value]
+        return all(isinstance(v, int) and not isinstance(v, bool) for v in values)
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
@@ -52,7 +62,8 @@ def check_types(table: dict[str, Any], types: dict[str, str], where: str) -> Non
 
 
 #: Keys of a [[closed_loop]] section besides ``out`` (see the module docstring), with their kinds.
-CLOSED_LOOP_TYPES = {"solvers": STRINGS, "settings": STRINGS, "formulations": STRINGS, "modes": STRINGS,
+CLOSED_LOOP_TYPES = {"solvers": STRINGS, "settings": STRINGS, "formulations": STRINGS, "horizons": INTEGERS,
+                      "modes": STRINGS,
                       "scenarios": STRINGS, "thrust": STRINGS, "seeds": INTEGER, "push_force_n": NUMBER,
                       "latency": STRING, "slowdown": NUMBER, "period_ms": NUMBER, "on_miss": STRING,
                       "max_push": BOOLEAN, "max_slowdown": BOOLEAN, "duration_s": NUMBER, "reference": BOOLEAN,
@@ -92,3 +103,5 @@ class Campaign:
     report_out: Path | None = None
     description: str = ""
     closed_loop: tuple[ClosedLoopSection, ...] = ()
+    #: The [replay] section's ``every``, ``repeats``, ``timeout_s`` where given.
+    replay_tuning: dict[str, Any] = field(default_factory=dict)

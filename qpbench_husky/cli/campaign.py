@@ -15,14 +15,19 @@ __all__ = ["command"]
 @click.option("--json", "as_json", is_flag=True, help="Print the simulation summaries and the picks as JSON.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bars on stderr.")
 @click.option("--force", is_flag=True, help="Let the report and tables replace files qpbench-husky did not write.")
-def command(definition: Path, as_json: bool, progress: bool, force: bool) -> None:
+@click.option("--horizons", default=None,
+              help="Replace every horizons list of the campaign (comma-separated steps, e.g. 5,10): a short trial "
+                   "of a horizon sweep, which the full run later resumes.")
+def command(definition: Path, as_json: bool, progress: bool, force: bool, horizons: str | None) -> None:
     """Run the campaign in DEFINITION: simulate-and-log runs, a replay across solvers, closed-loop
-    benchmark grids, a report.
-    Rerunning resumes (complete logs are reused, finished replay cells skipped)."""
+    benchmark grids, a report. Rerunning resumes (complete logs are reused, finished replay cells
+    skipped). Ends with the campaign's wall time, in all and per stage."""
     from ..campaign import load_campaign, run_campaign
+    from ..closedloop.benchmark import parse_horizons
     from .demo import print_picks
 
-    result = run_campaign(load_campaign(definition), progress=progress, force=force)
+    chosen = None if horizons is None else parse_horizons(horizons)
+    result = run_campaign(load_campaign(definition, chosen), progress=progress, force=force)
     if as_json:
         click.echo(json.dumps(result))
         return
@@ -34,3 +39,5 @@ def command(definition: Path, as_json: bool, progress: bool, force: bool) -> Non
                    f"{summary['out']}")
         for table in summary.get("tables", []):
             click.echo(f"tables: {table}")
+    stages = ", ".join(f"{name.replace('_', ' ')} {seconds:.0f} s" for name, seconds in result["stage_wall_s"].items())
+    click.echo(f"campaign {result['campaign']}: {result['wall_s']:.0f} s wall ({stages})")

@@ -17,7 +17,7 @@ __all__ = ["command", "results_table", "TABLE_COLUMNS"]
 #: (column, header, format) of the printed table.
 TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("experiment", "experiment", "s"), ("solver", "solver", "s"), ("profile", "profile", "s"),
-    ("formulation", "form", "s"), ("mode", "mode", "s"), ("scenario", "scenario", "s"), ("thrust", "thrust", "b"),
+    ("formulation", "form", "s"), ("horizon", "H", "d"), ("mode", "mode", "s"), ("scenario", "scenario", "s"), ("thrust", "thrust", "b"),
     ("seed", "seed", "d"), ("latency", "latency", "s"), ("status", "status", "s"), ("survived", "survived", "b"),
     ("t_fail_s", "t_fail s", ".2f"), ("qp_failures", "QP fails", "d"), ("deadline_misses", "misses", "d"),
     ("solve_time_median_s", "solve med ms", "ms"), ("du0_max_n", "du0 max N", ".3g"),
@@ -48,12 +48,9 @@ def results_table(rows: list[dict[str, Any]]) -> str:
 
 
 def _names(text: str, what: str) -> tuple[str, ...]:
-    from ..errors import InputError
+    from ._lists import comma_names
 
-    names = tuple(dict.fromkeys(t.strip() for t in text.split(",") if t.strip()))
-    if not names:
-        raise InputError(f"--{what}: nothing given")
-    return names
+    return comma_names(text, f"--{what}")
 
 
 def _thrust(text: str) -> tuple[bool, ...]:
@@ -71,7 +68,10 @@ def _thrust(text: str) -> tuple[bool, ...]:
 @click.option("--solvers", default="all", show_default=True, help="Solvers in the loop: all, or a comma-separated list.")
 @click.option("--settings", default="default", show_default=True,
               help="Settings profiles (default, low_accuracy, mid_accuracy, high_accuracy; comma-separated or all).")
-@click.option("--formulations", default="dense", show_default=True, help="dense, sparse (comma-separated).")
+@click.option("--formulations", default="dense", show_default=True,
+              help="dense, sparse, partial:B (condensed in blocks of B steps; comma-separated).")
+@click.option("--horizons", default="5", show_default=True,
+              help="MPC horizons in steps (comma-separated, e.g. 5,10,20,40); each runs every formulation.")
 @click.option("--modes", default="cold", show_default=True, help="cold, warm (warm: previous plan shifted).")
 @click.option("--scenarios", default="beam", show_default=True, help="beam, push, trot (comma-separated).")
 @click.option("--thrust", "thrust_text", default="on", show_default=True, help="on, off or on,off.")
@@ -103,12 +103,12 @@ def _thrust(text: str) -> tuple[bool, ...]:
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Results Parquet file (resumed if present).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary and rows as one JSON object.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on stderr.")
-def command(solvers: str, settings: str, formulations: str, modes: str, scenarios: str, thrust_text: str,
+def command(solvers: str, settings: str, formulations: str, horizons: str, modes: str, scenarios: str, thrust_text: str,
             seeds: int, push_force_n: float | None, duration_s: float | None, latency: str, slowdown: float,
             period_ms: float, on_miss: str, max_push: bool, max_slowdown: bool, no_reference: bool,
             log_dir: Path | None, workers: int | None, scheduler: str | None, timeout_s: float | None,
             inline: bool, out: Path, as_json: bool, progress: bool) -> None:
-    """Run each combination of solver, profile, formulation, mode, scenario, thrust and seed in the
+    """Run each combination of solver, profile, formulation, horizon, mode, scenario, thrust and seed in the
     MPC loop and write one row per run to --out: survival, tracking, thrust, friction, QP failures,
     in-loop solve times, deadline misses, and the first-input deviation from a reference solve.
     Rerunning the same command resumes: finished rows are kept and skipped."""
@@ -118,6 +118,7 @@ def command(solvers: str, settings: str, formulations: str, modes: str, scenario
         Grid,
         check_timeout_s,
         expand,
+        parse_horizons,
         recorded_latencies,
         resolve_solvers,
         run_closed_loop,
@@ -144,7 +145,8 @@ def command(solvers: str, settings: str, formulations: str, modes: str, scenario
 
         check_scheduler(scheduler)
     grid = Grid(solvers=resolve_solvers(solvers), profiles=tuple(parse_profiles(settings)),
-                formulations=_names(formulations, "formulations"), modes=_names(modes, "modes"),
+                formulations=_names(formulations, "formulations"), horizons=parse_horizons(horizons),
+                modes=_names(modes, "modes"),
                 scenarios=_names(scenarios, "scenarios"), thrust=_thrust(thrust_text), seeds=seeds,
                 push_force_n=push_force_n, latency="off" if recorded_path else latency, slowdown=slowdown,
                 period_ms=period_ms, on_miss=on_miss, max_push=max_push, max_slowdown=max_slowdown,
@@ -169,7 +171,7 @@ def command(solvers: str, settings: str, formulations: str, modes: str, scenario
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)
     options = {k: v for k, v in locals().items() if k in (
-        "solvers", "settings", "formulations", "modes", "scenarios", "thrust_text", "seeds", "push_force_n",
+        "solvers", "settings", "formulations", "horizons", "modes", "scenarios", "thrust_text", "seeds", "push_force_n",
         "duration_s", "latency", "slowdown", "period_ms", "on_miss", "max_push", "max_slowdown",
         "no_reference", "workers", "scheduler", "timeout_s")}
     options["log_dir"] = None if log_dir is None else str(log_dir)

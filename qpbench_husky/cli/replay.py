@@ -123,6 +123,8 @@ def _table(summary: list[dict[str, Any]]) -> str:
 @click.option("--scheduler", default=None, help="Address of a Dask distributed scheduler to run the work on.")
 @click.option("--seed", default=0, type=int, help="Seed of the per-instance random solver order.")
 @click.option("--limit", default=None, type=int, help="Replay only the first N instances of each dataset.")
+@click.option("--every", default=1, type=int, show_default=True,
+              help="Replay every K-th instance of each dataset, the first included (before --limit).")
 @click.option("--reference/--no-reference", default=True,
               help="Compute a reference solution per instance (cost error, |delta u_0|).")
 @click.option("--progress/--no-progress", default=True, help="Progress bar on stderr.")
@@ -133,7 +135,7 @@ def _table(summary: list[dict[str, Any]]) -> str:
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable per-solver summary.")
 def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str, paths: str, out: Path,
             timeout_s: float, min_repeats: int, ci_percent: float, min_time_ms: float, max_repeats: int, timing: bool,
-            n_workers: int, scheduler: str | None, seed: int, limit: int | None, reference: bool,
+            n_workers: int, scheduler: str | None, seed: int, limit: int | None, every: int, reference: bool,
             progress: bool, report_dir: Path | None, force: bool, as_json: bool) -> None:
     """Replay logged QP instances across solvers: runtime, accuracy, warm start, isolation.
 
@@ -178,11 +180,11 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
         options = {"datasets": [str(d) for d in datasets], "solvers": solvers, "settings": settings, "modes": modes,
                    "paths": paths, "out": str(out), "timeout_s": timeout_s, "min_repeats": min_repeats,
                    "ci_percent": ci_percent, "min_time_ms": min_time_ms, "max_repeats": max_repeats, "timing": timing, "workers": n_workers,
-                   "scheduler": scheduler, "seed": seed, "limit": limit, "reference": reference,
+                   "scheduler": scheduler, "seed": seed, "limit": limit, "every": every, "reference": reference,
                    "report": None if report_dir is None else str(report_dir)}
         try:
             report = replay(list(datasets), config, out, n_workers=n_workers, scheduler=scheduler,
-                            progress=progress, limit=limit, options=options)
+                            progress=progress, limit=limit, options=options, every=every)
         except DatasetError:
             # Unreadable datasets: the readable ones were replayed and saved; report those, then
             # say what was not read (exit 2).

@@ -25,12 +25,13 @@ from typing import Any
 from ..bench.profiles import not_applicable_reason
 from ..bench.worker import check_workers
 from ..errors import InputError
+from ..vocabulary import check_formulation
 from .experiment import RunConfig, config_name
 from .results import KEY_COLUMNS, ClosedLoopStore
-from .scenarios import SCENARIOS, parse_latency
+from .scenarios import MAX_HORIZON, SCENARIOS, parse_latency
 
 __all__ = ["Grid", "expand", "run_closed_loop", "default_timeout_s", "check_timeout_s", "resolve_solvers",
-           "recorded_latencies", "MAX_SEEDS", "MAX_TIMEOUT_S"]
+           "recorded_latencies", "check_horizons", "parse_horizons", "MAX_SEEDS", "MAX_TIMEOUT_S"]
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +51,8 @@ class Grid:
     solvers: tuple[str, ...]
     profiles: tuple[str, ...] = ("default",)
     formulations: tuple[str, ...] = ("dense",)
+    #: MPC horizons (steps), each run with every formulation (``partial:B`` needs B <= each of them).
+    horizons: tuple[int, ...] = (5,)
     modes: tuple[str, ...] = ("cold",)
     scenarios: tuple[str, ...] = ("beam",)
     thrust: tuple[bool, ...] = (True,)
@@ -100,6 +103,10 @@ def expand(grid: Grid) -> list[RunConfig]:
     if not (isinstance(grid.slowdown, (int, float)) and math.isfinite(grid.slowdown) and grid.slowdown > 0):
         raise InputError(f"slowdown must be a positive number, got {grid.slowdown}")
     parse_latency(grid.latency)
+    horizons = check_horizons(grid.horizons)
+    for formulation in grid.formulations:
+        for horizon in horizons:
+            check_formulation(formulation, horizon, f"formulation at horizon {horizon}")
     configs: list[RunConfig] = []
     common = dict(latency=grid.latency, slowdown=float(grid.slowdown), period_ms=float(grid.period_ms),
                   on_miss=grid.on_miss, duration_s=grid.duration_s)
@@ -109,9 +116,9 @@ def expand(grid: Grid) -> list[RunConfig]:
             if reason is not None:  # as in the replay: no runs for it, said once
                 log.warning("profile %r does not apply to %s (not run): %s", profile, solver, reason)
                 continue
-            for formulation in grid.formulations:
+            for formulation, horizon in ((f, h) for h in horizons for f in grid.formulations):
                 for mode in grid.modes:
-                    base = dict(solver=solver, profile=profile, formulation=formulation, mode=mode)
+                    base = dict(solver=solver, profile=profile, formulation=formulation, horizon=horizon, mode=mode)
                     for seed in range(grid.seeds):
                         for scenario in grid.scenarios:
                             push = grid.push_force_n if SCENARIOS[scenario].pushes else None
@@ -134,6 +141,28 @@ def expand(grid: Grid) -> list[RunConfig]:
     for config in configs:
         config.check()
     return configs
+
+
+def check_horizons(horizons: Sequence[object], option: str = "horizons") -> tuple[int, ...]:
+    """The horizons (steps) as a tuple of integers in 1..MAX_HORIZON without duplicates;
+    :class:`InputError` (one line naming ``option``) for anything else or none."""
+    values = tuple(dict.fromkeys(horizons))
+    if not values:
+        raise InputError(f"{option}: no horizon given")
+    for value in values:
+        if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_HORIZON:
+            raise InputError(f"{option}: a horizon is an integer number of MPC steps from 1 to {MAX_HORIZON}, "
+                             f"got {value!r}")
+    return values  # type: ignore[return-value]
+
+
+def parse_horizons(text: str, option: str = "--horizons") -> tuple[int, ...]:
+    """``"5,10,20,40"`` as checked horizons (:func:`check_horizons`)."""
+    values: list[object] = []
+    for part in (p.strip() for p in text.split(",")):
+        if part:
+            values.append(int(part) if part.lstrip("-").isdigit() else part)
+    return check_horizons(values, option)
 
 
 def check_timeout_s(timeout_s: float | None, option: str = "--timeout") -> None:
@@ -162,7 +191,7 @@ def recorded_latencies(path: str | Path, configs: Sequence[RunConfig]) -> list[R
     except DatasetError as exc:
         raise InputError(f"--latency recorded:{path}: {exc}") from None
     df = df[(df["experiment"] == "run") & (df["status"] == "ok")]
-    same = ("solver", "profile", "formulation", "mode", "scenario", "thrust", "seed", "period_ms")
+    same = ("solver", "profile", "formulation", "horizon", "mode", "scenario", "thrust", "seed", "period_ms")
     out = []
     for config in configs:
         match = df

@@ -49,7 +49,7 @@ from .observers import QPLogObserver
 from .results import EXPERIMENTS, NOT_MEASURABLE
 from .runner import RunResult, run_scenario
 from .scenarios import SCENARIOS, check_options, parse_latency
-from .spec import FORMULATIONS, PERTURB_PUSH_S, RunOptions
+from .spec import PERTURB_PUSH_S, RunOptions
 
 __all__ = ["RunConfig", "run_config", "config_name", "EXPERIMENTS", "MODES", "MAX_PUSH_LIMIT_N",
            "PUSH_RESOLUTION_N", "SLOWDOWN_RESOLUTION", "MAX_SLOWDOWN_LIMIT", "StepMetrics", "every_deadline_missed"]
@@ -79,6 +79,8 @@ class RunConfig:
     profile: str = "default"
     formulation: str = "dense"
     mode: str = "cold"
+    #: MPC horizon (steps); results files written before it was a column read as 5.
+    horizon: int = 5
     thrust: bool = True
     seed: int = 0
     push_force_n: float | None = None
@@ -93,7 +95,7 @@ class RunConfig:
 
     def key(self) -> tuple[Any, ...]:
         """The values of :data:`~.results.KEY_COLUMNS`, in that order."""
-        return (self.experiment, self.solver, self.profile, self.formulation, self.mode, self.scenario,
+        return (self.experiment, self.solver, self.profile, self.formulation, self.horizon, self.mode, self.scenario,
                 self.thrust, self.seed, self.push_force_n, self.latency, float(self.slowdown),
                 float(self.period_ms), self.on_miss)
 
@@ -101,7 +103,7 @@ class RunConfig:
         """The :class:`RunOptions` of one simulation of this configuration."""
         options = RunOptions(
             scenario=self.scenario, duration_s=self.duration_s, seed=self.seed, solver=self.solver,
-            formulation=self.formulation, thrust=self.thrust, push_force_n=self.push_force_n,
+            formulation=self.formulation, horizon=self.horizon, thrust=self.thrust, push_force_n=self.push_force_n,
             warm_start=self.mode == "warm", solver_settings=solver_kwargs(self.solver, self.profile),
             perturb=True, period_ms=self.period_ms, latency=self.latency, slowdown=self.slowdown,
             on_miss=self.on_miss, recorded_latency_s=self.recorded_latency_s)
@@ -115,8 +117,6 @@ class RunConfig:
             raise InputError(f"unknown profile {self.profile!r} (known: {', '.join(PROFILES)})")
         if self.mode not in MODES:
             raise InputError(f"unknown mode {self.mode!r} (known: {', '.join(MODES)})")
-        if self.formulation not in FORMULATIONS:
-            raise InputError(f"unknown formulation {self.formulation!r} (known: {', '.join(FORMULATIONS)})")
         if self.scenario not in SCENARIOS:
             raise InputError(f"unknown scenario {self.scenario!r} (known: {', '.join(sorted(SCENARIOS))})")
         check_options(self.run_options())
@@ -142,7 +142,10 @@ class RunConfig:
 def config_name(config: RunConfig) -> str:
     """A file-name-safe name of the configuration (the ``--log`` dataset directory name)."""
     parts = [config.experiment, config.scenario, config.solver.replace(":", "-"), config.profile,
-             config.formulation, config.mode, "thrust" if config.thrust else "nothrust", f"seed{config.seed}"]
+             config.formulation.replace(":", ""), config.mode, "thrust" if config.thrust else "nothrust",
+             f"seed{config.seed}"]
+    if config.horizon != 5:  # names of the paper's horizon as before
+        parts.insert(5, f"h{config.horizon}")
     if config.push_force_n is not None:
         parts.append(f"push{config.push_force_n:g}N")
     if config.latency != "off":

@@ -15,15 +15,19 @@ import pyarrow as pa
 from ..bench.results import ResultsStore, check_results_output
 from ..bench.results_check import ValueRules
 from ..errors import DatasetError
-from ..vocabulary import FORMULATIONS, MODES, ON_MISS
+from ..vocabulary import FORMULATIONS, MODES, ON_MISS, PARTIAL_PREFIX
 
 __all__ = ["CLOSED_LOOP_SCHEMA", "CLOSED_LOOP_RULES", "EXPERIMENTS", "NOT_MEASURABLE", "KEY_COLUMNS", "KIND",
+           "LATER_KEY_DEFAULTS",
            "SCHEMA_VERSION", "STATUSES", "ClosedLoopStore", "read_closed_loop_results", "check_closed_loop_output",
            "says_not_measurable"]
 
 KIND = "closed-loop-results"
-KEY_COLUMNS: tuple[str, ...] = ("experiment", "solver", "profile", "formulation", "mode", "scenario", "thrust",
-                                "seed", "push_force_n", "latency", "slowdown", "period_ms", "on_miss")
+KEY_COLUMNS: tuple[str, ...] = ("experiment", "solver", "profile", "formulation", "horizon", "mode", "scenario",
+                                "thrust", "seed", "push_force_n", "latency", "slowdown", "period_ms", "on_miss")
+#: Key columns added after the first files were written, with the value those files are read with:
+#: every closed-loop run before the horizon was an axis ran the paper's horizon of 5 steps.
+LATER_KEY_DEFAULTS: dict[str, object] = {"horizon": 5}
 
 _F64, _STR, _I64, _BOOL = pa.float64(), pa.string(), pa.int64(), pa.bool_()
 _LIST = pa.list_(_F64)
@@ -31,7 +35,7 @@ _LIST = pa.list_(_F64)
 #: Times in seconds, forces in newtons, angles in radians; nullable where not applicable.
 CLOSED_LOOP_SCHEMA = pa.schema([
     # key
-    ("experiment", _STR), ("solver", _STR), ("profile", _STR), ("formulation", _STR), ("mode", _STR),
+    ("experiment", _STR), ("solver", _STR), ("profile", _STR), ("formulation", _STR), ("horizon", _I64), ("mode", _STR),
     ("scenario", _STR), ("thrust", _BOOL), ("seed", _I64), ("push_force_n", _F64), ("latency", _STR),
     ("slowdown", _F64), ("period_ms", _F64), ("on_miss", _STR),
     # run
@@ -65,12 +69,13 @@ CLOSED_LOOP_RULES = ValueRules(
     required=tuple(k for k in KEY_COLUMNS if k != "push_force_n") + ("status",),
     choices={"status": STATUSES, "experiment": EXPERIMENTS, "mode": MODES, "formulation": FORMULATIONS,
              "on_miss": ON_MISS},
+    prefixed={"formulation": (PARTIAL_PREFIX,)},
     times=("duration_s", "t_fail_s", "solve_time_median_s", "solve_time_p99_s", "solve_time_max_s", "wall_s"),
     nonnegative=("push_force_n", "max_push_n", "rms_lateral_m", "rms_height_err_m", "rms_vx_err_mps",
                  "max_abs_roll_rad", "max_abs_pitch_rad", "thrust_impulse_ns", "max_friction_ratio_mpc",
                  "max_friction_ratio_sim", "du0_median_n", "du0_max_n"),
     positive=("slowdown", "period_ms", "max_slowdown"),
-    counts=("seed", "qp_failures", "fallback_uses", "max_consecutive_failures", "deadline_misses", "n_workers"),
+    counts=("seed", "horizon", "qp_failures", "fallback_uses", "max_consecutive_failures", "deadline_misses", "n_workers"),
     nonnegative_lists=("peak_thrust_n", "mean_thrust_n", "latency_s"),
     when_ok={("status", "ok"): ("survived",)},
 )
@@ -82,7 +87,8 @@ class ClosedLoopStore(ResultsStore):
 
     def __init__(self, path: str | Path, writable: bool = True) -> None:
         super().__init__(path, schema=CLOSED_LOOP_SCHEMA, kind=KIND, key_columns=KEY_COLUMNS,
-                         schema_version=SCHEMA_VERSION, writable=writable, rules=CLOSED_LOOP_RULES)
+                         schema_version=SCHEMA_VERSION, writable=writable, rules=CLOSED_LOOP_RULES,
+                         later_defaults=LATER_KEY_DEFAULTS)
 
 
 def says_not_measurable(rows: Any) -> bool:

@@ -18,7 +18,7 @@ from .results import says_not_measurable
 
 __all__ = ["closed_loop_markdown", "decisive_cases"]
 
-_CONFIG = ["solver", "profile", "formulation", "mode"]
+_CONFIG = ["solver", "profile", "formulation", "horizon", "mode"]
 
 
 def _fmt(value: Any, digits: str = ".3g") -> str:
@@ -50,7 +50,7 @@ def _survival(df: Any) -> str:
         return "No runs."
     runs["variant"] = runs.apply(_variant, axis=1)
     variants = sorted(runs["variant"].unique())
-    header = ["solver", "profile", "form", "mode", "latency"] + [f"{v}: up" for v in variants] + [
+    header = ["solver", "profile", "form", "H", "mode", "latency"] + [f"{v}: up" for v in variants] + [
         "QP fails (mean)", "solve med / p99 ms", "du0 med / max N", "peak thrust N (max over runs)",
         "crashed/timeout"]
     rows = []
@@ -78,7 +78,8 @@ def _margins(df: Any) -> str:
     if push.empty and slow.empty:
         return "No margin experiments in these results."
     keys = sorted({tuple(r) for r in push[_CONFIG].values.tolist()} | {tuple(r) for r in slow[_CONFIG].values.tolist()})
-    header = ["solver", "profile", "form", "mode", "max push N, thrust", "max push N, no thrust", "max slowdown", "seeds"]
+    header = ["solver", "profile", "form", "H", "mode", "max push N, thrust", "max push N, no thrust", "max slowdown",
+              "seeds"]
     rows = []
     for key in keys:
         def pick(frame: Any, key: tuple[Any, ...] = key) -> Any:
@@ -98,12 +99,12 @@ def _margins(df: Any) -> str:
 
 
 def decisive_cases(df: Any) -> list[dict[str, Any]]:
-    """Per formulation, the slowdown at which surviving configurations are split (see the module
+    """Per formulation and horizon, the slowdown at which surviving configurations are split (see the module
     docstring): the median max slowdown of each configuration, and a slowdown S halfway (in log
     scale) between the smallest surviving margin above it and the largest failing margin below."""
     slow = df[(df["experiment"] == "max_slowdown") & (df["status"] == "ok")]
     cases = []
-    for formulation, group in slow.groupby("formulation"):
+    for (formulation, horizon), group in slow.groupby(["formulation", "horizon"]):
         margins = {f"{r.solver} ({r.profile}, {r.mode})": r.max_slowdown
                    for r in group.groupby(["solver", "profile", "mode"])["max_slowdown"].median().reset_index().itertuples()}
         finite = {k: v for k, v in margins.items() if v == v and v is not None}
@@ -116,7 +117,7 @@ def decisive_cases(df: Any) -> list[dict[str, Any]]:
             continue
         ratio, i = max(gaps)
         s = math.sqrt(values[i] * values[i + 1])
-        cases.append({"formulation": formulation, "slowdown": s,
+        cases.append({"formulation": formulation, "horizon": int(horizon), "slowdown": s,
                       "survive": sorted(k for k, v in finite.items() if v >= s),
                       "fall": sorted(k for k, v in finite.items() if v < s),
                       "no_margin": sorted(k for k, v in margins.items() if k not in finite),
@@ -137,7 +138,7 @@ def closed_loop_markdown(df: Any, title: str = "Closed-loop results") -> str:
         parts.append("No case found in these results: no formulation has two configurations with different "
                      "measured max slowdowns.")
     for case in cases:
-        parts.append(f"- **{case['formulation']}**, slowdown S = {case['slowdown']:.3g} (measured latency = "
+        parts.append(f"- **{case['formulation']}, horizon {case['horizon']}**, slowdown S = {case['slowdown']:.3g} (measured latency = "
                      f"in-loop solve time here x S): stay up: {', '.join(case['survive']) or '-'}; fall: "
                      f"{', '.join(case['fall']) or '-'}. Max slowdowns: " + ", ".join(
                          f"{k} {v:.3g}" for k, v in sorted(case["margins"].items(), key=lambda kv: -kv[1])) + "."
