@@ -382,8 +382,8 @@ class EmulatorSession:
             return self._lost(seq, self._alive(), "no answer")
         parsed = parse_line(line, self.real_bytes)
         if parsed.kind == "error":
-            record = self._read_record(deadline)  # the markers ran around the failed call too
-            del record
+            if parsed.fields.get("what") != "too-large":  # the firmware refuses those before the markers
+                self._read_record(deadline)  # the markers ran around the failed call too
             return TargetReply(seq=seq, error=f"firmware: {parsed.fields.get('what', 'error')}",
                                status_text=f"firmware error {parsed.fields.get('what', '')}".strip(),
                                host_s=time.perf_counter() - started)
