@@ -2,7 +2,7 @@
 driven over the Chrome DevTools Protocol with ``websocket-client``; nothing is downloaded.
 
 Asserts no console error or uncaught exception, every image decoded (naturalWidth > 0), the key
-sections present, and that at phone width (390 px) the page does not scroll sideways (wide tables
+sections present (the horizon section with its figures), and that at phone width (390 px) the page does not scroll sideways (wide tables
 scroll inside their own box). A screenshot is written beside the report. Where Chromium is not
 installed the test is skipped with that reason (shown in the test summary: ``-rs``).
 """
@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 
 from qpbench_husky.report.build import SECTION_ANCHORS, write_report
-from report_support import report_inputs
+from report_support import horizon_inputs, report_inputs
 
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -82,7 +82,8 @@ def _launch(binary: str, profile_dir: Path) -> tuple[subprocess.Popen, str]:
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("browser_report")
-    write_report(list(report_inputs(tmp_path_factory)), out)
+    # with a small horizon sweep, so that the horizon section holds its tables and figures too
+    write_report([*report_inputs(tmp_path_factory), *horizon_inputs(tmp_path_factory)], out)
     return out
 
 
@@ -102,6 +103,7 @@ def test_report_html_in_headless_chromium(report_dir: Path, tmp_path: Path) -> N
         images = dt.evaluate("Promise.all([...document.images].map(i => i.decode().then(() => 0, () => 0)))"
                              ".then(() => [...document.images].map(i => [i.alt, i.naturalWidth]))")
         sections = dt.evaluate("[...document.querySelectorAll('section[id]')].map(s => s.id)")
+        horizon_images = dt.evaluate("document.querySelectorAll('section#horizon img').length")
         toc = dt.evaluate("[...document.querySelectorAll('nav a')].map(a => a.getAttribute('href'))")
         widths = dt.evaluate("[document.documentElement.scrollWidth, window.innerWidth]")
         shot = dt.call("Page.captureScreenshot", format="png", captureBeyondViewport=False)
@@ -126,5 +128,6 @@ def test_report_html_in_headless_chromium(report_dir: Path, tmp_path: Path) -> N
     assert errors == []
     assert len(images) >= 9 and all(width > 0 for _, width in images), images
     assert list(SECTION_ANCHORS) == sections
+    assert horizon_images >= 2, "the horizon section shows its figures"
     assert toc == [f"#{a}" for a in SECTION_ANCHORS]
     assert widths[0] <= widths[1] + 1, f"page scrolls sideways at phone width: {widths}"

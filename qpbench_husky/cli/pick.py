@@ -17,8 +17,9 @@ def format_verdicts(entries: list[dict]) -> list[str]:
     for e in entries:
         head = f"{e['rank']:>3}." if e["qualified"] else "  -."
         verdict = "PASS" if e["qualified"] else "FAIL"
-        lines.append(f"{head} {verdict} {e['solver']} {e['path']} {e['profile']} {e['formulation']} {e['mode']}: "
-                     f"{e['reason']}")
+        horizon = f" H={e['horizon']}" if e.get("horizon", -1) >= 0 else ""
+        lines.append(f"{head} {verdict} {e['solver']} {e['path']} {e['profile']} {e['formulation']}{horizon} "
+                     f"{e['mode']}: {e['reason']}")
     return lines
 
 
@@ -37,19 +38,30 @@ def format_verdicts(entries: list[dict]) -> list[str]:
 @click.option("--codegen", is_flag=True,
               help="Rank only generated-C paths (codegen, codegen-float32), on the time measured inside C.")
 @click.option("--no-dynamic-memory", is_flag=True, help="Only solvers that allocate no memory after setup.")
+@click.option("--formulation", "formulations", default=None,
+              help="Only these formulations (comma-separated: dense, sparse, partial:B); default: rank across all.")
+@click.option("--horizon", "horizons", default=None,
+              help="Only these MPC horizons (comma-separated steps); default: rank across all.")
 @click.option("--json", "as_json", is_flag=True, help="Print every configuration with its verdict as JSON.")
 def command(results: tuple[Path, ...], period_ms: float, slowdown: float, margin: float, tolerance: float | None,
-            license_: str | None, codegen: bool, no_dynamic_memory: bool, as_json: bool) -> None:
+            license_: str | None, codegen: bool, no_dynamic_memory: bool, formulations: str | None,
+            horizons: str | None, as_json: bool) -> None:
     """Rank the solver configurations in RESULTS (replay results, plus closed-loop results if any) for an
     embedded target. A configuration qualifies if slowdown x max(p99, max) solve time fits the period
     x (1 - margin), it met the tolerance on every replayed instance, its first-input error is <= 1 N,
     and the robot stayed up in every closed-loop run of it. Qualified ones rank by time margin, then
-    accuracy; every configuration is printed with the reason it passed or failed."""
+    accuracy, across formulations and horizons ("the fastest configuration that keeps the robot up at
+    this target") unless --formulation / --horizon keep some; every configuration is printed with the
+    reason it passed or failed."""
+    from ..closedloop.benchmark import parse_horizons
     from ..report.inputs import load_results
     from ..report.pick import PickRules, pick_configurations, rules_dict
+    from ._lists import comma_names
 
     rules = PickRules(period_ms=period_ms, slowdown=slowdown, margin=margin, tolerance=tolerance,
-                      license=license_, codegen=codegen, no_dynamic_memory=no_dynamic_memory)
+                      license=license_, codegen=codegen, no_dynamic_memory=no_dynamic_memory,
+                      formulations=None if formulations is None else comma_names(formulations, "--formulation"),
+                      horizons=None if horizons is None else parse_horizons(horizons, "--horizon"))
     entries = pick_configurations(load_results(list(results)), rules)
     if as_json:
         click.echo(json.dumps({"rules": rules_dict(rules), "configurations": entries}, default=str))

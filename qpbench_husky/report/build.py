@@ -18,6 +18,7 @@ from . import figures as F
 from . import tables as T
 from .document import Document, Paragraph, Section, Table, render_html, render_markdown
 from .facts import facts_table
+from .horizon import at_one_horizon, horizon_section
 from .inputs import ResultsSet, load_results
 from .out_dir import FIGURES_DIR, check_report_dir
 from .pick import PickRules, pick_configurations, rules_dict
@@ -26,7 +27,7 @@ __all__ = ["build_document", "write_report", "SECTION_ANCHORS", "pick_table", "p
 
 #: Anchors of the sections every report has, in order (the browser test checks them).
 SECTION_ANCHORS: tuple[str, ...] = ("summary", "environment", "pick", "success", "runtime", "accuracy", "warm-cold",
-                                    "overhead", "closed-loop", "failures", "facts", "method")
+                                    "overhead", "closed-loop", "horizon", "failures", "facts", "method")
 
 
 def _us(seconds: float | None) -> str:
@@ -37,7 +38,8 @@ def pick_table(entries: list[dict[str, Any]]) -> pd.DataFrame:
     """The pick's verdicts as a table: rank, configuration, times, accuracy, closed loop, reason."""
     return pd.DataFrame([{
         "rank": e["rank"] if e["rank"] is not None else "-", "solver": e["solver"], "path": e["path"],
-        "profile": e["profile"], "formulation": e["formulation"], "mode": e["mode"],
+        "profile": e["profile"], "formulation": e["formulation"],
+        "H": e["horizon"] if e.get("horizon", -1) >= 0 else "-", "mode": e["mode"],
         "qualified": "yes" if e["qualified"] else "no", "p99 us": _us(e["p99_s"]), "max us": _us(e["max_s"]),
         "margin us": _us(e["time_margin_s"]), "max |du0| N": T.sci(e["du0_max_n"]),
         "solved": f"{e['n_solved']}/{e['n_instances']}",
@@ -82,8 +84,9 @@ def _pick_sentence(best: dict[str, Any] | None, rules: PickRules) -> str:
         return (f"**No configuration qualifies** for a {rules.period_ms:g} ms period at slowdown {rules.slowdown:g} "
                 f"with a {rules.margin:g} margin; the table says why each one failed.")
     # Count only the instances actually solved (an answered but inaccurate one is not "solved").
+    horizon = f", horizon {best['horizon']}" if best.get("horizon", -1) >= 0 else ""
     return (f"**Pick: {best['solver']}** ({best['path']} path, {best['profile']} profile, {best['formulation']} "
-            f"formulation, {best['mode']}): p99 {_us(best['p99_s'])} us, max {_us(best['max_s'])} us per QP, "
+            f"formulation{horizon}, {best['mode']}): p99 {_us(best['p99_s'])} us, max {_us(best['max_s'])} us per QP, "
             f"{best['n_solved']} of {best['n_instances']} instances solved"
             + (f" ({best['n_invalid']} invalid instances not sent to solvers)" if best["n_invalid"] else "")
             + f", max |du0| {T.sci(best['du0_max_n'])} N, "
@@ -93,22 +96,28 @@ def _pick_sentence(best: dict[str, Any] | None, rules: PickRules) -> str:
 def build_document(results: ResultsSet, rules: PickRules | None = None) -> tuple[Document, dict[str, Any]]:
     """The report of ``results`` and its JSON-serialisable summary."""
     rules = rules or PickRules()
-    replay, loop = results.replay, results.closed_loop
-    entries = pick_configurations(results, rules) if not replay.empty else []
+    entries = pick_configurations(results, rules) if not results.replay.empty else []
+    # The sections below the pick show one horizon; the horizon section compares them all.
+    (replay, shown), (loop, _) = at_one_horizon(results.replay), at_one_horizon(results.closed_loop)
     best = entries[0] if entries and entries[0]["qualified"] else None
     summary = T.replay_summary(replay)
-    n_inst = replay.groupby(["dataset", "instance_id"]).ngroups if not replay.empty else 0
+    every_cell, every_run = results.replay, results.closed_loop
+    n_inst = every_cell.groupby(["dataset", "instance_id"]).ngroups if not every_cell.empty else 0
     sources = ", ".join(f"`{Path(p).name}` ({k})" for p, k in results.sources)
-    n_runs = int((loop["experiment"] == "run").sum()) if not loop.empty else 0
-    n_searches = len(loop) - n_runs
+    n_runs = int((every_run["experiment"] == "run").sum()) if not every_run.empty else 0
+    n_searches = len(every_run) - n_runs
     doc = Document("qpbench-husky report", (
-        f"From {sources}: {len(replay)} replay cells on {n_inst} MPC QP instances, {n_runs} closed-loop runs and "
+        f"From {sources}: {len(every_cell)} replay cells on {n_inst} MPC QP instances, {n_runs} closed-loop runs and "
         f"{n_searches} max-push / max-slowdown searches. Times in microseconds (us) per QP, forces in newtons (N), "
         "angles in radians (rad)."))
 
     s = Section("summary", "Summary")
     s.add(Paragraph(_pick_sentence(best, rules) if entries else
                     "No replay results were given, so there is no solver pick; closed-loop results only."))
+    if shown is not None:
+        s.add(Paragraph(f"These results hold several MPC horizons: the pick ranks across them; the sections from "
+                        f"\"Success rate\" to \"Closed loop\" show horizon {shown} and \"Horizon and condensing\" "
+                        "compares them all."))
     if not replay.empty:
         solvers = sorted(replay["solver"].unique())
         s.add(Paragraph(f"Solvers replayed: {', '.join(solvers)}; profiles {', '.join(sorted(replay['profile'].unique()))}; "
@@ -188,6 +197,8 @@ def build_document(results: ResultsSet, rules: PickRules | None = None) -> tuple
         s.add(*F.closed_loop_trajectories(loop))
         s.add(F.push_with_without_thrust(loop), F.max_push_bars(loop), F.max_slowdown_bars(loop))
     doc.sections.append(s)
+
+    doc.sections.append(horizon_section(results.replay, results.closed_loop))
 
     s = Section("failures", "Failure taxonomy")
     counts, examples = T.failure_counts(replay, loop), T.failure_examples(replay, loop)

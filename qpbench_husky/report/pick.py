@@ -1,7 +1,9 @@
 """Rank solver configurations for the embedded target (layer: report; ``qpbench-husky pick``).
 
-A configuration is one (solver, path, profile, formulation, mode) of the replay results. It
-qualifies only if every rule holds:
+A configuration is one (solver, path, profile, formulation, horizon, mode) of the replay results:
+across formulations and horizons the ranking answers "the fastest configuration that keeps the robot
+up at this target"; ``formulations`` and ``horizons`` filters keep only some. It qualifies only if
+every rule holds:
 
 1. **time**: its p99 and its max per-instance solve time, times the target's slowdown ``S`` (how
    many times slower the robot's CPU is than the machine that measured), fit the control period
@@ -14,7 +16,7 @@ qualifies only if every rule holds:
 3. **first input**: its largest first-input error against the reference solution is <= 1 N
    (:data:`MAX_DU0_N`), measured (a replay without a reference cannot qualify).
 4. **closed loop**: it kept the robot up in every closed-loop run of the same (solver, profile,
-   formulation, mode); where runs with latency emulated at slowdown ``S`` exist, those are the ones
+   formulation, horizon, mode); where runs with latency emulated at slowdown ``S`` exist, those are the ones
    that count, else the latency-free runs and those emulating a CPU no slower than the target. A case (scenario, thrust, push, seed, latency, slowdown) in which *no* configuration
    kept the robot up is the robot's limit, not the solver's (the paper's push without thrusters), so
    it counts for none. A configuration never run in the loop passes this rule and says so.
@@ -37,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from ..vocabulary import check_formulation
 from .facts import solver_facts
 from .inputs import ResultsSet
 
@@ -46,10 +49,12 @@ __all__ = ["PickRules", "pick_configurations", "rules_dict", "CONFIG_COLUMNS", "
 #: Largest first-MPC-input error (N) a picked configuration may make: 1 N is 1.5 % of the robot's
 #: 65 N weight, below what the legs' torque tracking resolves.
 MAX_DU0_N = 1.0
-#: The columns that make a configuration.
-CONFIG_COLUMNS: tuple[str, ...] = ("solver", "path", "profile", "formulation", "mode")
+#: The columns that make a configuration (``horizon`` -1 for instances of no known horizon, such as
+#: imported foreign problems).
+CONFIG_COLUMNS: tuple[str, ...] = ("solver", "path", "profile", "formulation", "horizon", "mode")
 #: Closed-loop runs carry no path: a solver configuration behaves the same through any path.
-_LOOP_COLUMNS: tuple[str, ...] = ("solver", "profile", "formulation", "mode")
+_LOOP_COLUMNS: tuple[str, ...] = ("solver", "profile", "formulation", "horizon", "mode")
+_NO_HORIZON = -1
 CODEGEN_PATHS: tuple[str, ...] = ("codegen", "codegen-float32")
 _ANSWERED = ("solved", "inaccurate")
 #: Columns of a closed-loop case: the same situation, whichever solver is in the loop.
@@ -80,6 +85,9 @@ class PickRules:
     codegen: bool = False
     no_dynamic_memory: bool = False
     max_du0_n: float = MAX_DU0_N
+    #: Only configurations of these formulations / horizons (None: all, ranked across them).
+    formulations: tuple[str, ...] | None = None
+    horizons: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_ms) and self.period_ms > 0):
@@ -93,6 +101,11 @@ class PickRules:
             raise InputError(f"--tolerance must be a positive number, got {self.tolerance}")
         if self.license not in (None, "permissive"):
             raise InputError(f"--license accepts only 'permissive', got {self.license!r}")
+        for formulation in self.formulations or ():
+            check_formulation(formulation, option="--formulation")
+        for horizon in self.horizons or ():
+            if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
+                raise InputError(f"--horizon: a horizon is a positive integer number of MPC steps, got {horizon!r}")
 
     @property
     def budget_s(self) -> float:
@@ -251,7 +264,9 @@ def pick_configurations(results: ResultsSet, rules: PickRules) -> list[dict[str,
         if not has_c or replay.empty or replay["c_solve_time_s"].isna().all():
             raise InputError("--codegen: the results hold no generated-C timings (replay rows with path "
                              f"{' or '.join(CODEGEN_PATHS)} and c_solve_time_s); replay the codegen paths first")
-    replay = replay.assign(formulation=replay["formulation"].fillna("unknown"))
+    replay = replay.assign(formulation=replay["formulation"].fillna("unknown"),
+                           horizon=replay["horizon"].fillna(_NO_HORIZON).astype(int))
+    replay = _filtered(replay, rules, "replay results")
     loop = results.closed_loop
     survivable: set[str] = set()
     if not loop.empty:
@@ -260,6 +275,7 @@ def pick_configurations(results: ResultsSet, rules: PickRules) -> list[dict[str,
     entries = []
     for key, cells in replay.groupby(list(CONFIG_COLUMNS), sort=True):
         key_d = dict(zip(CONFIG_COLUMNS, key))
+        key_d["horizon"] = int(key_d["horizon"])
         if loop.empty:
             runs = loop
         else:
@@ -276,6 +292,21 @@ def pick_configurations(results: ResultsSet, rules: PickRules) -> list[dict[str,
     for e in rest:
         e["rank"] = None
     return good + rest
+
+
+def _filtered(replay: pd.DataFrame, rules: PickRules, what: str) -> pd.DataFrame:
+    """The rows of the formulations and horizons the rules keep; :class:`InputError` naming what the
+    results hold when a filter keeps nothing."""
+    for column, values, option in (("formulation", rules.formulations, "--formulation"),
+                                   ("horizon", rules.horizons, "--horizon")):
+        if values is None:
+            continue
+        kept = replay[replay[column].isin(list(values))]
+        if kept.empty:
+            held = ", ".join(str(v) for v in sorted(set(replay[column]), key=str))
+            raise InputError(f"{option} {','.join(map(str, values))}: no {what} of that {column} (they hold {held})")
+        replay = kept
+    return replay
 
 
 def rules_dict(rules: PickRules) -> dict[str, Any]:
