@@ -30,7 +30,8 @@ def replay_rows(solver: str, time_s: float, *, path: str = "qpsolvers", residual
 
 def loop_row(solver: str, survived: bool, *, scenario: str = "push", thrust: bool = True, latency: str = "off",
              slowdown: float = 1.0) -> dict:
-    return {"experiment": "run", "solver": solver, "profile": "default", "formulation": "dense", "mode": "cold",
+    return {"experiment": "run", "solver": solver, "profile": "default", "formulation": "dense", "horizon": 5,
+            "mode": "cold",
             "scenario": scenario, "thrust": thrust, "seed": 0, "push_force_n": 15.0, "latency": latency,
             "slowdown": slowdown, "period_ms": 10.0, "on_miss": "hold", "status": "ok", "survived": survived,
             "t_fail_s": None if survived else 1.4, "fail_reason": None if survived else "|roll| 0.81 rad exceeds 0.8 rad",

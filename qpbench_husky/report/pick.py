@@ -264,8 +264,10 @@ def pick_configurations(results: ResultsSet, rules: PickRules) -> list[dict[str,
         if not has_c or replay.empty or replay["c_solve_time_s"].isna().all():
             raise InputError("--codegen: the results hold no generated-C timings (replay rows with path "
                              f"{' or '.join(CODEGEN_PATHS)} and c_solve_time_s); replay the codegen paths first")
+    # Rows without a horizon (a frame built without the column) are one configuration of unknown horizon.
+    horizon = replay["horizon"] if "horizon" in replay.columns else pd.Series(_NO_HORIZON, index=replay.index)
     replay = replay.assign(formulation=replay["formulation"].fillna("unknown"),
-                           horizon=replay["horizon"].fillna(_NO_HORIZON).astype(int))
+                           horizon=horizon.fillna(_NO_HORIZON).astype(int))
     replay = _filtered(replay, rules, "replay results")
     loop = results.closed_loop
     survivable: set[str] = set()
@@ -281,6 +283,8 @@ def pick_configurations(results: ResultsSet, rules: PickRules) -> list[dict[str,
         else:
             mask = np.ones(len(loop), dtype=bool)
             for col in _LOOP_COLUMNS:
+                if col == "horizon" and (col not in loop.columns or key_d[col] == _NO_HORIZON):
+                    continue  # a horizon unknown on either side matches runs at any horizon
                 mask &= (loop[col].astype(str) == str(key_d[col])).to_numpy()
             runs = loop[mask]
         entries.append(_judge(key_d, cells, runs, rules, survivable))
