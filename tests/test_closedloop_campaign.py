@@ -70,7 +70,7 @@ out = "out/report"
     df, _ = read_closed_loop_results(tmp_path / "out" / "cl.parquet")
     assert sorted(df["thrust"]) == [False, True] and set(df["push_force_n"]) == {5.0}
     text = (tmp_path / "out" / "report" / "closed_loop.md").read_text()  # the closed-loop tables
-    assert "| quadprog | default | dense | cold | off | 1/1 | 1/1 |" in text
+    assert "| quadprog | default | dense | 5 | cold | off | 1/1 | 1/1 |" in text
     # rerunning resumes: nothing new to run
     assert run_campaign(load_campaign(path))["closed_loop"][0]["planned"] == 0
 
