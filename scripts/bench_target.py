@@ -16,6 +16,10 @@
    DAQP and OSQP on the Cortex-M4F in float32, the median time to encode a QP, to parse a reply
    line, and of a whole ``EmulatorSession.solve`` call with icount on and off (instructions per
    second of the call in each).
+5. Where the replay's time goes: cell time (the session calls) and instructions per build; and the
+   floor: the replay's instructions over the emulator's own rate on one core (QOCO's Cortex-M4F
+   float64 build, the largest share, on its first QPs, one session at a time, with ``-icount`` as
+   the replay runs it and without) times the workers.
 
 Exit status 0 when the replay took at most ``--budget-s`` (default 120 s), 1 otherwise.
 
@@ -97,6 +101,28 @@ def _session_overhead(dataset: Path) -> list[dict[str, float | str]]:
     return out
 
 
+def _emulator_rate(dataset: Path, n: int = 4) -> dict[str, float]:
+    """Instructions per second of one session alone (QOCO, Cortex-M4F, float64), icount on and off."""
+    from qpbench_husky.bench.sources import load_source
+    from qpbench_husky.bench.warmstart import layout_from_meta
+    from qpbench_husky.codegen.runtime import c_tolerances
+    from qpbench_husky.target.build import built_image
+    from qpbench_husky.target.session import EmulatorSession
+    from qpbench_husky.target.table import get_target
+
+    target = get_target("cortex-m4f")
+    image = built_image("qoco", target, "float64")
+    insts = load_source(dataset, n).instances
+    out = {}
+    for icount in (True, False):
+        with EmulatorSession(image, target, icount=icount, settings=c_tolerances("qoco", "float64", "default")) as s:
+            s.start()
+            t0 = time.perf_counter()
+            ins = sum(s.solve(i.problem, layout_from_meta(i.meta)).instructions or 0 for i in insts)
+            out["icount" if icount else "no_icount"] = ins / (time.perf_counter() - t0)
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datasets", nargs="*", type=Path, default=None, help="Instead of the demo's logs.")
@@ -161,6 +187,20 @@ def main() -> int:
               f"static {r.static_ram_bytes:>7} B  heap {r.heap_peak_bytes:>7} B  stack {r.stack_peak_bytes:>5} B  "
               f"alloc {r.allocates_after_setup}  double {r.double_routines}  solved {r.solved_fraction:.3f}  "
               f"|du0| median {r.du0_median_n:.2g} max {r.du0_max_n:.2g} N")
+    per_build = rows.groupby(["solver", "path"]).agg(cell_s=("first_call_s", "sum"),
+                                                     instructions=("target_instructions", "sum"))
+    per_build = per_build.sort_values("cell_s", ascending=False)
+    print("cell time per build (s, summed over the workers) and instructions:")
+    for (solver, path), r in per_build.iterrows():
+        print(f"  {solver:5s} {path:26s} {r.cell_s:8.1f} s  {r.instructions:.3g} instructions")
+    rate = _emulator_rate(datasets[0])
+    floor_s = instructions / (args.workers * rate["icount"])
+    soft = per_build[per_build.index.get_level_values("path") == "target:cortex-m4f"]
+    print(f"the Cortex-M4F float64 builds (doubles in software): {soft.cell_s.sum() / per_build.cell_s.sum():.0%} of "
+          f"the cell time, {soft.instructions.sum() / instructions:.0%} of the instructions")
+    print(f"emulator alone on one core (QOCO, Cortex-M4F, float64): {rate['icount']:.3g} instructions/s with -icount "
+          f"(as the replay runs it), {rate['no_icount']:.3g} without; floor of this replay on {args.workers} workers: "
+          f"{floor_s:.0f} s ({instructions / (args.workers * rate['no_icount']):.0f} s without -icount)")
     overhead = _session_overhead(datasets[0])
     for o in overhead:
         print(f"  session {o['solver']}: encode {o['encode_s'] * 1e6:.0f} us, parse {o['parse_s'] * 1e6:.0f} us, "
@@ -169,6 +209,8 @@ def main() -> int:
     if args.json is not None:
         args.json.write_text(json.dumps({"n_qps": n_qps, "rows": len(rows), "build_s": build_s,
                                          "replay_s": replay_s, "workers": args.workers, "session": overhead,
+                                         "emulator_rate": rate, "floor_s": floor_s,
+                                         "per_build": json.loads(per_build.reset_index().to_json(orient="records")),
                                          "instructions_per_s": instructions / emulated_s,
                                          "facts": json.loads(facts.to_json(orient="records", double_precision=15))}, indent=1))
     return 0 if replay_s <= args.budget_s else 1

@@ -165,7 +165,7 @@ def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[s
     from ..bench.profiles import parse_profiles
 
     grid = Grid(solvers=resolve_solvers(v.get("solvers", "all") if v.get("solvers", "all") == "all"
-                                        else list(_strings(v["solvers"], "solvers", src))),
+                                        else list(_strings(v["solvers"], "solvers", src)), str(v.get("latency", "off"))),
                 profiles=tuple(parse_profiles(",".join(strings("settings", ("default",))))),
                 formulations=strings("formulations", ("dense",)), modes=strings("modes", ("cold",)),
                 scenarios=strings("scenarios", ("beam",)), thrust=tuple(thrust), seeds=v.get("seeds", 1),

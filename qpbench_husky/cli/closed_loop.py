@@ -154,7 +154,7 @@ def command(solvers: str, settings: str, formulations: str, modes: str, scenario
         from ..bench.dask_backend import check_scheduler
 
         check_scheduler(scheduler)
-    grid = Grid(solvers=resolve_solvers(solvers), profiles=tuple(parse_profiles(settings)),
+    grid = Grid(solvers=resolve_solvers(solvers, latency), profiles=tuple(parse_profiles(settings)),
                 formulations=_names(formulations, "formulations"), modes=_names(modes, "modes"),
                 scenarios=_names(scenarios, "scenarios"), thrust=_thrust(thrust_text), seeds=seeds,
                 push_force_n=push_force_n, latency="off" if recorded_path else latency, slowdown=slowdown,

@@ -69,12 +69,25 @@ class Grid:
     log_dir: str | None = None
 
 
-def resolve_solvers(names: str | Sequence[str]) -> tuple[str, ...]:
-    """"all" (every solver installed here) or names, each checked (``module:function`` test solvers pass)."""
+def resolve_solvers(names: str | Sequence[str], latency: str = "off") -> tuple[str, ...]:
+    """"all" (every solver installed here) or names, each checked (``module:function`` test solvers pass).
+    With a target latency the names are C builds (:data:`~qpbench_husky.target.build.TARGET_SOLVERS`;
+    "all": every one of them), which need no Python solver here."""
     from ..solvers import available_solvers, check_solver
 
     if isinstance(names, str):
         names = [n.strip() for n in names.split(",") if n.strip()]
+    if is_target_latency(latency):
+        from ..target.build import TARGET_SOLVERS
+
+        names = list(TARGET_SOLVERS) if list(names) == ["all"] else list(names)
+        for name in names:
+            if name not in TARGET_SOLVERS:
+                raise InputError(f"--latency {latency}: solver {name!r} has no target build "
+                                 f"(target builds: {', '.join(TARGET_SOLVERS)})")
+        if not names:
+            raise InputError("no solver given")
+        return tuple(dict.fromkeys(names))
     if list(names) == ["all"]:
         return tuple(info.name for info in available_solvers())
     if not names:

@@ -60,7 +60,7 @@ from .results import EXPERIMENTS, NOT_MEASURABLE
 from .runner import RunResult, run_scenario
 from .scenarios import SCENARIOS, check_options, parse_latency
 from .spec import FORMULATIONS, PERTURB_PUSH_S, RunOptions
-from .target_latency import parse_target_latency
+from .target_latency import is_target_latency, parse_target_latency
 
 __all__ = ["RunConfig", "run_config", "config_name", "EXPERIMENTS", "MODES", "MAX_PUSH_LIMIT_N",
            "PUSH_RESOLUTION_N", "SLOWDOWN_RESOLUTION", "MAX_SLOWDOWN_LIMIT", "StepMetrics", "every_deadline_missed"]
@@ -113,7 +113,9 @@ class RunConfig:
         options = RunOptions(
             scenario=self.scenario, duration_s=self.duration_s, seed=self.seed, solver=self.solver,
             formulation=self.formulation, thrust=self.thrust, push_force_n=self.push_force_n,
-            warm_start=self.mode == "warm", solver_settings=solver_kwargs(self.solver, self.profile),
+            warm_start=self.mode == "warm",
+            # a target's C build takes its settings from the profile in the firmware (processor.py)
+            solver_settings={} if is_target_latency(self.latency) else solver_kwargs(self.solver, self.profile),
             perturb=True, period_ms=self.period_ms, latency=self.latency, slowdown=self.slowdown,
             on_miss=self.on_miss, recorded_latency_s=self.recorded_latency_s)
         return replace(options, **changes)

@@ -132,7 +132,10 @@ def check_options(options: RunOptions) -> ScenarioSpec:
         raise InputError(f"seed must be a non-negative integer below 2**32, got {options.seed!r}")
     if not isinstance(options.solver, str):
         raise InputError(f"solver must be a name, got {options.solver!r}")
-    check_solver(options.solver, allow_test_solvers=True)  # a "module:function" must import and be callable
+    from ..target.build import TARGET_SOLVERS
+
+    if not (is_target_latency(options.latency) and options.solver in TARGET_SOLVERS):  # a C build: the processor's
+        check_solver(options.solver, allow_test_solvers=True)  # a "module:function" must import and be callable
     if options.formulation not in FORMULATIONS:
         raise InputError(f"unknown formulation {options.formulation!r} (known: {', '.join(FORMULATIONS)})")
     if not isinstance(options.horizon, int) or isinstance(options.horizon, bool) or not 1 <= options.horizon <= MAX_HORIZON:
