@@ -25,6 +25,7 @@ from types import ModuleType
 from typing import Any
 
 __all__ = ["EXTRA_PATHS", "EXTRA_PATH_PREFIXES", "EXTRA_PATH_COLUMNS", "TARGET_COLUMNS", "path_module",
+           "check_path_solvers",
            "path_handler", "is_extra_path", "check_paths"]
 
 #: Path name -> module implementing it.
@@ -80,3 +81,12 @@ def path_module(path: str) -> ModuleType:
 def path_handler(path: str) -> Callable[..., Any]:
     """``solve_request`` of the module implementing ``path``."""
     return path_module(path).solve_request
+
+
+def check_path_solvers(names: Any, paths: Any) -> tuple[str, ...]:
+    """The replay's solver names, each checked once (:func:`qpbench_husky.solvers.check_solver`),
+    except a solver with only a C build (QOCO) where a path that runs it is asked for."""
+    from ..solvers import check_solver
+
+    extra = {s for p in paths if is_extra_path(p) for s in path_module(p).supported_solvers(p, names)}
+    return tuple(n if n in extra else check_solver(n, allow_test_solvers=True) for n in dict.fromkeys(names))

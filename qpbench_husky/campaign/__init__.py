@@ -218,15 +218,16 @@ def run_campaign(campaign: Campaign, progress: bool = False, force: bool = False
     closed-loop summaries. Every option and every output is checked before the first step;
     ``force`` lets the report and the tables replace files qpbench-husky did not write."""
     from ..bench.campaign import CampaignConfig
+    from ..bench.paths import check_path_solvers
     from ..bench.replay import replay
     from ..closedloop.observers import QPLogObserver
     from ..closedloop.runner import run_scenario
     from ..closedloop.scenarios import RunOptions, check_options
     from ..report.replay_report import write_replay_report
-    from ..solvers import available_solvers, check_solver
+    from ..solvers import available_solvers
 
     solvers = (tuple(info.name for info in available_solvers()) if campaign.solvers == "all"
-               else tuple(check_solver(s) for s in campaign.solvers))
+               else check_path_solvers(campaign.solvers, campaign.paths))
     runs = []
     for step in campaign.simulate:  # check every option before the first long run
         runs.append(RunOptions(step.scenario, progress=progress, **step.options))

@@ -28,15 +28,12 @@ def _split(text: str) -> list[str]:
 def _parse_solvers(text: str, paths: tuple[str, ...] = ()) -> tuple[str, ...]:
     import qpsolvers
 
-    from ..bench.paths import is_extra_path, path_module
-    from ..solvers import check_solver
+    from ..bench.paths import check_path_solvers
 
     names = list(qpsolvers.available_solvers) if text.strip() == "all" else _split(text)
     if not names:
         raise InputError("--solvers: no solver given")
-    # A solver with only a C build (qoco) is a valid name when a path that runs it is asked for.
-    extra = {s for p in paths if is_extra_path(p) for s in path_module(p).supported_solvers(p, names)}
-    return tuple(n if n in extra else check_solver(n, allow_test_solvers=True) for n in dict.fromkeys(names))
+    return check_path_solvers(names, paths)
 
 
 def _parse_modes(text: str) -> tuple[str, ...]:
