@@ -153,7 +153,10 @@ def _sum(rows: pd.DataFrame, col: str) -> int | None:
 
 def closed_loop_summary(loop: pd.DataFrame) -> pd.DataFrame:
     """Per closed-loop configuration: survival rate over runs, deadline misses, QP failures, solve
-    times, max push survived with and without thrust, max slowdown survived."""
+    times, max push survived with and without thrust, max slowdown survived. Processor-in-the-loop
+    runs (a target latency: the C build on an emulated core) are the section "On the target"'s."""
+    if not loop.empty and "latency" in loop:
+        loop = loop[~loop["latency"].astype(str).str.startswith("target:")]
     if loop.empty:
         return pd.DataFrame()
     key = ["solver", "profile", "formulation", "mode"]

@@ -1,0 +1,315 @@
+#!/usr/bin/env python3
+"""The findings of reports/target/README.md, computed from the committed results of
+``runners/target.toml`` (reports/target/results/): every number of the findings is written by this
+script between markers, the prose around them is not.
+
+A generated block is the text between ``<!-- figures:NAME -->`` and ``<!-- /figures:NAME -->``;
+this script rewrites each block it knows from the results (``--check``: exit 1, naming the blocks,
+when the file differs from what the results give; a test runs it so). Blocks:
+
+- ``fit``: per target at its part's clock (Cortex-M4F 168 MHz, Cortex-M7 480 MHz), every build
+  (solver, precision, formulation) of the shipped beam and push logs with the pick's verdict
+  (``pick --target``: high cycle estimate within the 10 ms period less a 20 % margin, RAM and
+  flash within the part's, processor-in-the-loop survival), its p99 and max times (low and high
+  estimate) and memory;
+- ``gap``: per target, by how much the builds closest to fitting miss the budget and the clock
+  their worst QP would need (high and low estimate);
+- ``alternatives``: what would fit, each measured: a shorter horizon (the 3 s beam walks at horizons
+  5, 4 and 3), the sparse formulation, a factorisation reused across steps (the solve phase after
+  the driver's set-up), a faster clock; for DAQP and OSQP on both targets;
+- ``loop``: the processor-in-the-loop runs (beam, push) and the min clock per build;
+- ``accuracy``: float32 against float64 (|du0| against the float64 reference);
+- ``summary``: the findings in sentences, numbers from the tables above.
+
+    .venv/bin/python scripts/target_findings.py [--results reports/target/results] [--out reports/target/README.md] [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The targets the findings are about, at their reference parts' clocks.
+TARGETS = ("cortex-m4f", "cortex-m7")
+#: The shipped logs (the findings' main set) and the horizon study's 3 s beam walks.
+SHIPPED = ("beam-dense", "push-dense", "beam-sparse", "push-sparse")
+HORIZONS = {5: "beam-dense-3s-h5", 4: "beam-dense-3s-h4", 3: "beam-dense-3s-h3"}
+BLOCK = re.compile(r"(<!-- figures:(?P<name>[a-z0-9_-]+) -->\n)(?P<body>.*?)(<!-- /figures:(?P=name) -->)", re.S)
+
+
+def _load(results: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    from qpbench_husky.bench.results import read_results
+    from qpbench_husky.closedloop.results import read_closed_loop_results
+
+    replay = read_results(results / "replay.parquet")[0]
+    replay = replay.assign(log=replay["dataset"].astype(str).map(lambda d: d.rstrip("/").split("/")[-1]))
+    loop = read_closed_loop_results(results / "closed_loop.parquet")[0]
+    return replay, loop
+
+
+def _ms(seconds: Any) -> str:
+    return "-" if seconds is None or pd.isna(seconds) else f"{float(seconds) * 1e3:.1f}"
+
+
+def _kb(b: Any) -> str:
+    return "-" if b is None or pd.isna(b) else f"{float(b) / 1024:.0f}"
+
+
+def _table(rows: list[dict[str, Any]]) -> str:
+    from qpbench_husky.tables import text_table
+
+    return text_table(rows, style="markdown") if rows else "(no rows)"
+
+
+def _results_set(replay: pd.DataFrame, loop: pd.DataFrame) -> Any:
+    from qpbench_husky.report.inputs import ResultsSet
+
+    return ResultsSet(replay=replay, closed_loop=loop)
+
+
+def _pick(replay: pd.DataFrame, loop: pd.DataFrame, target: str) -> list[dict[str, Any]]:
+    from qpbench_husky.report.pick import PickRules, pick_configurations
+
+    return pick_configurations(_results_set(replay, loop), PickRules(target=target))
+
+
+def _times(cells: pd.DataFrame, clock_hz: float, column: str = "target_cycles_high") -> np.ndarray:
+    ok = cells[cells["outcome"].isin(["solved", "inaccurate"])]
+    return ok[column].dropna().to_numpy(dtype=float) / clock_hz
+
+
+def _precision(path: str) -> str:
+    return "float32" if path.endswith("-float32") else "float64"
+
+
+def fit_block(replay: pd.DataFrame, loop: pd.DataFrame) -> tuple[str, dict[str, list[dict[str, Any]]]]:
+    from qpbench_husky.target.table import get_target
+
+    shipped = replay[replay["log"].isin(SHIPPED)]
+    parts, picks = [], {}
+    for target in TARGETS:
+        part = get_target(target)
+        entries = _pick(shipped, loop, target)
+        picks[target] = entries
+        rows = []
+        for e in entries:
+            cells = shipped[(shipped["solver"] == e["solver"]) & (shipped["path"] == e["path"])
+                            & (shipped["formulation"] == e["formulation"])]
+            low = _times(cells, part.clock_hz, "target_cycles_low")
+            rows.append({"build": f"{e['solver']} {_precision(e['path'])} {e['formulation']}",
+                         "verdict": ("fits" if e["loop_tested"] else "fits, untested in the loop") if e["qualified"]
+                         else "does not fit", "QPs": e["n_instances"],
+                         "p99 / max ms (high)": f"{_ms(e['p99_s'])} / {_ms(e['max_s'])}",
+                         "p99 ms (low)": _ms(np.percentile(low, 99)) if low.size else "-",
+                         "RAM KB": _kb(e.get("ram_bytes")), "flash KB": _kb(e.get("flash_bytes")),
+                         "failed rules": "; ".join(r.split(" (")[0] if "budget" not in r else "time" for r in
+                                                   e["reasons_failed"]) or "-"})
+        parts.append(f"**{target}** ({part.part} at {part.clock_hz / 1e6:g} MHz, {part.ram_bytes // 1024} KB RAM, "
+                     f"{part.flash_bytes // 1024} KB flash; budget {e['budget_s'] * 1e3:g} ms per QP):\n\n" + _table(rows))
+    return "\n\n".join(parts), picks
+
+
+def gap_block(picks: dict[str, list[dict[str, Any]]], replay: pd.DataFrame) -> tuple[str, list[dict[str, Any]]]:
+    from qpbench_husky.target.table import get_target
+
+    shipped = replay[replay["log"].isin(SHIPPED)]
+    rows = []
+    for target, entries in picks.items():
+        part = get_target(target)
+        timed = [e for e in entries if e["max_s"] is not None]
+        for e in sorted(timed, key=lambda e: max(e["p99_s"], e["max_s"]))[:3]:
+            cells = shipped[(shipped["solver"] == e["solver"]) & (shipped["path"] == e["path"])
+                            & (shipped["formulation"] == e["formulation"])]
+            need = max(e["p99_s"], e["max_s"])
+            low = _times(cells, part.clock_hz, "target_cycles_low").max()
+            rows.append({"target": target, "build": f"{e['solver']} {_precision(e['path'])} {e['formulation']}",
+                         "max ms (high)": _ms(need), "over the budget": f"{need / e['budget_s']:.1f}x",
+                         "clock for the budget, MHz (high / low)":
+                             f"{part.clock_hz * need / e['budget_s'] / 1e6:.0f} / {part.clock_hz * low / e['budget_s'] / 1e6:.0f}",
+                         "_target": target, "_factor": need / e["budget_s"], "_build": e})
+    table = _table([{k: v for k, v in r.items() if not k.startswith("_")} for r in rows])
+    return table, rows
+
+
+def _alt_row(target: str, label: str, cells: pd.DataFrame, clock_hz: float, budget_s: float,
+             solve_phase: bool = False) -> dict[str, Any] | None:
+    ok = cells[cells["outcome"].isin(["solved", "inaccurate"])]
+    if ok.empty:
+        return None
+    cycles = ok["target_cycles_high"] - (ok["target_setup_cycles_high"] if solve_phase else 0.0)
+    t = cycles.dropna().to_numpy(dtype=float) / clock_hz
+    need = max(np.percentile(t, 99), t.max())
+    n_var = int(ok["n_var"].max()) if "n_var" in ok and ok["n_var"].notna().any() else None
+    return {"target": target, "alternative": label, "largest QP (variables)": n_var if n_var is not None else "-",
+            "p99 / max ms (high)": f"{_ms(np.percentile(t, 99))} / {_ms(t.max())}",
+            "fits the budget": "yes" if need <= budget_s else f"no ({need / budget_s:.1f}x)",
+            "_fits": need <= budget_s, "_need": need}
+
+
+def alternatives_block(replay: pd.DataFrame) -> tuple[str, list[dict[str, Any]]]:
+    from qpbench_husky.report.pick import PickRules
+    from qpbench_husky.target.table import get_target
+
+    budget = PickRules().budget_s
+    rows = []
+    builds = {"cortex-m4f": (("daqp", "target:cortex-m4f-float32"), ("osqp", "target:cortex-m4f-float32")),
+              "cortex-m7": (("daqp", "target:cortex-m7"), ("daqp", "target:cortex-m7-float32"),
+                            ("osqp", "target:cortex-m7-float32"))}
+    for target, pairs in builds.items():
+        part = get_target(target)
+        for solver, path in pairs:
+            build = f"{solver} {_precision(path)}"
+            mine = replay[(replay["solver"] == solver) & (replay["path"] == path)]
+            dense = mine[mine["log"].isin(("beam-dense", "push-dense"))]
+            candidates = [(f"{build}, dense, horizon 5 (as shipped)", dense, False),
+                          (f"{build}, sparse formulation", mine[mine["log"].isin(("beam-sparse", "push-sparse"))], False),
+                          (f"{build}, dense, factorisation reused (solve phase only)", dense, True)]
+            candidates += [(f"{build}, dense, horizon {h} (3 s beam walk)", mine[mine["log"] == log], False)
+                           for h, log in HORIZONS.items()]
+            for label, cells, phase in candidates:
+                row = _alt_row(target, label, cells, part.clock_hz, budget, solve_phase=phase)
+                if row is not None:
+                    rows.append(row)
+    return _table([{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]), rows
+
+
+def loop_block(loop: pd.DataFrame) -> tuple[str, list[dict[str, Any]]]:
+    from qpbench_husky.closedloop.target_latency import format_clock
+
+    pil = loop[loop["latency"].astype(str).str.startswith("target:")]
+    rows = []
+    for (solver, target, precision, form), g in pil.groupby(["solver", "target_name", "target_precision",
+                                                              "formulation"]):
+        runs = g[(g["experiment"] == "run") & (g["status"] == "ok")]
+        cells: dict[str, Any] = {"build": f"{solver} {target} {precision} {form}",
+                                 "clock": format_clock(float(runs["target_clock_hz"].iloc[0])) if len(runs) else "-"}
+        for scenario in ("beam", "push"):
+            r = runs[runs["scenario"] == scenario]
+            if r.empty:
+                cells[f"{scenario}: survived, misses / steps"] = "-"
+                continue
+            up = "yes" if bool(r["survived"].iloc[0]) else f"no, fell at {float(r['t_fail_s'].iloc[0]):.2f} s"
+            cells[f"{scenario}: survived, misses / steps"] = \
+                f"{up}, {int(r['deadline_misses'].iloc[0])} / {len(r['latency_s'].iloc[0])}"
+        search = g[g["experiment"] == "min_clock"]
+        value = search["min_clock_hz"].dropna()
+        cells["min clock (beam)"] = format_clock(float(value.iloc[0])) if len(value) else (
+            "not measurable" if search["error"].fillna("").str.startswith("not measurable").any()
+            else ("-" if search.empty else str(search["error"].iloc[0])))
+        cells["insns per step p99"] = "-" if runs.empty else f"{runs['target_instructions_p99'].max():,.0f}"
+        cells["_min_clock"] = float(value.iloc[0]) if len(value) else None
+        cells["_solver"], cells["_target"], cells["_precision"], cells["_form"] = solver, target, precision, form
+        cells["_beam"] = None if runs[runs["scenario"] == "beam"].empty else bool(
+            runs[runs["scenario"] == "beam"]["survived"].iloc[0])
+        rows.append(cells)
+    return _table([{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]), rows
+
+
+def accuracy_block(replay: pd.DataFrame) -> str:
+    from qpbench_husky.target.facts import target_facts
+
+    facts = target_facts(replay[replay["log"].isin(SHIPPED)])
+    rows = [{"solver": r.solver, "target": r.target, "precision": r.precision, "form": r.formulation,
+             "solved": f"{r.solved_fraction:.2f}", "abs du0 median / max N": f"{r.du0_median_n:.2g} / {r.du0_max_n:.2g}",
+             "double code in float32": {True: "yes", False: "no"}.get(r.double_routines, "-")}
+            for r in facts.itertuples() if r.target in TARGETS]
+    return _table(rows)
+
+
+def summary_block(picks: dict[str, list[dict[str, Any]]], gaps: list[dict[str, Any]], alts: list[dict[str, Any]],
+                  loops: list[dict[str, Any]]) -> str:
+    from qpbench_husky.closedloop.target_latency import format_clock
+    from qpbench_husky.target.table import get_target
+
+    lines = []
+    for target, entries in picks.items():
+        part = get_target(target)
+        fits = [e for e in entries if e["qualified"]]
+        where = f"a {target} at {part.clock_hz / 1e6:g} MHz ({part.part})"
+        if fits:
+            names = ", ".join(f"{e['solver']} {_precision(e['path'])} {e['formulation']}" for e in fits)
+            lines.append(f"- On {where}, {len(fits)} build(s) fit at 100 Hz: {names} (table fit).")
+        else:
+            best = min((g for g in gaps if g["_target"] == target), key=lambda g: g["_factor"], default=None)
+            lines.append(f"- On {where}, no build fits at 100 Hz (table fit)" + (
+                f"; the closest, {best['build']}, needs {best['over the budget']} the budget at its worst QP "
+                f"(high estimate), a clock of {best['clock for the budget, MHz (high / low)'].split(' / ')[0]} MHz "
+                f"({best['clock for the budget, MHz (high / low)'].split(' / ')[1]} MHz on the low estimate; table "
+                "gap)." if best else "."))
+        good = [a for a in alts if a["target"] == target and a["_fits"] and "as shipped" not in a["alternative"]]
+        if good:
+            lines.append(f"- What fits the budget on the {target} (table alternatives): "
+                         + "; ".join(f"{a['alternative']} (max {a['p99 / max ms (high)'].split(' / ')[1]} ms)"
+                                     for a in good) + ".")
+        else:
+            lines.append(f"- None of the measured alternatives fits the budget on the {target} (table alternatives).")
+        for r in loops:
+            if r["_target"] == target and r["_min_clock"] is not None and r["_solver"] == "daqp":
+                lines.append(f"- In the loop, daqp {r['_precision']} {r['_form']} keeps the robot on the 10 s beam walk "
+                             f"down to {format_clock(r['_min_clock'])} on the {target} (table loop; the part runs at "
+                             f"{part.clock_hz / 1e6:g} MHz).")
+    return "\n".join(lines)
+
+
+def blocks(results: Path) -> dict[str, str]:
+    replay, loop = _load(results)
+    fit, picks = fit_block(replay, loop)
+    gap, gaps = gap_block(picks, replay)
+    alts, alt_rows = alternatives_block(replay)
+    loops, loop_rows = loop_block(loop)
+    return {"fit": fit, "gap": gap, "alternatives": alts, "loop": loops, "accuracy": accuracy_block(replay),
+            "summary": summary_block(picks, gaps, alt_rows, loop_rows)}
+
+
+def render(text: str, generated: dict[str, str]) -> tuple[str, list[str]]:
+    """``text`` with every known block replaced; the names of the blocks that changed."""
+    changed = []
+
+    def fill(m: re.Match[str]) -> str:
+        name = m.group("name")
+        if name not in generated:
+            return m.group(0)
+        body = generated[name].rstrip("\n") + "\n"
+        if body != m.group("body"):
+            changed.append(name)
+        return m.group(1) + body + m.group(4)
+
+    return BLOCK.sub(fill, text), changed
+
+
+def main() -> int:
+    from qpbench_husky.threads import pin_threads_env
+
+    pin_threads_env()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=ROOT / "reports" / "target" / "results")
+    parser.add_argument("--out", type=Path, default=ROOT / "reports" / "target" / "README.md")
+    parser.add_argument("--check", action="store_true", help="Only compare; exit 1 when a block differs.")
+    args = parser.parse_args()
+    generated = blocks(args.results)
+    text = args.out.read_text()
+    missing = [n for n in generated if f"<!-- figures:{n} -->" not in text]
+    if missing:
+        print(f"{args.out}: no block for {', '.join(missing)}", file=sys.stderr)
+        return 1
+    new, changed = render(text, generated)
+    if args.check:
+        if changed:
+            print(f"{args.out}: blocks differ from the results: {', '.join(changed)}", file=sys.stderr)
+            return 1
+        print(f"{args.out}: every block matches the results")
+        return 0
+    args.out.write_text(new)
+    print(f"{args.out}: {len(changed)} block(s) rewritten ({', '.join(changed) or 'none'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
