@@ -114,8 +114,10 @@ def build_document(results: ResultsSet, rules: PickRules | None = None) -> tuple
         "angles in radians (rad)."))
 
     s = Section("summary", "Summary")
-    s.add(Paragraph(_pick_sentence(best, rules) if entries else
-                    "No replay results were given, so there is no solver pick; closed-loop results only."))
+    s.add(Paragraph(_pick_sentence(best, rules) if entries else (
+        "The replay results are on embedded targets only: their pick, on each target's cycles, memory and "
+        "processor-in-the-loop runs, is in \"On the target\"." if not replay.empty else
+        "No replay results were given, so there is no solver pick; closed-loop results only.")))
     if not replay.empty:
         solvers = sorted(replay["solver"].unique())
         s.add(Paragraph(f"Solvers replayed: {', '.join(solvers)}; profiles {', '.join(sorted(replay['profile'].unique()))}; "
