@@ -299,6 +299,20 @@ def demo_target_missing() -> str | None:
     return None
 
 
+def _toml_table(name: str, values: dict[str, Any]) -> str:
+    """One ``[[name]]`` entry of a campaign file (strings, numbers, booleans, lists of strings)."""
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return str(v)
+
+    return f"[[{name}]]\n" + "".join(f"{k} = {value(v)}\n" for k, v in values.items())
+
+
 def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None,
               target: bool = True) -> str:
     """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate a 1.5 s
@@ -383,23 +397,11 @@ duration_s = {dur(3.0, 2.0)}
 out = "{out_dir}/closed_loop.parquet"
 """
     if target:
-        text += f"""
-# The target step: DAQP as C on an emulated Cortex-M4F (float32) at 168 MHz, solving every MPC QP of
-# the beam walk; the robot gets its answers after their counted cycles (processor in the loop).
-[[closed_loop]]
-solvers = ["daqp"]
-settings = ["default"]
-formulations = ["dense"]
-modes = ["cold"]
-scenarios = ["beam"]
-thrust = ["on"]
-seeds = 1
-latency = "{DEMO_TARGET_LATENCY}"
-min_clock = {'false' if quick else 'true'}
-duration_s = {dur(3.0, 2.0)}
-workers = 2
-out = "{out_dir}/closed_loop.parquet"
-"""
+        text += "\n# The target step: DAQP as C on an emulated Cortex-M4F (float32) at 168 MHz, solving every MPC QP of\n" \
+                "# the beam walk; the robot gets its answers after their counted cycles (processor in the loop).\n"
+        text += _toml_table("closed_loop", {
+            "solvers": ["daqp"], "scenarios": ["beam"], "seeds": 1, "latency": DEMO_TARGET_LATENCY,
+            "min_clock": not quick, "duration_s": dur(3.0, 2.0), "workers": 2, "out": f"{out_dir}/closed_loop.parquet"})
     return text + f"""
 [report]
 out = "{out_dir}"

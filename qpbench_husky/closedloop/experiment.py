@@ -53,10 +53,10 @@ from ..bench.reference import CANDIDATE_KKT_TOL, REFERENCE_SETTINGS, reference_s
 from ..controller.solve import as_solver_input
 from ..controller.types import SolveOutcome, StepMeta
 from ..errors import InputError
-from .min_clock import min_clock_row
+from .min_clock import bisect_geometric, min_clock_row
 from .observers import QPLogObserver
 from .processor import TARGET_RUN_COLUMNS
-from .results import EXPERIMENTS, NOT_MEASURABLE
+from .results import EXPERIMENTS, not_measurable_error
 from .runner import RunResult, run_scenario
 from .scenarios import SCENARIOS, check_options, parse_latency
 from .spec import FORMULATIONS, PERTURB_PUSH_S, RunOptions
@@ -335,9 +335,7 @@ def _max_slowdown(config: RunConfig) -> dict[str, Any]:
 
     def unmeasurable(slowdown: float, res: RunResult, met: StepMetrics) -> dict[str, Any]:
         return {**metrics_row(res, met), "max_slowdown": None,
-                "error": f"{NOT_MEASURABLE}: the robot survived slowdown {slowdown:.3g} with every answer past "
-                         f"its {config.period_ms:g} ms deadline, so the walk does not need the solver's "
-                         "answers in this run (give a longer duration)"}
+                "error": not_measurable_error(f"slowdown {slowdown:.3g}", config.period_ms)}
 
     ok, res, met = trial(1.0)
     if not ok:
@@ -358,16 +356,8 @@ def _max_slowdown(config: RunConfig) -> dict[str, Any]:
         if hi >= MAX_SLOWDOWN_LIMIT:
             return {**metrics_row(*best), "max_slowdown": lo}
         hi = min(MAX_SLOWDOWN_LIMIT, hi * 4.0)
-    while hi / lo > SLOWDOWN_RESOLUTION:
-        mid = math.sqrt(lo * hi)
-        ok, res, met = trial(mid)
-        if ok and every_deadline_missed(res):
-            return unmeasurable(mid, res, met)
-        if ok:
-            lo, best = mid, (res, met)
-        else:
-            hi = mid
-    return {**metrics_row(*best), "max_slowdown": lo}
+    lo, best, lost = bisect_geometric(lo, hi, SLOWDOWN_RESOLUTION, trial, best, every_deadline_missed)
+    return unmeasurable(*lost) if lost else {**metrics_row(*best), "max_slowdown": lo}
 
 
 def run_config(config: RunConfig) -> dict[str, Any]:

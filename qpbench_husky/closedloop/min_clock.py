@@ -22,10 +22,10 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from .results import NOT_MEASURABLE
+from .results import not_measurable_error
 from .target_latency import MAX_CLOCK_HZ, MIN_CLOCK_HZ, format_clock, parse_clock, parse_target_latency
 
-__all__ = ["min_clock_row", "CLOCK_RESOLUTION", "BRACKET_FACTOR"]
+__all__ = ["min_clock_row", "bisect_geometric", "CLOCK_RESOLUTION", "BRACKET_FACTOR"]
 
 #: The search stops when hi / lo <= this (5 %).
 CLOCK_RESOLUTION = 1.05
@@ -50,9 +50,7 @@ def min_clock_row(config: Any, simulate: Callable[..., tuple[Any, Any]], metrics
 
     def unmeasurable(clock_hz: float, res: Any, met: Any) -> dict[str, Any]:
         return {**metrics_row(res, met), "min_clock_hz": None,
-                "error": f"{NOT_MEASURABLE}: the robot survived at {format_clock(clock_hz)} with every answer past "
-                         f"its {config.period_ms:g} ms deadline, so the walk does not need the solver's answers in "
-                         "this run (give a longer duration)"}
+                "error": not_measurable_error(f"at {format_clock(clock_hz)}", config.period_ms)}
 
     def row(best: tuple[Any, Any], clock_hz: float | None, note: str | None = None) -> dict[str, Any]:
         out = {**metrics_row(*best), "min_clock_hz": clock_hz}
@@ -89,15 +87,26 @@ def min_clock_row(config: Any, simulate: Callable[..., tuple[Any, Any]], metrics
                 best = (res, met)
                 break
             lo = hi
-    while hi / lo > CLOCK_RESOLUTION:
-        mid = rounded(math.sqrt(lo * hi))
-        if mid in (lo, hi):
+    hi, best, lost = bisect_geometric(hi, lo, CLOCK_RESOLUTION, trial, best, every_deadline_missed, rounded)
+    return unmeasurable(*lost) if lost else row(best, hi)
+
+
+def bisect_geometric(good: float, bad: float, resolution: float, trial: Callable[[float], tuple[bool, Any, Any]],
+                     best: tuple[Any, Any], every_deadline_missed: Callable[[Any], bool],
+                     rounded: Callable[[float], float] = float) -> tuple[float, tuple[Any, Any], tuple[Any, ...] | None]:
+    """Narrow the bracket between a value the robot survives (``good``) and one it does not (``bad``,
+    either side of it) geometrically until their ratio is within ``resolution``; ``trial(value) ->
+    (survived, result, metrics)``. Returns (the last good value, its (result, metrics), None), or
+    (..., (value, result, metrics)) of a trial survived with every answer late (not measurable)."""
+    while max(good, bad) / min(good, bad) > resolution:
+        mid = rounded(math.sqrt(good * bad))
+        if mid in (good, bad):
             break
         ok, res, met = trial(mid)
         if ok and every_deadline_missed(res):
-            return unmeasurable(mid, res, met)
+            return good, best, (mid, res, met)
         if ok:
-            hi, best = mid, (res, met)
+            good, best = mid, (res, met)
         else:
-            lo = mid
-    return row(best, hi)
+            bad = mid
+    return good, best, None

@@ -19,7 +19,7 @@ from ..vocabulary import FORMULATIONS, MODES, ON_MISS
 
 __all__ = ["CLOSED_LOOP_SCHEMA", "CLOSED_LOOP_RULES", "EXPERIMENTS", "NOT_MEASURABLE", "KEY_COLUMNS", "KIND",
            "SCHEMA_VERSION", "STATUSES", "ClosedLoopStore", "read_closed_loop_results", "check_closed_loop_output",
-           "says_not_measurable"]
+           "says_not_measurable", "not_measurable_error"]
 
 KIND = "closed-loop-results"
 KEY_COLUMNS: tuple[str, ...] = ("experiment", "solver", "profile", "formulation", "mode", "scenario", "thrust",
@@ -96,6 +96,13 @@ class ClosedLoopStore(ResultsStore):
         super().__init__(path, schema=CLOSED_LOOP_SCHEMA, kind=KIND, key_columns=KEY_COLUMNS,
                          schema_version=SCHEMA_VERSION, writable=writable, rules=CLOSED_LOOP_RULES,
                          later_columns=LATER_COLUMNS)
+
+
+def not_measurable_error(where: str, period_ms: float) -> str:
+    """The ``error`` of a search row that ended on a trial ``where`` ("at slowdown 40", "at 12MHz")
+    whose every answer missed its deadline and which the robot survived."""
+    return (f"{NOT_MEASURABLE}: the robot survived {where} with every answer past its {period_ms:g} ms deadline, so "
+            "the walk does not need the solver's answers in this run (give a longer duration)")
 
 
 def says_not_measurable(rows: Any) -> bool:
