@@ -114,6 +114,14 @@ class Sources:
 
         return self._cached("closed-loop", rel, read_closed_loop_results)
 
+    def derived(self, key: tuple[str, str], compute: Callable[[], Any]) -> Any:
+        """``compute()``, once per ``key`` for these sources: a value several snippets share (its
+        files are read through this object, so :attr:`read` lists them)."""
+        cache_key = ("derived", "|".join(key))
+        if cache_key not in self._cache:
+            self._cache[cache_key] = compute()
+        return self._cache[cache_key]
+
     def results(self, *rels: str) -> Any:
         """A :class:`~.inputs.ResultsSet` of results files of any kind (what a report reads)."""
         from .inputs import load_results

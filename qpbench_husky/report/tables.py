@@ -158,7 +158,10 @@ def closed_loop_summary(loop: pd.DataFrame) -> pd.DataFrame:
     """Per closed-loop configuration: its benchmark runs (searches apart), survival rate over them,
     the cases it fell in (``*``: no configuration survived that case, so the pick does not count it),
     deadline misses, QP failures, solve times, max push survived with and without thrust, max
-    slowdown survived."""
+    slowdown survived. Processor-in-the-loop runs (a target latency: the C build on an emulated
+    core) are the section "On the target"'s."""
+    if not loop.empty and "latency" in loop:
+        loop = loop[~loop["latency"].astype(str).str.startswith("target:")]
     if loop.empty:
         return pd.DataFrame()
     key = ["solver", "profile", "formulation", "mode"]
