@@ -108,13 +108,15 @@ RESULTS_SCHEMA = pa.schema([
     # cycle model's low/high estimate and the time at the part's clock, the instruction-class mix
     # (JSON: class -> count), footprint from the link map and the firmware's heap/stack high-water
     # marks (bytes), the QP's data as the solver takes it, and for a float32 build whether any
-    # double-precision code is linked in
+    # double-precision code is linked in; the count and cycles up to the driver's phase mark (its
+    # set-up: factorisation, transformation, data update); what the solver puts in flash (bytes)
     ("target_precision", _STR), ("target_clock_hz", _F64), ("target_instructions", _I64),
     ("target_cycles_low", _F64), ("target_cycles_high", _F64), ("target_time_low_s", _F64),
     ("target_time_high_s", _F64), ("target_instruction_mix", _STR), ("target_iterations", _I64),
     ("target_systick_instructions", _I64), ("target_code_bytes", _I64), ("target_const_bytes", _I64),
     ("target_static_ram_bytes", _I64), ("target_heap_peak_bytes", _I64), ("target_stack_peak_bytes", _I64),
-    ("target_qp_data_bytes", _I64), ("target_double_routines", _BOOL),
+    ("target_qp_data_bytes", _I64), ("target_double_routines", _BOOL), ("target_setup_instructions", _I64),
+    ("target_setup_cycles_low", _F64), ("target_setup_cycles_high", _F64), ("target_flash_bytes", _I64),
 ])
 #: How long an append or a compaction waits for another process's (seconds): compacting a large
 #: results file takes a few seconds; much longer means a process is stuck holding the lock.
@@ -122,7 +124,8 @@ LOCK_TIMEOUT_S = 600.0
 #: Nullable columns added after schema version 1 was first written: files without them are read
 #: with the column null.
 _LATER_COLUMNS = frozenset({"runtime_ci_rel", "timing_shared_with", "timing_shared_mode", "c_solve_time_s", "code_size_bytes",
-                            "data_size_bytes", "allocates_after_setup", "block_size"}
+                            "data_size_bytes", "allocates_after_setup", "block_size",
+                            "planned_duration_s"}  # closed-loop results: a run's planned length
                            | {name for name in RESULTS_SCHEMA.names if name.startswith("target_")})
 _PART_RE = re.compile(r"^part-[A-Za-z0-9_-]+-\d+\.parquet$")
 
@@ -203,6 +206,7 @@ class ResultsStore:
     def __init__(self, path: str | Path, *, schema: pa.Schema = RESULTS_SCHEMA, kind: str = KIND,
                  key_columns: tuple[str, ...] = KEY_COLUMNS, schema_version: int = SCHEMA_VERSION,
                  writable: bool = True, rules: ValueRules = REPLAY_RULES,
+                 later_columns: frozenset[str] = frozenset(),
                  later_defaults: Mapping[str, Any] | None = None) -> None:
         self.path = Path(path)
         self.parts_dir = self.path.with_name(self.path.name + ".parts")
@@ -212,6 +216,9 @@ class ResultsStore:
         self.schema_version = int(schema_version)
         self.writable = writable
         self.rules = rules
+        #: Nullable columns added to this schema after its version was first written (besides the
+        #: replay's): a file without them reads them as null.
+        self.later_columns = _LATER_COLUMNS | later_columns
         self.later_defaults = dict(later_defaults or {})
         missing = [k for k in self.key_columns if k not in schema.names]
         if missing:
@@ -268,7 +275,7 @@ class ResultsStore:
         except (OSError, pa.ArrowException) as exc:
             raise DatasetError(f"{path}: unreadable results file ({str(exc).splitlines()[0]})") from None
         missing = [f.name for f in self.schema if f.name not in table.column_names]
-        required = [name for name in missing if name not in _LATER_COLUMNS and name not in self.later_defaults]
+        required = [name for name in missing if name not in self.later_columns and name not in self.later_defaults]
         if required:
             raise DatasetError(f"{path}: results file lacks column {required[0]!r}")
         for name in missing:
@@ -374,7 +381,7 @@ class ResultsStore:
                 try:
                     self.parts_dir.rmdir()
                 except OSError:
-                    log.debug("%s not empty; left in place", self.parts_dir)
+                    log.debug("%s not empty; left in place", self.parts_dir)  # pragma: no mutate (docs/MUTATION.md)
         return table.num_rows
 
 

@@ -26,7 +26,7 @@ Format (paths relative to the directory the command runs in)::
     [[closed_loop]]                          # zero or more closed-loop benchmark grids
     solvers = "all"                          # or a list; settings, formulations, horizons, modes, scenarios,
     thrust = ["on", "off"]                   #   seeds, push_force_n, latency, slowdown, period_ms,
-    out = "out/closed_loop.parquet"          #   on_miss, max_push, max_slowdown, duration_s (see
+    out = "out/closed_loop.parquet"          #   on_miss, max_push, max_slowdown, min_clock, duration_s (see
                                              #   qpbench_husky.closedloop.benchmark.Grid); out required
     [report]
     out = "out/beam-replay"                  # optional: a directory gets report.md and report.html of
@@ -76,7 +76,7 @@ from .spec import (
 )
 
 __all__ = ["SimulateStep", "ClosedLoopSection", "Campaign", "load_campaign", "parse_campaign", "run_campaign", "DEMO",
-           "demo_toml", "demo_campaign"]
+           "demo_toml", "demo_campaign", "DEMO_TARGET_LATENCY", "demo_target_missing"]
 
 log = logging.getLogger(__name__)
 
@@ -224,7 +224,7 @@ def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[s
     from ..bench.profiles import parse_profiles
 
     grid = Grid(solvers=resolve_solvers(v.get("solvers", "all") if v.get("solvers", "all") == "all"
-                                        else list(_strings(v["solvers"], "solvers", src))),
+                                        else list(_strings(v["solvers"], "solvers", src)), str(v.get("latency", "off"))),
                 profiles=tuple(parse_profiles(",".join(strings("settings", ("default",))))),
                 formulations=strings("formulations", ("dense",)),
                 horizons=check_horizons(v["horizons"] if isinstance(v.get("horizons"), list) else [v.get("horizons", 5)],
@@ -234,7 +234,8 @@ def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[s
                 push_force_n=v.get("push_force_n"), latency=str(v.get("latency", "off")),
                 slowdown=v.get("slowdown", 1.0), period_ms=float(v.get("period_ms", 10.0)),
                 on_miss=str(v.get("on_miss", "hold")), max_push=bool(v.get("max_push", False)),
-                max_slowdown=bool(v.get("max_slowdown", False)), duration_s=v.get("duration_s"),
+                max_slowdown=bool(v.get("max_slowdown", False)), min_clock=bool(v.get("min_clock", False)),
+                duration_s=v.get("duration_s"),
                 reference=bool(v.get("reference", True)))
     from ..bench.worker import check_workers
     from ..closedloop.benchmark import check_timeout_s
@@ -251,6 +252,7 @@ def _run_closed_loop_sections(campaign: Campaign, progress: bool, force: bool) -
     from ..closedloop.results import read_closed_loop_results
     from ..closedloop.tables import closed_loop_markdown
     from ..output import OutputDir
+    from ..report.provenance import provenance_of
 
     planned = []
     for section in campaign.closed_loop:
@@ -265,30 +267,36 @@ def _run_closed_loop_sections(campaign: Campaign, progress: bool, force: bool) -
     import pandas as pd
 
     for target, outs in tables.items():
-        df = pd.concat([read_closed_loop_results(o)[0] for o in outs], ignore_index=True)
+        read = [read_closed_loop_results(o) for o in outs]
+        df = pd.concat([frame for frame, _ in read], ignore_index=True)
+        provenance = provenance_of([s for _, sessions in read for s in sessions])
         with OutputDir(target.parent, f"{campaign.name}: tables {target}", force=force) as tables_dir:
-            tables_dir.write(target.name, closed_loop_markdown(df, f"Closed-loop results: campaign {campaign.name}"))
+            tables_dir.write(target.name, closed_loop_markdown(df, f"Closed-loop results: campaign {campaign.name}")
+                             + "\n" + provenance.sentence() + "\n")
             tables_dir.commit()
     for summary in summaries:
         summary["tables"] = [str(t) for t, outs in tables.items() if Path(summary["out"]) in outs]
     return summaries
 
 
-def run_campaign(campaign: Campaign, progress: bool = False, force: bool = False) -> dict[str, Any]:
+def run_campaign(campaign: Campaign, progress: bool = False, force: bool = False,
+                 allow_dirty: bool = False) -> dict[str, Any]:
     """Run (or resume) every step; returns the simulation summaries, the report summary and the
     closed-loop summaries, with the wall time of the whole campaign (``wall_s``) and of each stage
     (``stage_wall_s``: simulate, replay, closed_loop, report; seconds). Every option and every output
     is checked before the first step; ``force`` lets the report and the tables replace files
-    qpbench-husky did not write."""
+    qpbench-husky did not write; ``allow_dirty``: write a committed report (under ``reports/``) even
+    from a tree with uncommitted changes (see :mod:`qpbench_husky.report.provenance`)."""
     started = time.monotonic()
     stages: dict[str, float] = {}
-    result = _run_stages(campaign, progress, force, stages)
+    result = _run_stages(campaign, progress, force, allow_dirty, stages)
     result["stage_wall_s"] = {k: round(v, 1) for k, v in stages.items()}
     result["wall_s"] = round(time.monotonic() - started, 1)
     return result
 
 
-def _run_stages(campaign: Campaign, progress: bool, force: bool, stages: dict[str, float]) -> dict[str, Any]:
+def _run_stages(campaign: Campaign, progress: bool, force: bool, allow_dirty: bool,
+                stages: dict[str, float]) -> dict[str, Any]:
     """:func:`run_campaign`'s steps; the wall time of each lands in ``stages`` as it ends."""
     mark = [time.monotonic()]
 
@@ -298,15 +306,19 @@ def _run_stages(campaign: Campaign, progress: bool, force: bool, stages: dict[st
         mark[0] = now
 
     from ..bench.campaign import CampaignConfig
+    from ..bench.paths import check_path_solvers
     from ..bench.replay import replay
     from ..closedloop.observers import QPLogObserver
     from ..closedloop.runner import run_scenario
     from ..closedloop.scenarios import RunOptions, check_options
+    from ..report.provenance import check_publishable, provenance_of
     from ..report.replay_report import write_replay_report
-    from ..solvers import available_solvers, check_solver
+    from ..solvers import available_solvers
 
     solvers = (tuple(info.name for info in available_solvers()) if campaign.solvers == "all"
-               else tuple(check_solver(s) for s in campaign.solvers))
+               else check_path_solvers(campaign.solvers, campaign.paths))
+    if campaign.report_out is not None:  # a committed report of a changed tree: refused before the long work
+        check_publishable(provenance_of([], allow_dirty), campaign.report_out)
     runs = []
     for step in campaign.simulate:  # check every option before the first long run
         runs.append(RunOptions(step.scenario, progress=progress, **step.options))
@@ -349,7 +361,7 @@ def _run_stages(campaign: Campaign, progress: bool, force: bool, stages: dict[st
         return result
     if report_out.suffix == ".md":  # a single Markdown replay report (the older form of [report] out)
         assert campaign.replay_out is not None  # parse_campaign refuses a .md report without a replay
-        summary = write_replay_report(campaign.replay_out, report_out, force=force)
+        summary = write_replay_report(campaign.replay_out, report_out, force=force, allow_dirty=allow_dirty)
         result.update(report=str(report_out), picks=summary["picks"])
         done("report")
         return result
@@ -358,7 +370,7 @@ def _run_stages(campaign: Campaign, progress: bool, force: bool, stages: dict[st
 
     replayed = [campaign.replay_out] if campaign.replay_out is not None else []
     summary = write_report([*replayed, *_closed_loop_outs(campaign)], report_out, option=f"{campaign.name}: [report] out",
-                           force=force)
+                           force=force, allow_dirty=allow_dirty)
     result.update(report=summary["report_md"], report_html=summary["report_html"], picks=summary["picks"],
                   pick=summary["pick"], configurations=summary["configurations"])
     done("report")
@@ -370,16 +382,56 @@ def _closed_loop_outs(campaign: Campaign) -> list[Path]:
     return sorted({section.out for section in campaign.closed_loop if section.out.exists()})
 
 
-def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None) -> str:
+#: The demo's target step: DAQP's C build on the emulated Cortex-M4F (float32, its FPU) at 168 MHz.
+DEMO_TARGET_LATENCY = "target:cortex-m4f@168MHz"
+
+
+def demo_target_missing() -> str | None:
+    """None when the demo's target step can run here, else one line saying how to make it run (the
+    Debian packages of the missing tools, or the DAQP sources' fetch step)."""
+    from ..codegen.daqp_source import daqp_sources_present
+    from ..target.table import get_target
+    from ..target.toolchain import check_tools, tools_for
+
+    needed = set(tools_for(get_target(DEMO_TARGET_LATENCY.split(":")[1].split("@")[0])))
+    missing = [s for s in check_tools() if s.tool.name in needed and not s.present]
+    if missing:
+        packages = " ".join(dict.fromkeys(s.tool.package for s in missing))
+        return (f"demo: target step skipped (DAQP on an emulated Cortex-M4F in the loop): install the toolchain with "
+                f"`sudo apt-get install -y {packages}`")
+    if daqp_sources_present() is None:
+        return "demo: target step skipped (DAQP on an emulated Cortex-M4F in the loop): fetch DAQP's C sources with " \
+               "`qpbench-husky target fetch`"
+    return None
+
+
+def _toml_table(name: str, values: dict[str, Any]) -> str:
+    """One ``[[name]]`` entry of a campaign file (strings, numbers, booleans, lists of strings)."""
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return str(v)
+
+    return f"[[{name}]]\n" + "".join(f"{k} = {value(v)}\n" for k, v in values.items())
+
+
+def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None,
+              target: bool = True) -> str:
     """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate a 1.5 s
     beam walk and a 1.5 s walk with a 15 N push (from t = 1.0 s) with quadprog, logging their 300 QPs;
     replay them across every installed solver (cold and warm, qpsolvers and native paths); run every
     solver in the closed loop (beam and push, thrust on and off, 3 s), the max-push bisection and the
     max-slowdown search for three solvers (the sizes were set for the whole job to stay within 8 min
     on a 2-core machine, 12 solvers replaying at about 60-105 cells per second there; with the 17
-    solvers of the casadi extra the replay has 16,800 cells); report into ``out_dir``. ``quick``: 250 QPs, cold replays
-    only, 2 s closed-loop runs, no bisections (about a minute on an idle machine). ``duration_s``
-    caps every run's length."""
+    solvers of the casadi extra the replay has 16,800 cells); with ``target``, the target step:
+    DAQP's C build solving every MPC QP of a 3 s beam walk on the emulated Cortex-M4F at 168 MHz
+    (:data:`DEMO_TARGET_LATENCY`), and its min-clock search; report into ``out_dir``. ``quick``:
+    250 QPs, cold replays only, 2 s closed-loop runs, no bisections (about a minute on an idle
+    machine). ``duration_s`` caps every run's length."""
     def dur(full: float, short: float) -> float:
         value = short if quick else full
         return value if duration_s is None else min(value, duration_s)
@@ -430,7 +482,7 @@ solvers = ["quadprog", "daqp", "proxqp"]
 settings = ["default"]
 formulations = ["dense"]
 modes = ["cold"]
-scenarios = ["push"]
+scenarios = []
 thrust = ["on", "off"]
 seeds = 1
 max_push = true
@@ -443,7 +495,7 @@ solvers = ["quadprog", "daqp", "proxqp"]
 settings = ["default"]
 formulations = ["dense"]
 modes = ["cold"]
-scenarios = ["beam"]
+scenarios = []
 thrust = ["on"]
 seeds = 1
 latency = "measured"
@@ -451,15 +503,22 @@ max_slowdown = true
 duration_s = {dur(3.0, 2.0)}
 out = "{out_dir}/closed_loop.parquet"
 """
+    if target:
+        text += "\n# The target step: DAQP as C on an emulated Cortex-M4F (float32) at 168 MHz, solving every MPC QP of\n" \
+                "# the beam walk; the robot gets its answers after their counted cycles (processor in the loop).\n"
+        text += _toml_table("closed_loop", {
+            "solvers": ["daqp"], "scenarios": ["beam"], "seeds": 1, "latency": DEMO_TARGET_LATENCY,
+            "min_clock": not quick, "duration_s": dur(3.0, 2.0), "workers": 2, "out": f"{out_dir}/closed_loop.parquet"})
     return text + f"""
 [report]
 out = "{out_dir}"
 """
 
 
-def demo_campaign(out_dir: str | Path = "out/demo", quick: bool = False, duration_s: float | None = None) -> Campaign:
+def demo_campaign(out_dir: str | Path = "out/demo", quick: bool = False, duration_s: float | None = None,
+                  target: bool = True) -> Campaign:
     """The main job's campaign writing into ``out_dir`` (see :func:`demo_toml`)."""
-    return parse_campaign(demo_toml(str(out_dir), quick, duration_s), "built-in demo campaign")
+    return parse_campaign(demo_toml(str(out_dir), quick, duration_s, target), "built-in demo campaign")
 
 
 #: ``qpbench-husky demo``: the default campaign (:func:`demo_toml`).

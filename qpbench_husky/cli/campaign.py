@@ -18,7 +18,11 @@ __all__ = ["command"]
 @click.option("--horizons", default=None,
               help="Replace every horizons list of the campaign (comma-separated steps, e.g. 5,10): a short trial "
                    "of a horizon sweep, which the full run later resumes.")
-def command(definition: Path, as_json: bool, progress: bool, force: bool, horizons: str | None) -> None:
+@click.option("--allow-dirty", is_flag=True,
+              help="Write a committed report (under the repository's reports/) even from a tree with uncommitted "
+                   "changes; the report then says so.")
+def command(definition: Path, as_json: bool, progress: bool, force: bool, allow_dirty: bool,
+            horizons: str | None) -> None:
     """Run the campaign in DEFINITION: simulate-and-log runs, a replay across solvers, closed-loop
     benchmark grids, a report. Rerunning resumes (complete logs are reused, finished replay cells
     skipped). Ends with the campaign's wall time, in all and per stage."""
@@ -27,7 +31,7 @@ def command(definition: Path, as_json: bool, progress: bool, force: bool, horizo
     from .demo import print_picks
 
     chosen = None if horizons is None else parse_horizons(horizons)
-    result = run_campaign(load_campaign(definition, chosen), progress=progress, force=force)
+    result = run_campaign(load_campaign(definition, chosen), progress=progress, force=force, allow_dirty=allow_dirty)
     if as_json:
         click.echo(json.dumps(result))
         return

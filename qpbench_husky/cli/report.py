@@ -18,13 +18,16 @@ __all__ = ["command", "echo_report_summary"]
               help="Directory to write report.md (figures in DIR/figures/) and the self-contained report.html.")
 @click.option("--force", is_flag=True, help="Replace report files in DIR that qpbench-husky did not write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report summary (sections, figures, pick) as JSON.")
-def command(results: tuple[Path, ...], out_dir: Path, force: bool, as_json: bool) -> None:
+@click.option("--allow-dirty", is_flag=True,
+              help="Write a committed report (under the repository's reports/) even from a tree with uncommitted "
+                   "changes; the report then says so.")
+def command(results: tuple[Path, ...], out_dir: Path, force: bool, as_json: bool, allow_dirty: bool) -> None:
     """Write DIR/report.md and DIR/report.html from RESULTS: replay results (qpbench-husky replay) and
     closed-loop results, in any mix; the kind of each file is read from its metadata. The pick in the
     report uses the default target (10 ms period, slowdown 1, margin 0.2); see `qpbench-husky pick`."""
     from ..report.build import write_report
 
-    summary = write_report(list(results), out_dir, force=force)
+    summary = write_report(list(results), out_dir, force=force, allow_dirty=allow_dirty)
     if as_json:
         click.echo(json.dumps(summary, default=str))
         return

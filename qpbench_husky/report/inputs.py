@@ -3,7 +3,7 @@
 The kind of a file is read from its Parquet key-value metadata ``qpbench_husky.kind``:
 ``replay-results`` (written by ``qpbench-husky replay``, read through
 :func:`qpbench_husky.bench.results.read_results`) or ``closed-loop-results`` (one row per closed-loop
-run, the column contract of ``docs/CONTRACTS.md``). Anything else, a file of another schema version,
+run, read through :func:`qpbench_husky.closedloop.results.read_closed_loop_results`). Anything else, a file of another schema version,
 or no file at all is an :class:`~qpbench_husky.errors.InputError` naming the file.
 """
 
