@@ -184,3 +184,27 @@ def test_a_qp_too_large_for_the_firmware_is_refused_at_once(tmp_path: Path, monk
         assert refused.outcome is None and refused.error == "firmware: too-large" and refused.instructions is None
         answered = session.solve(small)
         assert answered.outcome is None and answered.instructions and answered.instructions > 0
+
+
+def test_the_findings_page_snippets_render_the_sweep_and_say_when_it_is_missing(tmp_path_factory: pytest.TempPathFactory,
+                                                                                  tmp_path: Path) -> None:
+    """The horizon.* snippets of reports/horizon/README.md: from the small sweep's files they give the
+    leaders, where dense stops paying, the walks and the pushes against the paper's 40 N; without the
+    files they say the sweep has not been run, and show no figure."""
+    from qpbench_husky.report import pages  # noqa: F401  (registers the snippets)
+    from qpbench_husky.report.published import Sources, render_page
+
+    replay, loop = horizon_inputs(tmp_path_factory)
+    names = ("sources", "shapes", "leaders", "dense_pays", "walks", "push", "quality", "target")
+    args = {"sources": f"replay={replay} loop={loop}", "walks": f"file={loop}", "push": f"file={loop}",
+            "quality": f"file={loop}"}
+    text = "\n\n".join(f"<!-- figures:horizon.{n} {args.get(n, f'file={replay}')} -->\n<!-- /figures:horizon.{n} -->"
+                       for n in names)
+    page = render_page(text, tmp_path / "page.md", Sources(tmp_path))
+    assert "logged QPs at horizons 5, 10 in 3 formulations" in page
+    assert "fastest (median)" in page and "dense stops paying at" in page
+    assert "the beam walk (2 runs) stayed up at H = 5, 10" in page
+    assert "no horizon swept reaches the paper's 40 N" in page and "Not measured yet" not in page
+    empty = render_page("<!-- figures:horizon.leaders -->\n<!-- /figures:horizon.leaders -->", tmp_path / "p.md",
+                        Sources(tmp_path))
+    assert "Not measured yet: `reports/horizon/replay.parquet`" in empty and "|" not in empty

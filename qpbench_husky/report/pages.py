@@ -1,7 +1,7 @@
 """The repository's pages with the project's published-figure snippets (layer: report).
 
 :func:`check_pages` and :func:`update_pages` of :mod:`.published` with every snippet of
-:mod:`.page_figures`, :mod:`.page_figures_loop` and :mod:`.page_figures_target` registered (``scripts/published_figures.py``,
+:mod:`.page_figures`, :mod:`.page_figures_loop`, :mod:`.page_figures_target` and :mod:`.page_figures_horizon` registered (``scripts/published_figures.py``,
 ``tests/test_published_figures.py``).
 """
 
@@ -10,7 +10,12 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
-from . import page_figures, page_figures_loop, page_figures_target  # noqa: F401  (register the project's snippets)
+from . import (  # noqa: F401  (register the project's snippets)
+    page_figures,
+    page_figures_horizon,
+    page_figures_loop,
+    page_figures_target,
+)
 from .published import PageDiff
 from .published import check_pages as _check
 from .published import update_pages as _update
