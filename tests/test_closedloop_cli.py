@@ -119,7 +119,7 @@ def test_recorded_latency_resimulates_the_measured_run(tmp_path: Path) -> None:
 
 
 def test_a_dask_local_cluster_runs_the_grid(tmp_path: Path) -> None:
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a required dependency: missing, it fails the test
     configs = expand(Grid(solvers=("quadprog", "daqp"), scenarios=("trot",), duration_s=0.2, reference=False))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         summary = run_closed_loop(configs, tmp_path / "r.parquet", scheduler=cluster.scheduler_address)

@@ -310,7 +310,7 @@ def test_parallel_workers_give_the_same_answers(tmp_path: Path) -> None:
 
 
 def test_dask_scheduler_runs_the_same_work(box_run: Path, tmp_path: Path) -> None:
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a required dependency: missing, it fails the test
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
         report = replay([box_run], _config(("quadprog", fake("segfault")), timing=False), tmp_path / "r.parquet",
                         scheduler=cl.scheduler_address)
