@@ -1,4 +1,4 @@
-"""Measure the controller decisions the README's "Controller" table states (each against its alternative).
+"""Measure the controller decisions of the decisions table in docs/robot-and-controller.md (each against its alternative).
 
     python scripts/ablations.py [--json] [--json-out reports/ablations.json]
 
@@ -60,7 +60,7 @@ def run(config: WalkingConfig, terrain: str, duration_s: float, narrow: bool) ->
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--json-out", help="also write the figures as a record the README publishes "
+    ap.add_argument("--json-out", help="also write the figures as a record the guide publishes "
                                        "(reports/ablations.json: command, load, commit)")
     args = ap.parse_args()
     import sys

@@ -2,7 +2,7 @@
 """Run a benchmark script that prints one JSON document (its ``--json`` output) and keep that
 output as a record a page can publish: the command, when it ran, the machine's load average before
 and after (the 2-core VM's speed moves with load), the environment and its commit
-(qpbench_husky.envinfo.write_record). The README's performance figures come from such records
+(qpbench_husky.envinfo.write_record). The performance figures of docs/performance.md come from such records
 (reports/performance/), through the snippets of qpbench_husky/report/page_figures.py.
 
     python scripts/record.py reports/performance/bench_beam.json -- python scripts/bench_beam.py --repeats 5 --json

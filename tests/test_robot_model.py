@@ -198,7 +198,7 @@ def test_pinocchio_maps_joints_by_name_not_by_order(kin: Kinematics) -> None:
 
 
 def test_standing_pose_mass_properties_match_the_readme(kin: Kinematics) -> None:
-    # README, "Robot model": CoM 4.6 cm below and 2.7 cm behind the base origin, composite inertia
+    # docs/robot-and-controller.md, "Robot model": CoM 4.6 cm below and 2.7 cm behind the base origin, composite inertia
     # about the CoM diag(0.054, 0.138, 0.127) kg m^2.
     p = DEFAULT_PARAMS
     base = np.array([0.0, 0.0, p.stand_height_m])

@@ -74,7 +74,7 @@ def test_new_solver_solves_logged_beam_instances_to_the_reference(harness_result
     assert len(warm) == len(checked) and (warm["warm_start"].iloc[1:] != "none").all()
     if solver in ("cvxopt", "kvxopt") and dataset == "beam-sparse":
         # A primal start alone (no slacks or duals) makes CVXOPT stop with "unknown" on the sparse
-        # formulation: warm start hurts it (see the README's solver table).
+        # formulation: warm start hurts it (see the solver table of docs/solvers.md).
         assert (warm["status_text"] == "unknown").any()
     elif solver == "qpalm":
         # no gap criterion: a warm start moves where QPALM stops, within its residual tolerances

@@ -21,7 +21,7 @@ __all__ = ["command"]
 def command(as_json: bool) -> None:
     """List every QP solver qpsolvers can call on this machine: the package that provides it, its
     version, whether it takes dense or sparse matrices and its license; then the solvers qpsolvers has an interface
-    for that are not installed (the README's solver table says why the open-source ones are not)."""
+    for that are not installed (docs/solvers.md says why the open-source ones are not)."""
     infos = available_solvers()
     missing = not_installed_solvers()
 

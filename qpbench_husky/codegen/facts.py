@@ -1,4 +1,4 @@
-"""Measured facts of the C paths, from replay results (for ``pick --codegen`` and the README).
+"""Measured facts of the C paths, from replay results (for ``pick --codegen`` and docs/embedded.md).
 
 Layer: codegen (just above bench). One row per (solver, precision, formulation) of the ``codegen`` and
 ``codegen-float32`` rows of a replay results table.

@@ -166,7 +166,7 @@ def survivors(sources: Sources, slowdown: str, formulation: str = "dense", file:
 
 @snippet("closed_loop.summary")
 def summary(sources: Sources, file: str = CLOSED_LOOP) -> str:
-    """The README's paragraph: who walks, the push, and the max slowdowns."""
+    """The closed-loop findings paragraph (docs/closed-loop.md): who walks, the push, and the max slowdowns."""
     df, runs, sessions = _loop(sources, file)
     return " ".join(b for b in (_who_walks(runs), _push(df, runs), _slowdown(df)) if b) + (
         f" ({len(runs)} runs and {int((df['experiment'] != 'run').sum())} searches, {provenance_note(sessions)}.)")

@@ -1,5 +1,5 @@
 """Measured facts of the target paths, from replay results: one row per (solver, target, precision,
-formulation) (``qpbench-husky target summary``, the README's tables, the pick on a target).
+formulation) (``qpbench-husky target summary``, the tables of docs/embedded.md, the pick on a target).
 
 Layer: target.
 """
