@@ -8,19 +8,23 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: demo lint test venv
+.PHONY: demo docs lint test venv
 # The install step also fetches DAQP's C sources (its PyPI sdist, through pip) for the C and target
 # paths: a benchmark never downloads anything.
 venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[test,casadi]'
+	$(VENV)/bin/pip install -q -e '.[test,casadi,docs]'
 	$(VENV)/bin/qpbench-husky target fetch || echo "make: DAQP's C sources not fetched; its C and target paths are unavailable"
 	touch $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/qpbench-husky demo
+
+# The guide as a site (mkdocs.yml) in build/site/, warnings as errors; tests/test_docs.py runs the same build.
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check qpbench_husky tests scripts
