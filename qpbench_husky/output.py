@@ -97,7 +97,7 @@ def check_output_dir(directory: str | Path, what: str, *, empty: bool = False) -
             raise InputError(f"{what}: {folder} is an instance dataset; write outputs elsewhere")
     reason = _writable_reason(existing)
     if reason is not None:
-        where = "is not writable" if existing == directory else f"cannot be created in {existing}"
+        where = f"{existing} is not writable" if existing == directory else f"cannot be created in {existing}"
         raise InputError(f"{what}: {where} ({reason})")
     return directory
 
@@ -134,7 +134,7 @@ def check_output_file(path: str | Path, what: str) -> Path:
     lock): its directory passes :func:`check_output_dir` and ``path`` is absent or a regular file.
     :class:`InputError` naming ``what`` otherwise; returns ``path`` as a Path."""
     path = Path(path)
-    check_output_dir(path.absolute().parent, what)
+    check_output_dir(path.absolute().parent, f"{what} {path}")
     try:
         mode = os.lstat(path).st_mode
     except FileNotFoundError:

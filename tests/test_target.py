@@ -87,10 +87,53 @@ def test_a_user_target_extends_a_shipped_one(tmp_path: Path, monkeypatch: pytest
 def test_a_malformed_targets_file_is_one_line_exit_2(tmp_path: Path, text: str, message: str) -> None:
     f = tmp_path / "bad.toml"
     f.write_text(text)
+    _refused_in_one_line(f, message)
+
+
+def test_a_targets_file_that_is_not_utf8_is_one_line_exit_2(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_bytes(b"\xff\xfe[x]\n")
+    _refused_in_one_line(f, "not UTF-8 text")
+
+
+def _refused_in_one_line(f: Path, message: str) -> None:
     proc = run_cli("target", "list", "--targets", str(f))
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr and str(f) in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("where,message", [
+    ("dataset", "is an instance dataset; write outputs elsewhere"),
+    ("device", "is not writable"),
+])
+def test_export_refuses_an_output_it_must_not_write_before_any_work(tmp_path: Path, where: str, message: str) -> None:
+    dataset = tmp_path / "beam-dense"
+    subprocess.run(["cp", "-r", str(PROBLEMS / "beam-dense"), str(dataset)], check=True)
+    before = sorted(p.name for p in dataset.iterdir())
+    out = dataset / "frames.bin" if where == "dataset" else Path("/proc/frames.bin")
+    proc = run_cli("target", "export", str(dataset), "--target", "cortex-m4f", "--solver", "daqp", "--limit", "1",
+                   "--out", str(out))
+    assert proc.returncode == 2 and message in proc.stderr and str(out) in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert sorted(p.name for p in dataset.iterdir()) == before
+
+
+@pytest.mark.parametrize("sidecar,message", [
+    (None, "cannot read the frames' sidecar"),
+    ("{}", "not a sidecar of `target export` (no solver, precision)"),
+    ("[1, 2]", "not a sidecar of `target export`"),
+])
+def test_emulate_refuses_frames_without_their_sidecar_in_one_line(tmp_path: Path, sidecar: str | None,
+                                                                  message: str) -> None:
+    frames = tmp_path / "f.bin"
+    frames.write_bytes(b"")
+    if sidecar is not None:
+        (tmp_path / "f.bin.json").write_text(sidecar)
+    proc = run_cli("target", "emulate", str(frames), "--target", "cortex-m4f", "--log", str(tmp_path / "l.txt"))
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert not (tmp_path / "l.txt").exists()
 
 
 def test_target_path_names() -> None:

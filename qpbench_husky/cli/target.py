@@ -139,11 +139,14 @@ def export(dataset: Path, target_name: str, solver: str, precision: str, limit: 
     from ..errors import InputError
     from ..target.build import check_build
     from ..target.frames import encode_qp
-    from ..target.importer import write_frames
+    from ..output import check_output_file
+    from ..target.importer import frames_sidecar, write_frames
     from ..target.table import get_target
 
     check_build(solver, precision)
     target = get_target(target_name)
+    check_output_file(out, "target export --out")  # before any work: never into a dataset, a link or a device
+    check_output_file(frames_sidecar(out), "target export --out (its .json sidecar)")
     if limit is not None and limit < 1:
         raise InputError(f"--limit must be >= 1, got {limit}")
     source = load_source(dataset, limit)
@@ -175,15 +178,23 @@ def emulate(frames: Path, target_name: str, log_file: Path, as_json: bool) -> No
     debugger: frames read from the file, one line per QP written to LOG (for `target import`)."""
     from ..errors import InputError
     from ..target.build import built_image
-    from ..target.importer import emulate_frames_file
+    from ..output import check_output_file, special_file
+    from ..target.importer import emulate_frames_file, frames_sidecar
     from ..target.table import get_target
 
-    sidecar_path = frames.with_name(frames.name + ".json")
+    target = get_target(target_name)
+    what = special_file(frames)
+    if what is not None:
+        raise InputError(f"{frames}: is {what}; expected the frames file written by `target export`")
+    sidecar_path = frames_sidecar(frames)
     try:
         side = json.loads(sidecar_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{sidecar_path}: cannot read the frames' sidecar ({exc})") from None
-    target = get_target(target_name)
+    missing = [k for k in ("solver", "precision") if not isinstance(side, dict) or not isinstance(side.get(k), str)]
+    if missing:
+        raise InputError(f"{sidecar_path}: not a sidecar of `target export` (no {', '.join(missing)})")
+    check_output_file(log_file, "target emulate --log")
     image = built_image(side["solver"], target, side["precision"], None, None)
     rc = emulate_frames_file(image, target, frames, log_file)
     if as_json:

@@ -19,11 +19,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..atomic import atomic_write, atomic_write_text
 from ..errors import InputError
 from .frames import parse_line
 from .session import TargetReply
 
-__all__ = ["IMPORT_ENV", "BoardLog", "read_board_log", "write_frames", "emulate_frames_file", "import_mode"]
+__all__ = ["IMPORT_ENV", "BoardLog", "read_board_log", "write_frames", "frames_sidecar", "emulate_frames_file", "import_mode"]
 
 #: Environment variable of import mode: "LOG" + os.pathsep + "SIDECAR".
 IMPORT_ENV = "QPBENCH_HUSKY_TARGET_IMPORT"
@@ -42,11 +43,17 @@ class BoardLog:
 
 
 def write_frames(frames: list[bytes], instance_ids: list[str], out: Path, sidecar: dict[str, Any]) -> Path:
-    """Write the frames file ``out`` (what the board reads) and ``out``.json (the sidecar)."""
-    out.write_bytes(b"".join(frames))
-    side = out.with_name(out.name + ".json")
-    side.write_text(json.dumps({**sidecar, "instances": instance_ids}, indent=1))
+    """Write the frames file ``out`` (what the board reads) and ``out``.json (the sidecar), each
+    atomically, the sidecar last (a sidecar names a complete frames file)."""
+    side = frames_sidecar(out)
+    atomic_write(out, lambda tmp: tmp.write_bytes(b"".join(frames)))
+    atomic_write_text(side, json.dumps({**sidecar, "instances": instance_ids}, indent=1))
     return side
+
+
+def frames_sidecar(frames: Path) -> Path:
+    """The sidecar ``FRAMES.json`` of a frames file (what `target import` reads beside it)."""
+    return frames.with_name(frames.name + ".json")
 
 
 def read_board_log(log_path: Path, sidecar_path: Path) -> BoardLog:

@@ -186,6 +186,8 @@ def _read(path: Path) -> dict[str, Any]:
         raise InputError(f"targets file {path}: cannot be read ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"targets file {path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"targets file {path}: not UTF-8 text (TOML files are UTF-8)") from None
     for name, row in data.items():
         if not isinstance(row, dict):
             raise InputError(f"targets file {path}: {name!r} is not a table ([{name}] with the target's keys)")
