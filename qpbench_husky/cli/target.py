@@ -137,9 +137,9 @@ def export(dataset: Path, target_name: str, solver: str, precision: str, limit: 
     from ..bench.sources import load_source
     from ..bench.warmstart import layout_from_meta
     from ..errors import InputError
+    from ..output import check_output_file
     from ..target.build import check_build
     from ..target.frames import encode_qp
-    from ..output import check_output_file
     from ..target.importer import frames_sidecar, write_frames
     from ..target.table import get_target
 
@@ -177,8 +177,8 @@ def emulate(frames: Path, target_name: str, log_file: Path, as_json: bool) -> No
     """Run the firmware on FRAMES (from `target export`) in QEMU as a board runs it under a
     debugger: frames read from the file, one line per QP written to LOG (for `target import`)."""
     from ..errors import InputError
-    from ..target.build import built_image
     from ..output import check_output_file, special_file
+    from ..target.build import built_image
     from ..target.importer import emulate_frames_file, frames_sidecar
     from ..target.table import get_target
 
