@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..closedloop.target_latency import format_clock
 from ..tables import text_table
 from ..target.facts import target_facts
 from ..target.table import get_target
@@ -50,6 +49,11 @@ def _load(sources: Sources, results: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     replay = replay.assign(log=replay["dataset"].astype(str).map(lambda d: d.rstrip("/").split("/")[-1]))
     loop = sources.closed_loop(f"{results}/closed_loop.parquet")[0]
     return replay, loop
+
+
+def _mhz(clock_hz: float) -> str:
+    """A clock for reading: whole MHz (a bisection's last digits are its tolerance, not a result)."""
+    return f"{clock_hz / 1e6:,.0f} MHz"
 
 
 def _ms(seconds: Any) -> str:
@@ -172,7 +176,7 @@ def loop_block(loop: pd.DataFrame) -> tuple[str, list[dict[str, Any]]]:
                                                               "formulation"]):
         runs = g[(g["experiment"] == "run") & (g["status"] == "ok")]
         cells: dict[str, Any] = {"build": f"{solver} {target} {precision} {form}",
-                                 "clock": format_clock(float(runs["target_clock_hz"].iloc[0])) if len(runs) else "-"}
+                                 "clock": _mhz(float(runs["target_clock_hz"].iloc[0])) if len(runs) else "-"}
         for scenario in ("beam", "push"):
             r = runs[runs["scenario"] == scenario]
             if r.empty:
@@ -183,7 +187,7 @@ def loop_block(loop: pd.DataFrame) -> tuple[str, list[dict[str, Any]]]:
                 f"{up}, {int(r['deadline_misses'].iloc[0])} / {len(r['latency_s'].iloc[0])}"
         search = g[g["experiment"] == "min_clock"]
         value = search["min_clock_hz"].dropna()
-        cells["min clock (beam)"] = format_clock(float(value.iloc[0])) if len(value) else (
+        cells["min clock (beam)"] = _mhz(float(value.iloc[0])) if len(value) else (
             "not measurable" if search["error"].fillna("").str.startswith("not measurable").any()
             else ("-" if search.empty else str(search["error"].iloc[0])))
         cells["insns per step p99"] = "-" if runs.empty else f"{runs['target_instructions_p99'].max():,.0f}"
@@ -231,7 +235,7 @@ def summary_block(picks: dict[str, list[dict[str, Any]]], gaps: list[dict[str, A
         for r in loops:
             if r["_target"] == target and r["_min_clock"] is not None and r["_solver"] == "daqp":
                 lines.append(f"- In the loop, daqp {r['_precision']} {r['_form']} keeps the robot on the 10 s beam walk "
-                             f"down to {format_clock(r['_min_clock'])} on the {target} (table loop; the part runs at "
+                             f"down to {_mhz(r['_min_clock'])} on the {target} (table loop; the part runs at "
                              f"{part.clock_hz / 1e6:g} MHz).")
     return "\n".join(lines)
 
