@@ -10,6 +10,7 @@ Layer: base.
 from __future__ import annotations
 
 __all__ = ["QpbenchError", "InputError", "DatasetError", "SchemaVersionError", "SolverError", "MalformedAnswerError",
+           "ImageTooLargeError",
            "OutputError"]
 
 
@@ -36,6 +37,12 @@ class SolverError(QpbenchError):
 class MalformedAnswerError(SolverError):
     """A solver returned something that is not an answer (not a ``qpsolvers.Solution``, or arrays that
     are not vectors of numbers of the problem's sizes): the solve is ``failed``, never a crash."""
+
+
+class ImageTooLargeError(SolverError):
+    """A target image's code or data does not fit the emulated machine's memory (the linker says so,
+    e.g. OSQP's generated workspace at a long horizon): the cells that need that image are failed
+    rows naming it, the rest of the run goes on."""
 
 
 class OutputError(QpbenchError):

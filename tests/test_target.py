@@ -388,6 +388,25 @@ def test_a_dask_scheduler_runs_target_cells(target_cache: Path, tmp_path: Path) 
     assert df["target_instructions"].min() > 1e5
 
 
+@needs_tools
+@pytest.mark.timeout(600)
+def test_an_image_too_large_for_the_machine_is_named_and_the_run_prepares_the_rest(target_cache: Path) -> None:
+    """OSQP's generated workspace at horizon 40 overflows the emulated Cortex-M7's RAM: the linker's
+    verdict is a named ImageTooLargeError, and preparing a run skips that shape (its cells are failed
+    rows) instead of stopping the run."""
+    from types import SimpleNamespace
+
+    from qpbench_husky.errors import ImageTooLargeError
+    from qpbench_husky.target.build import built_image
+    from qpbench_husky.target.paths import prepare
+    from qpbench_husky.target.table import get_target
+
+    with pytest.raises(ImageTooLargeError, match="does not fit the emulated machine's memory"):
+        built_image("osqp", get_target("cortex-m7"), "float64", "dense", 40)
+    prepare("target:cortex-m7", SimpleNamespace(solvers=("osqp",)), [("dense", 40), ("dense", 5)])
+    assert built_image("osqp", get_target("cortex-m7"), "float64", "dense", 5).elf.exists()
+
+
 def test_a_solver_without_a_target_build_is_refused(tmp_path: Path) -> None:
     from qpbench_husky.target.build import check_build
 

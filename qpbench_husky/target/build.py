@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from ..codegen.daqp_source import cache_root, daqp_sources, daqp_version
-from ..errors import InputError, SolverError
+from ..errors import ImageTooLargeError, InputError, SolverError
 from .table import Target
 from .toolchain import require, tool_path
 
@@ -89,6 +89,10 @@ def _run(cmd: list[str], what: str, cwd: Path | None = None) -> str:
     if proc.returncode != 0:
         lines = [ln for ln in (proc.stderr or proc.stdout).splitlines() if ln.strip()]
         errors = [ln for ln in lines if ("error" in ln or "undefined reference" in ln) and "collect2" not in ln] or lines
+        full = [ln for ln in lines if "will not fit in region" in ln or "overflowed by" in ln]
+        if full:
+            raise ImageTooLargeError(f"{what}: the image does not fit the emulated machine's memory "
+                                     f"({full[0].split(': ', 1)[-1].strip()[:200]})")
         raise SolverError(f"{what} failed: {(errors[0] if errors else 'no output').strip()[:300]}")
     return proc.stdout
 

@@ -14,15 +14,18 @@ exact, so each QP runs once (no timed repeats); the row's runtime columns stay e
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..bench.protocol import SolveReply, SolveRequest
 from ..bench.warmstart import layout_from_meta
-from ..errors import InputError
+from ..errors import ImageTooLargeError, InputError
 from ..vocabulary import target_path_parts
 from .build import TARGET_SOLVERS, Image, built_image
 from .table import Target, get_target
+
+log = logging.getLogger(__name__)
 
 __all__ = ["check_path", "supported_solvers", "prepare", "solve_request", "path_target", "reply_columns",
            "BOOT_BUDGET_S"]
@@ -75,7 +78,10 @@ def prepare(path: str, config: Any, shapes: Sequence[tuple[str, int]]) -> None:
         if solver == "osqp":
             for formulation, horizon in shapes:
                 if formulation in ("dense", "sparse") and horizon >= 1:
-                    built_image(solver, target, precision, formulation, horizon)
+                    try:
+                        built_image(solver, target, precision, formulation, horizon)
+                    except ImageTooLargeError as exc:  # a measured limit: that shape's cells are failed rows
+                        log.warning("%s: its cells on %s are failed rows", exc, path)
         else:
             built_image(solver, target, precision)
 
