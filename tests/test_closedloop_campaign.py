@@ -81,3 +81,27 @@ def test_a_profile_that_does_not_apply_to_a_solver_has_no_runs(caplog: pytest.Lo
     assert sorted((c.solver, c.profile) for c in configs) == [
         ("daqp", "default"), ("daqp", "mid_accuracy"), ("ecos", "default")]
     assert "does not apply to ecos" in caplog.text
+
+
+def test_a_section_of_searches_only_searches_the_push_scenarios_push() -> None:
+    """runners/closed_loop_margins.toml and the demo's margin section name no scenario: their max-push
+    search is the push scenario's; a grid whose only scenarios have no push is refused."""
+    from qpbench_husky.errors import InputError
+
+    configs = expand(Grid(solvers=("daqp",), scenarios=(), thrust=(True, False), max_push=True))
+    assert sorted((c.experiment, c.scenario, c.thrust) for c in configs) == [
+        ("max_push", "push", False), ("max_push", "push", True)]
+    with pytest.raises(InputError, match="none of the scenarios beam has"):
+        expand(Grid(solvers=("daqp",), scenarios=("beam",), max_push=True))
+
+
+def test_the_committed_campaigns_expand(tmp_path: Path) -> None:
+    """Every committed campaign's closed-loop sections pass the grid's checks (a check that refused a
+    committed campaign would only show on the long run)."""
+    from qpbench_husky.campaign import closed_loop_configs, demo_campaign, load_campaign
+
+    root = Path(__file__).resolve().parent.parent
+    campaigns = [load_campaign(path) for path in sorted((root / "runners").glob("*.toml"))]
+    campaigns.append(demo_campaign(tmp_path / "demo"))
+    for campaign in campaigns:
+        assert all(closed_loop_configs(campaign)), campaign.name

@@ -76,7 +76,7 @@ from .spec import (
 )
 
 __all__ = ["SimulateStep", "ClosedLoopSection", "Campaign", "load_campaign", "parse_campaign", "run_campaign", "DEMO",
-           "demo_toml", "demo_campaign", "DEMO_TARGET_LATENCY", "demo_target_missing"]
+           "demo_toml", "demo_campaign", "DEMO_TARGET_LATENCY", "demo_target_missing", "closed_loop_configs"]
 
 log = logging.getLogger(__name__)
 
@@ -246,6 +246,14 @@ def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[s
     return grid, {"workers": v.get("workers"), "timeout_s": v.get("timeout_s")}
 
 
+def closed_loop_configs(campaign: Campaign) -> list[list[Any]]:
+    """Every [[closed_loop]] section's checked run configurations, in order (:class:`InputError`
+    naming the first bad one): what the campaign checks before its first step."""
+    from ..closedloop.benchmark import expand
+
+    return [expand(_closed_loop_grid(section, campaign.name)[0]) for section in campaign.closed_loop]
+
+
 def _run_closed_loop_sections(campaign: Campaign, progress: bool, force: bool) -> list[dict[str, Any]]:
     """Run every [[closed_loop]] section (all checked first) and write its markdown tables."""
     from ..closedloop.benchmark import expand, run_closed_loop
@@ -323,8 +331,7 @@ def _run_stages(campaign: Campaign, progress: bool, force: bool, allow_dirty: bo
     for step in campaign.simulate:  # check every option before the first long run
         runs.append(RunOptions(step.scenario, progress=progress, **step.options))
         check_options(runs[-1])
-    for section in campaign.closed_loop:
-        _closed_loop_grid(section, campaign.name)
+    closed_loop_configs(campaign)  # a bad grid is refused before the simulations and the replay, not after
     check_inputs_and_outputs(campaign, runs, force)
     simulations: list[dict[str, Any] | None] = []
     for step, options in zip(campaign.simulate, runs):

@@ -114,7 +114,8 @@ def _push_force_n(scenario: str, requested_n: float | None) -> float | None:
 def expand(grid: Grid) -> list[RunConfig]:
     """Every configuration of ``grid``, checked (:class:`InputError` on the first bad one, and when
     the grid holds none). A push force needs a scenario with a push; ``max_push`` searches the push
-    of each such scenario in the grid (none: refused); ``max_slowdown`` searches the beam walk, and so
+    of each such scenario in the grid, or of the push scenario in a grid of searches only (no
+    scenario); a grid whose scenarios have no push is refused; ``max_slowdown`` searches the beam walk, and so
     does ``min_clock``, which needs a target latency (``max_slowdown`` is refused with one: the
     desktop's multiplier does not apply to counted cycles). A target latency is recorded in its
     explicit form (:attr:`~.target_latency.TargetLatency.text`)."""
@@ -124,12 +125,14 @@ def expand(grid: Grid) -> list[RunConfig]:
         if scenario not in SCENARIOS:
             raise InputError(f"unknown scenario {scenario!r} (known: {', '.join(sorted(SCENARIOS))})")
     pushing = [s for s in grid.scenarios if SCENARIOS[s].pushes]
+    # A section of searches only (no scenario) searches the push scenario's push.
+    searched = pushing or ([s for s in SCENARIOS if SCENARIOS[s].pushes][:1] if not grid.scenarios else [])
     if grid.push_force_n is not None and not pushing:
         raise InputError(f"push force {grid.push_force_n:g} N: none of the scenarios {', '.join(grid.scenarios) or '(none)'} "
                          "has a push to set it for (the push scenario has)")
-    if grid.max_push and not pushing:
+    if grid.max_push and not searched:
         raise InputError("max push: the search varies the push of a scenario that has one; none of the scenarios "
-                         f"{', '.join(grid.scenarios) or '(none)'} has (add push)")
+                         f"{', '.join(grid.scenarios)} has (add push, or name no scenario to search push's)")
     if not (isinstance(grid.slowdown, (int, float)) and math.isfinite(grid.slowdown) and grid.slowdown > 0):
         raise InputError(f"slowdown must be a positive number, got {grid.slowdown}")
     latency = _grid_latency(grid)
@@ -156,7 +159,7 @@ def expand(grid: Grid) -> list[RunConfig]:
                                 configs.append(RunConfig(**base, scenario=scenario, thrust=thrust, seed=seed,
                                                          push_force_n=push, reference=grid.reference,
                                                          log_dir=grid.log_dir, **common))
-                        for scenario in pushing if grid.max_push else ():
+                        for scenario in searched if grid.max_push else ():
                             for thrust in grid.thrust:
                                 configs.append(RunConfig(**base, experiment="max_push", scenario=scenario,
                                                          thrust=thrust, seed=seed, reference=False, **common))
