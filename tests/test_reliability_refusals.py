@@ -115,7 +115,7 @@ def test_conflicting_duplicates_and_corrupt_sessions_are_refused(capsys: pytest.
 def test_closed_loop_results_with_a_negative_p99_are_refused(capsys: pytest.CaptureFixture[str],
                                                             tmp_path: Path) -> None:
     replay = _results_with(tmp_path)
-    key = {"experiment": "run", "solver": "quadprog", "profile": "default", "formulation": "dense", "mode": "cold",
+    key = {"experiment": "run", "solver": "quadprog", "profile": "default", "formulation": "dense", "horizon": 5, "mode": "cold",
            "scenario": "beam", "thrust": True, "seed": 0, "latency": "off", "slowdown": 1.0, "period_ms": 10.0,
            "on_miss": "hold", "status": "ok", "survived": True}
     loop = _written(ClosedLoopStore(tmp_path / "cl.parquet"), [{**key, "solve_time_p99_s": -1e-4}])

@@ -69,6 +69,8 @@ def shapes(replay: pd.DataFrame) -> pd.DataFrame:
     if replay.empty:
         return pd.DataFrame()
     inst = _with_shape(replay).drop_duplicates(["dataset", "instance_id"])
+    if inst.empty:  # no MPC QP among them (imported problems carry no horizon)
+        return pd.DataFrame()
     rows = []
     for key, g in inst.groupby(_SHAPE):
         rows.append({**dict(zip(_SHAPE, key)), "instances": len(g),
@@ -177,6 +179,8 @@ def closed_loop_quality(loop: pd.DataFrame) -> pd.DataFrame:
     if loop.empty:
         return pd.DataFrame()
     loop = _with_shape(loop)
+    if loop.empty:
+        return pd.DataFrame()
     rows = []
     for key, g in loop.groupby(["solver", "formulation", "block_size", "horizon"]):
         runs = g[(g["experiment"] == "run") & (g["latency"] == "off")]
