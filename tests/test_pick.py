@@ -418,3 +418,14 @@ def test_rules_and_codegen_refusals_name_the_problem():
                        data_size_bytes=8_000)
     entry = pick_configurations(results(rows), PickRules(codegen=True))[0]
     assert (entry["code_size_bytes"], entry["data_size_bytes"]) == (40_000, 8_000)
+
+
+def test_the_target_pick_credits_processor_in_the_loop_runs_to_their_own_horizon_only():
+    """A build that survived in the loop at horizon 5 says nothing of the same build at horizon 3
+    (a different controller): that configuration is untested in the loop."""
+    rows = [{**r, "horizon": h} for h in (3, 5) for r in target_rows("daqp", 1.0e6)]
+    loop = [{**pil_row("daqp", True), "horizon": 5}]
+    got = {e["horizon"]: e for e in pick_configurations(results(rows, loop), PickRules(target="cortex-m4f@168MHz"))}
+    assert got[5]["loop_tested"] and "survived 1/1 processor-in-the-loop runs at 168MHz" in got[5]["reason"]
+    assert got[3]["qualified"] and not got[3]["loop_tested"] and "untested in the loop" in got[3]["reason"]
+    assert (got[5]["rank"], got[3]["rank"]) == (1, 2)

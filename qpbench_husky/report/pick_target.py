@@ -124,6 +124,9 @@ def target_loop_rule(key: dict[str, Any], loop: pd.DataFrame, choice: TargetChoi
                 & (loop["target_precision"] == _precision_of(str(key["path"]))) & (loop["target_cpi"] == "high")]
     for col in ("solver", "profile", "formulation", "mode"):
         mine = mine[mine[col].astype(str) == str(key[col])]
+    horizon = key.get("horizon")
+    if horizon is not None and int(horizon) >= 1 and "horizon" in mine:  # as the desktop rule: an unknown horizon matches any
+        mine = mine[mine["horizon"].astype(float) == float(horizon)]
     runs, searches = mine[mine["experiment"] == "run"], mine[mine["experiment"] == "min_clock"]
     limit = ~case_keys(runs).isin(survivable) if not runs.empty else pd.Series(dtype=bool)
     here_all = np.isclose(runs["target_clock_hz"].astype(float), choice.clock_hz, rtol=1e-6)
