@@ -42,8 +42,9 @@ from typing import Any  # noqa: E402
 
 import qpsolvers  # noqa: E402
 
+from qpbench_husky.bench.protocol import SolveReply, SolveRequest  # noqa: E402
 from qpbench_husky.bench.timing import RepeatPolicy, median_ci_rel  # noqa: E402
-from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker  # noqa: E402
+from qpbench_husky.bench.worker import SolverWorker  # noqa: E402
 from qpbench_husky.bench.worker_child import _solve_qpsolvers  # noqa: E402
 from qpbench_husky.threads import limit_threads  # noqa: E402
 

@@ -1,7 +1,7 @@
 """The package's import graph: every module imports, no import cycles, layers point one way.
 
-Layers, lowest first (``docs/CONTRACTS.md``): robot -> sim -> controller -> log -> bench -> codegen ->
-target -> closedloop -> report -> campaign -> cli. A module may import its own layer and the layers below it,
+Layers, lowest first (``docs/CONTRACTS.md``): robot -> sim -> controller -> log -> execution -> bench ->
+codegen -> target -> closedloop -> report -> campaign -> cli. A module may import its own layer and the layers below it,
 plus the base modules (``errors``, ``threads``, ``envinfo``, ``solvers``, ``outcomes``,
 ``vocabulary``, ``answer``, ``tables``, ``atomic``, ``output``, and the ``adapters`` package of solver
 functions), which import no layer at all. The controller never imports PyBullet.
@@ -22,7 +22,7 @@ import qpbench_husky
 
 PACKAGE = "qpbench_husky"
 ROOT = Path(qpbench_husky.__file__).resolve().parent
-LAYERS: tuple[str, ...] = ("base", "robot", "sim", "controller", "log", "bench", "codegen", "target",
+LAYERS: tuple[str, ...] = ("base", "robot", "sim", "controller", "log", "execution", "bench", "codegen", "target",
                            "closedloop", "report", "campaign", "cli")
 BASE_MODULES = frozenset({"errors", "threads", "envinfo", "solvers", "outcomes", "vocabulary", "answer", "tables", "output",
                           "atomic", "state", "adapters"})

@@ -130,7 +130,7 @@ def test_a_dask_local_cluster_runs_the_grid(tmp_path: Path) -> None:
     # workers (atexit does it) reaps those children instead of leaving them to interpreter exit.
     from qpbench_husky.closedloop import execute
 
-    procs = [w._proc for w in execute._DASK_WORKERS.values() if w._proc is not None]
+    procs = [w._proc for w in execute._DASK_WORKERS.workers() if w._proc is not None]
     assert procs and {p.pid for p in procs} <= set(df["worker_pid"])
-    execute._close_dask_workers()
-    assert not execute._DASK_WORKERS and all(p.returncode is not None for p in procs)
+    execute._DASK_WORKERS.close()
+    assert not execute._DASK_WORKERS.workers() and all(p.returncode is not None for p in procs)

@@ -51,10 +51,30 @@ def test_every_closedloop_module_imports_alone() -> None:
 
 
 def test_nothing_below_closedloop_imports_it() -> None:
-    for layer in ("robot", "sim", "controller", "log", "bench"):
+    for layer in ("robot", "sim", "controller", "log", "execution", "bench"):
         for path in (PACKAGE / layer).rglob("*.py"):
             imports = [ln for ln in path.read_text().splitlines() if ln.strip().startswith(("import ", "from "))]
             assert not [ln for ln in imports if "closedloop" in ln], path
+
+
+#: What the closed loop takes from the replay's package: its accuracy checks, settings profiles and results
+#: store. Child processes, their protocol and the pools are the execution layer's (``qpbench_husky.execution``).
+BENCH_MODULES_THE_CLOSED_LOOP_USES = frozenset({"profiles", "classify", "kkt", "reference", "results", "results_check"})
+
+
+def test_the_closed_loop_takes_only_accuracy_and_results_from_the_replay() -> None:
+    import ast
+
+    taken = set()
+    for path in (PACKAGE / "closedloop").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 2 and (node.module or "").startswith("bench"):
+                module = (node.module or "").partition(".")[2]
+                taken.update({module} if module else {alias.name for alias in node.names})
+            elif isinstance(node, ast.ImportFrom | ast.Import):
+                names = [node.module or ""] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
+                assert not [n for n in names if n.startswith("qpbench_husky.bench")], path  # relative imports only
+    assert taken and taken <= BENCH_MODULES_THE_CLOSED_LOOP_USES, taken - BENCH_MODULES_THE_CLOSED_LOOP_USES
 
 
 def test_the_registry_is_built_explicitly() -> None:

@@ -29,7 +29,7 @@ def test_replay_and_report_commands_do_not_import_the_controller_numba_or_pyplot
 
 
 def test_worker_protocol_imports_no_solver_stack() -> None:
-    loaded = _modules_after("import qpbench_husky.bench.worker")
+    loaded = _modules_after("import qpbench_husky.bench.worker, qpbench_husky.execution")
     assert not {m for m in loaded if m.split(".")[0] in ("qpsolvers", "numpy", "scipy", "pandas")}
 
 

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from qpbench_husky.bench.campaign import CampaignConfig
+from qpbench_husky.bench.protocol import SolveReply, SolveRequest
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.timing import RepeatPolicy
-from qpbench_husky.bench.worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure
+from qpbench_husky.bench.worker import SolverWorker
 from qpbench_husky.errors import InputError
+from qpbench_husky.execution import WorkerFailure
 from replay_support import box_qp, env_with_fakes, fake, write_npz_run
 
 

@@ -4,10 +4,11 @@ Modules (imported lazily; this package imports nothing so worker processes start
 
 - ``profiles``: the four settings profiles (qpbenchmark's meaning) as per-solver keyword arguments;
 - ``timing``: repeat policy, garbage collector off, timer resolution, harness overhead;
-- ``worker``: solver calls in a restartable child process (crash and hang containment);
+- ``worker`` / ``worker_child`` / ``protocol``: solver calls in a restartable child process (crash and hang
+  containment; the process, its pipes and the pools are :mod:`qpbench_husky.execution`'s);
 - ``campaign``: cells, chunks, per-instance random order, validation first, one chunk's driver;
 - ``warmstart``: the previous MPC solution shifted by one step;
-- ``execute`` / ``dask_backend``: local worker processes, or an existing Dask cluster;
+- ``execute`` / ``dask_backend``: chunks on local worker processes, or on an existing Dask cluster;
 - ``results``: the schema-versioned, incrementally written Parquet results file;
 - ``summary``: per-solver statistics (median, p90, p99, max, shifted geometric mean);
 - ``split``: what qpsolvers' build/solve split means per solver;

@@ -28,10 +28,12 @@ from typing import Any
 
 import numpy as np
 
+from ..execution import WorkerFailure
 from ..outcomes import ANSWERED_OUTCOMES
 from ..vocabulary import TARGET_PATH_PREFIX
 from .paths import EXTRA_PATH_COLUMNS
 from .profiles import PROFILES, not_applicable_reason, solver_kwargs
+from .protocol import SolveReply, SolveRequest
 from .sources import ReplayInstance
 from .timing import ADAPTIVE_CI_REL, RepeatPolicy, median_ci_rel
 from .warmstart import (
@@ -41,7 +43,7 @@ from .warmstart import (
     layout_from_meta,
     shift_solution,
 )
-from .worker import SolveReply, SolveRequest, SolverWorker, WorkerFailure, take_worker
+from .worker import SolverWorker, take_worker
 
 __all__ = ["CampaignConfig", "CellSpec", "InstanceTask", "Chunk", "all_cells", "plan_chunks",
            "run_chunk", "cell_order", "reported_infeasible", "AccuracyLane", "ignores_initvals"]
@@ -407,7 +409,7 @@ class AccuracyLane:
         # Created and used on the reference thread only (the child dies with the thread that made it).
         if self._worker is None:
             self._worker = take_worker(self._timeout_s)
-            self._worker._ensure()
+            self._worker.ensure_started()
         return self._worker
 
     def reference(self, problem: Any, timeout_s: float) -> Any:

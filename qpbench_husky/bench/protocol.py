@@ -1,31 +1,22 @@
-"""Messages between the replay and its worker child, and their framing (layer: bench).
+"""Messages between the replay and its worker child (layer: bench).
 
-Length-prefixed pickles: an 8-byte little-endian size, then the pickled object. The parent sends
-:class:`SolveRequest` or :class:`ReferenceRequest` (``None`` asks the child to exit); the child sends
-``("ready", pid)`` once, ``("first-call-done", seconds)`` before a timing phase, then a
-:class:`SolveReply` (or, for a reference, the reference or a :class:`WorkerFailure`). A path with a
-slow one-time setup (CVXPY) brackets it with ``("setup-started", budget_s)`` and ``("setup-done",)``.
+Framed by :mod:`qpbench_husky.execution.framing` over the pipes of a
+:class:`~qpbench_husky.execution.ChildProcess`. The parent sends :class:`SolveRequest` or
+:class:`ReferenceRequest` (``None`` asks the child to exit); the child sends ``("ready", pid)`` once,
+``("first-call-done", seconds)`` before a timing phase, then a :class:`SolveReply` (or, for a
+reference, the reference or a :class:`~qpbench_husky.execution.WorkerFailure`). A path with a slow
+one-time setup (CVXPY) brackets it with ``("setup-started", budget_s)`` and ``("setup-done",)``.
 """
 
 from __future__ import annotations
 
-import os
-import pickle
-import select
-import struct
-import time
 from dataclasses import dataclass, field
-from typing import IO, TYPE_CHECKING, Any
-
-from ..errors import QpbenchError
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # the parent starts workers before it imports qpsolvers (see worker.prestart_workers)
     from ..answer import Answer
 
-__all__ = ["SolveRequest", "SolveReply", "WorkerFailure", "ReferenceRequest", "send_message",
-           "recv_blocking", "recv_deadline", "DeadlineExpired"]
-
-_HEADER = struct.Struct("<Q")
+__all__ = ["SolveRequest", "SolveReply", "ReferenceRequest"]
 
 
 @dataclass(frozen=True)
@@ -96,61 +87,3 @@ class SolveReply:
     def found(self) -> bool:
         """The solver's claim (False without an answer)."""
         return self.answer is not None and bool(self.answer.found)
-
-
-@dataclass(frozen=True)
-class WorkerFailure:
-    """The child died (``crashed``) or missed its deadline (``timeout``)."""
-
-    outcome: str
-    error: str
-    elapsed_s: float
-
-
-def send_message(stream: IO[bytes], obj: object) -> None:
-    """Write one framed message and flush."""
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    stream.write(_HEADER.pack(len(data)) + data)
-    stream.flush()
-
-
-def recv_blocking(stream: IO[bytes]) -> object:
-    """Read one framed message; EOFError when the pipe closes."""
-    header = stream.read(_HEADER.size)
-    if len(header) < _HEADER.size:
-        raise EOFError("parent closed the pipe")
-    (size,) = _HEADER.unpack(header)
-    data = stream.read(size)
-    if len(data) < size:
-        raise EOFError("truncated message")
-    return pickle.loads(data)
-
-
-class DeadlineExpired(QpbenchError):
-    """No message before the deadline."""
-
-
-def _read_exact(fd: int, size: int, deadline: float) -> bytes:
-    chunks: list[bytes] = []
-    remaining = size
-    while remaining:
-        wait = deadline - time.monotonic()
-        if wait <= 0:
-            raise DeadlineExpired()
-        ready, _, _ = select.select([fd], [], [], wait)
-        if not ready:
-            raise DeadlineExpired()
-        chunk = os.read(fd, min(remaining, 1 << 20))
-        if not chunk:
-            raise EOFError("child closed its pipe")
-        chunks.append(chunk)
-        remaining -= len(chunk)
-    return b"".join(chunks)
-
-
-def recv_deadline(fd: int, deadline: float) -> object:
-    """Read one framed message from ``fd`` before ``deadline`` (``time.monotonic()`` seconds);
-    :class:`DeadlineExpired` when none arrives, EOFError when the child closes its pipe."""
-    (size,) = _HEADER.unpack(_read_exact(fd, _HEADER.size, deadline))
-    # Once the header is here the body follows at pipe speed; allow a little extra for big replies.
-    return pickle.loads(_read_exact(fd, size, max(deadline, time.monotonic() + 10.0)))

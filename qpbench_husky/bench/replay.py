@@ -21,6 +21,7 @@ import numpy as np
 
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError, OutputError
+from ..execution import check_scheduler, check_workers, child_environment
 from ..outcomes import ANSWERED_OUTCOMES
 from ..threads import THREAD_ENV_VARS
 from .campaign import CampaignConfig, Chunk, all_cells, plan_chunks
@@ -29,7 +30,7 @@ from .results import KEY_COLUMNS, ResultsStore
 from .sources import Source, load_source
 from .summary import SGM_SHIFT_S, summarize
 from .timing import harness_overhead_s, timer_resolution_s
-from .worker import check_workers, child_environment, close_prestarted, local_children, prestart_workers
+from .worker import close_prestarted, local_children, prestart_workers
 
 __all__ = ["ReplayReport", "replay", "FLUSH_INTERVAL_S"]
 
@@ -241,8 +242,6 @@ def _replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | P
             started: float) -> ReplayReport:
     _check_config(config)
     if scheduler:
-        from .dask_backend import check_scheduler
-
         check_scheduler(scheduler)
     store = ResultsStore(out)
     if limit is not None and limit < 1:

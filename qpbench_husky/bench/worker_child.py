@@ -1,7 +1,8 @@
 """The replay worker's child process: solver calls and the request loop (layer: bench).
 
 Started by :class:`~qpbench_husky.bench.worker.SolverWorker` as ``python -m
-qpbench_husky.bench.worker_child``. Solver names are ``qpsolvers`` names, or ``"module:function"``
+qpbench_husky.bench.worker_child``; its pipes and signals are set up by
+:func:`qpbench_husky.execution.open_channel`. Solver names are ``qpsolvers`` names, or ``"module:function"``
 for a test solver: a function ``f(problem, initvals=None, **kwargs) -> qpsolvers.Solution``
 importable in the child.
 """
@@ -13,16 +14,15 @@ import dataclasses
 import functools
 import logging
 import os
-import signal
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 from ..answer import Answer
+from ..execution import WorkerFailure, open_channel
 from .paths import EXTRA_PATHS, is_extra_path
-from .protocol import ReferenceRequest, SolveReply, SolveRequest, WorkerFailure, recv_blocking, send_message
+from .protocol import ReferenceRequest, SolveReply, SolveRequest
 
 __all__ = ["resolve_solver", "child_main", "SOLVE_PATHS"]
 
@@ -160,23 +160,6 @@ SOLVE_PATHS: dict[str, Callable[[SolveRequest, dict[str, Any], Callable[[object]
     "qpsolvers": _solve_qpsolvers, "native": _solve_native, **{p: _extra_path(p) for p in EXTRA_PATHS}}
 
 
-def _die_with_parent() -> None:
-    """Linux: have the kernel SIGKILL this child when its parent dies (a replay killed while a solver
-    hangs would otherwise leave the hung child behind). Elsewhere the closed pipe ends the child at
-    its next request."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    pr_set_pdeathsig = 1
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
-    except (OSError, AttributeError) as exc:
-        log.debug("prctl(PR_SET_PDEATHSIG) unavailable: %s", exc)
-    if os.getppid() == 1:  # the parent died before prctl took effect
-        os._exit(1)
-
-
 def _copy_problem(problem: Any) -> Any:
     """A qpsolvers.Problem with copies of ``problem``'s arrays: each cell gets data no earlier solver
     call can have touched, as when every cell brought its own pickled copy."""
@@ -210,23 +193,7 @@ class _InstanceCache:
 
 def child_main() -> None:
     """Serve requests until the parent sends None or closes the pipe."""
-    _die_with_parent()
-    # Ctrl-C reaches the whole process group: let the parent decide, or an interrupted solve would
-    # be recorded as a crash.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    proto_in = os.fdopen(os.dup(0), "rb")
-    proto_out = os.fdopen(os.dup(1), "wb")
-    devnull = os.open(os.devnull, os.O_RDONLY)
-    os.dup2(devnull, 0)
-    os.dup2(2, 1)  # C-level prints from solvers must not corrupt the protocol
-    sys.stdout = sys.stderr
-
-    import warnings
-
-    warnings.simplefilter("ignore")  # qpsolvers' per-call conversion warnings are noise here
-    from ..threads import limit_threads
-
-    _limits = limit_threads()  # noqa: F841 - keep the limit alive for the whole process
+    channel = open_channel()
     import gc
 
     import qpsolvers  # noqa: F401 - import every solver now, not during the first timed call
@@ -236,19 +203,11 @@ def child_main() -> None:
     gc.collect()
     gc.freeze()
 
-    def send(obj: object) -> None:
-        send_message(proto_out, obj)
-
+    send = channel.send
     send(("ready", os.getpid()))
     chains: dict[str, Any] = {}
     instances = _InstanceCache()
-    while True:
-        try:
-            req = recv_blocking(proto_in)
-        except EOFError:
-            return
-        if req is None:
-            return
+    for req in channel.requests():
         if isinstance(req, ReferenceRequest):
             from .reference import reference_solution
 

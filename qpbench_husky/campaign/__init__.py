@@ -175,8 +175,8 @@ def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[s
                 max_slowdown=bool(v.get("max_slowdown", False)), min_clock=bool(v.get("min_clock", False)),
                 duration_s=v.get("duration_s"),
                 reference=bool(v.get("reference", True)))
-    from ..bench.worker import check_workers
     from ..closedloop.benchmark import check_timeout_s
+    from ..execution import check_workers
 
     if v.get("workers") is not None:
         check_workers(v["workers"], f"{src}: [[closed_loop]] workers")

@@ -124,7 +124,6 @@ def command(solvers: str, settings: str, formulations: str, modes: str, scenario
     in-loop solve times, deadline misses, and the first-input deviation from a reference solve.
     Rerunning the same command resumes: finished rows are kept and skipped."""
     from ..bench.profiles import parse_profiles
-    from ..bench.worker import check_workers
     from ..closedloop.benchmark import (
         Grid,
         check_timeout_s,
@@ -135,6 +134,7 @@ def command(solvers: str, settings: str, formulations: str, modes: str, scenario
     )
     from ..closedloop.results import check_closed_loop_output, read_closed_loop_results
     from ..errors import InputError
+    from ..execution import check_workers
     from ..output import check_output_dir
 
     recorded_path = None
@@ -151,7 +151,7 @@ def command(solvers: str, settings: str, formulations: str, modes: str, scenario
         check_workers(workers)
     check_timeout_s(timeout_s)
     if scheduler:
-        from ..bench.dask_backend import check_scheduler
+        from ..execution import check_scheduler
 
         check_scheduler(scheduler)
     grid = Grid(solvers=resolve_solvers(solvers, latency), profiles=tuple(parse_profiles(settings)),

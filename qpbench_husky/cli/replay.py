@@ -137,7 +137,8 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
     Every solver call runs in a worker subprocess (a crash or hang becomes an outcome); answers are
     judged by our own KKT check, never by the solver's flag. Results go to one Parquet file.
     """
-    from ..bench.worker import check_workers, close_prestarted, local_children, prestart_workers
+    from ..bench.worker import close_prestarted, local_children, prestart_workers
+    from ..execution import check_workers
 
     check_workers(n_workers)  # before any child is started
     if not 0 <= seed < 2**32:

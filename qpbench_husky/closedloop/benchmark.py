@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from ..bench.profiles import not_applicable_reason
-from ..bench.worker import check_workers
 from ..errors import InputError
+from ..execution import check_scheduler, check_workers
 from .experiment import RunConfig, config_name
 from .results import KEY_COLUMNS, ClosedLoopStore
 from .scenarios import SCENARIOS, parse_latency
@@ -255,8 +255,6 @@ def run_closed_loop(configs: Sequence[RunConfig], out: str | Path, workers: int 
     check_timeout_s(timeout_s)
     store = ClosedLoopStore(out)
     if scheduler:
-        from ..bench.dask_backend import check_scheduler
-
         check_scheduler(scheduler)
     with store.exclusive():  # a second process on the same file waits, then finds these rows done
         return _run_planned(store, configs, workers, scheduler, timeout_s, inline, progress, options, started)
