@@ -245,6 +245,16 @@ def test_missing_chunk_listed_in_manifest(small_dataset: Path) -> None:
         open_dataset(small_dataset)
 
 
+def test_a_manifest_entry_without_a_file_name_is_refused_in_one_line(small_dataset: Path) -> None:
+    path = small_dataset / MANIFEST_FILE
+    manifest = json.loads(path.read_text())
+    manifest["chunks"][0].pop("file")
+    manifest["chunks"].append({"file": None})
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=r"_manifest.json: a chunk entry names no file$"):
+        open_dataset(small_dataset)
+
+
 def test_compact_keeps_every_kth_row_bit_exact(tmp_path: Path) -> None:
     from qpbench_husky.log.compact import compact_dataset
 

@@ -89,6 +89,12 @@ class RunOptions:
 ControllerFactory = Callable[[RunOptions, WorldConfig], Controller]
 
 
+def _with_magnitude(force_n: tuple[float, float, float], magnitude_n: float) -> tuple[float, float, float]:
+    """``force_n`` (N, world frame) scaled to the magnitude ``magnitude_n`` (N), same direction."""
+    fx, fy, fz = (float(v) for v in np.asarray(force_n) * (magnitude_n / max(float(np.linalg.norm(force_n)), 1e-12)))
+    return fx, fy, fz
+
+
 @dataclass(frozen=True)
 class ScenarioSpec:
     """A named scenario: terrain ``"flat"`` or ``"beam"``, default duration (s), external pushes,
@@ -107,8 +113,7 @@ class ScenarioSpec:
         """The :class:`WorldConfig` of a run of this scenario with ``options``."""
         pushes = self.pushes
         if options.push_force_n is not None:
-            pushes = tuple(replace(p, force_n=tuple(float(v) for v in np.asarray(p.force_n) * (
-                options.push_force_n / max(float(np.linalg.norm(p.force_n)), 1e-12)))) for p in pushes)
+            pushes = tuple(replace(p, force_n=_with_magnitude(p.force_n, options.push_force_n)) for p in pushes)
         world_options = dict(self.world_options)
         if options.path_half_width_m is not None and "initial_foot_half_width_m" in world_options:
             world_options["initial_foot_half_width_m"] = min(world_options["initial_foot_half_width_m"],

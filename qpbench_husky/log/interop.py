@@ -19,6 +19,7 @@ import zipfile
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -52,7 +53,9 @@ def safe_file_stem(name: str) -> str:
 def _dense(matrix: np.ndarray | spa.spmatrix | None) -> np.ndarray | None:
     if matrix is None:
         return None
-    return matrix.toarray() if spa.issparse(matrix) else np.asarray(matrix, dtype=np.float64)
+    if isinstance(matrix, spa.spmatrix | spa.sparray):  # spa.issparse, in a form mypy narrows
+        return matrix.toarray()
+    return np.asarray(matrix, dtype=np.float64)
 
 
 # -- qpsolvers npz ------------------------------------------------------------------------------
@@ -62,8 +65,9 @@ def _npz_bytes(problem: qpsolvers.Problem) -> bytes:
               for key in NPZ_KEYS}
     buffer = io.BytesIO()
     # np.array(None) is the 0-d object array qpsolvers writes for an absent matrix or vector.
-    np.savez(buffer, **{key: np.array(None) if value is None else np.asarray(value)
-                        for key, value in arrays.items()})
+    entries: dict[str, Any] = {key: np.array(None) if value is None else np.asarray(value)
+                               for key, value in arrays.items()}  # (keys are NPZ_KEYS, never savez's options)
+    np.savez(buffer, **entries)
     return buffer.getvalue()
 
 
@@ -133,8 +137,9 @@ def load_npz_problem(path: str | Path) -> qpsolvers.Problem:
         raise DatasetError(f"{path}: {n} variables, above the {MAX_VARIABLES} this harness accepts "
                            "(its convexity check is a dense eigenvalue test)")
     for key in ("q", "h", "b", "lb", "ub"):
-        if values[key] is not None and values[key].ndim != 1:
-            values[key] = values[key].ravel()
+        vector = values[key]
+        if vector is not None and vector.ndim != 1:
+            values[key] = vector.ravel()
     return qpsolvers.Problem(**values)
 
 

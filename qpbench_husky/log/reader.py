@@ -317,8 +317,8 @@ class Dataset:
                     if rows is not None:
                         table = table.take(pa.array(rows))
                     for item in self._decode_table(table, chunk.path, integrity_error):
-                        instance_id = item.instance_id if isinstance(item, (Instance, RowDecodeError)) else None
-                        if instance_id is not None:
+                        if isinstance(item, (Instance, RowDecodeError)) and item.instance_id is not None:
+                            instance_id = item.instance_id
                             seen[instance_id] = seen.get(instance_id, 0) + 1
                             if seen[instance_id] > 1:
                                 item = DuplicateInstanceError(chunk.path, instance_id, seen[instance_id], item.meta)
@@ -390,7 +390,10 @@ def _open_directory(path: Path) -> Dataset:
     files = sorted(p for p in path.iterdir() if p.name.startswith(CHUNK_PREFIX) and p.suffix == ".parquet")
     if manifest is not None:
         listed = [c.get("file") for c in manifest.get("chunks", []) if isinstance(c, dict)]
-        missing = sorted(set(listed) - {p.name for p in files})
+        names = [name for name in listed if isinstance(name, str)]
+        if len(names) != len(listed):
+            raise DatasetError(f"{path / MANIFEST_FILE}: a chunk entry names no file")
+        missing = sorted(set(names) - {p.name for p in files})
         if missing:
             raise DatasetError(f"{path / missing[0]}: listed in {MANIFEST_FILE} but missing")
     listed_chunks = [c for c in (manifest or {}).get("chunks", []) if isinstance(c, dict)]

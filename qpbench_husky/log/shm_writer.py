@@ -112,6 +112,9 @@ def _decode(head: bytes, raw: list[np.ndarray]) -> tuple[Any, Any, Any]:
     def get(i: int | None) -> np.ndarray | None:
         return None if i is None else arrays[i]
 
+    def need(i: int) -> np.ndarray:  # a StepMeta array: always recorded (never None)
+        return arrays[i]
+
     def mat(m: tuple | None) -> Any:
         if m is None:
             return None
@@ -135,9 +138,9 @@ def _decode(head: bytes, raw: list[np.ndarray]) -> tuple[Any, Any, Any]:
         (run_id, scenario, formulation, horizon, dt_s, step_index, t_s, schedule, gait_phase, x0, x_ref, solver,
          settings, first) = step
         meta = StepMeta(run_id=run_id, scenario=scenario, formulation=formulation, horizon=horizon, dt_s=dt_s,
-                        step_index=step_index, t_s=t_s, contact_schedule=get(schedule), gait_phase=gait_phase,
-                        x0=get(x0), x_ref=get(x_ref), solver=solver, solver_settings=settings,
-                        first_input_index=get(first))
+                        step_index=step_index, t_s=t_s, contact_schedule=need(schedule), gait_phase=gait_phase,
+                        x0=need(x0), x_ref=need(x_ref), solver=solver, solver_settings=settings,
+                        first_input_index=need(first))
     return problem, outcome, meta
 
 
@@ -261,7 +264,7 @@ class SharedMemoryInstanceLogger:
             os.close(fd)
         self._control = np.ndarray((_CONTROL_BYTES // 8,), dtype=np.int64, buffer=self._mm)
         self._ring = np.ndarray((self._ring_bytes,), dtype=np.uint8, buffer=self._mm, offset=_CONTROL_BYTES)
-        self._ring_view = memoryview(self._ring)
+        self._ring_view = self._ring.data  # the array's memoryview
         # Touch every page now: a first-touch page fault costs microseconds on this VM, and in the
         # loop they made each step's copy 5x slower.
         self._ring.fill(0)
@@ -339,7 +342,7 @@ class SharedMemoryInstanceLogger:
         cursor += _aligned(len(head))
         for a, n in zip(arrays, sizes):
             if n:  # (a memoryview of an empty 2-D array cannot be cast to bytes)
-                view[cursor:cursor + n] = memoryview(a).cast("B")
+                view[cursor:cursor + n] = a.data.cast("B")  # the array's memoryview, as bytes
             cursor += (n + 7) & ~7  # _aligned(n), inline: this loop runs ~15 times per MPC step
         self._pos += total
         self._ready.release()  # publishes the record (and is the barrier after writing it)
