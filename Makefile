@@ -22,9 +22,21 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/qpbench-husky demo
 
+# mypy --strict on the base modules, the public API (qpbench_husky/__init__.py's names) and the execution
+# layer; the rest of the package is checked by the configuration in pyproject.toml. The other modules are
+# analysed but not reported (--follow-imports=silent).
+STRICT_PACKAGES := qpbench_husky.adapters qpbench_husky.execution
+STRICT_MODULES := qpbench_husky qpbench_husky.errors qpbench_husky.threads qpbench_husky.envinfo qpbench_husky.solvers \
+	qpbench_husky.outcomes qpbench_husky.vocabulary qpbench_husky.answer qpbench_husky.tables qpbench_husky.atomic \
+	qpbench_husky.output qpbench_husky.state qpbench_husky.bench.profiles qpbench_husky.bench.kkt \
+	qpbench_husky.bench.reference qpbench_husky.bench.classify qpbench_husky.bench.replay qpbench_husky.bench.campaign \
+	qpbench_husky.bench.worker qpbench_husky.bench.worker_child qpbench_husky.bench.protocol qpbench_husky.bench.paths \
+	qpbench_husky.bench.execute qpbench_husky.bench.dask_backend qpbench_husky.closedloop.execute
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check qpbench_husky tests scripts
 	$(VENV)/bin/mypy
+	$(VENV)/bin/mypy --strict --follow-imports=silent $(addprefix -p ,$(STRICT_PACKAGES)) $(addprefix -m ,$(STRICT_MODULES))
 
 # `make test` runs the whole suite: pytest's exit code passes through, so a suite that collects
 # nothing (exit 5) fails. `make test TESTS="tests/test_pick.py -k rule"` runs a selection; only

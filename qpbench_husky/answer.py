@@ -31,7 +31,7 @@ UPDATE_KINDS: tuple[str, ...] = ("setup", "vectors", "matrices", "resetup", "rej
 
 
 @dataclass
-class Answer(qpsolvers.Solution):
+class Answer(qpsolvers.Solution):  # type: ignore[misc, unused-ignore]  # qpsolvers is read as Any (pyproject.toml)
     """A solver's answer to one QP, with its timings.
 
     Attributes

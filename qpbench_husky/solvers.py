@@ -148,7 +148,7 @@ def resolve_test_solver(name: str) -> Callable[..., Any]:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise InputError(f"solver {name!r}: cannot import module {module_name!r} ({exc})") from None
-    func = getattr(module, attr, None)
+    func: object = getattr(module, attr, None)
     if not callable(func):
         raise InputError(f"solver {name!r}: module {module_name!r} has no function {attr!r}")
     return func

@@ -57,7 +57,8 @@ class Adapter:
     def solve_function(self) -> Callable[..., Any]:
         """The qpsolvers-style solve function (imports its module now)."""
         module_name, _, attr = self.function.partition(":")
-        return getattr(importlib.import_module(f"{__name__}.{module_name}"), attr)
+        function: Callable[..., Any] = getattr(importlib.import_module(f"{__name__}.{module_name}"), attr)
+        return function
 
 
 ADAPTERS: dict[str, Adapter] = {a.name: a for a in (

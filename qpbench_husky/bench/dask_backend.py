@@ -15,7 +15,7 @@ import logging
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..execution import check_scheduler, connect, run_tasks
+from ..execution import check_scheduler, connected, dask_workers, run_tasks
 from .campaign import CampaignConfig, Chunk, run_chunk
 from .execute import RowSink
 from .worker import SolverWorker
@@ -36,13 +36,11 @@ def run_dask(chunks: Sequence[Chunk], config: CampaignConfig, address: str, sink
     """Submit every chunk to the scheduler at ``address``; hand rows to ``sink`` as tasks finish.
     Returns a description of the cluster (for the session record)."""
     check_scheduler(address, connect_timeout_s)
-    client = connect(address, connect_timeout_s)
-    try:
+    with connected(address, connect_timeout_s) as client:
         if config.timing:
             log.warning("timing on a Dask cluster: runtimes depend on what else its workers run "
                         "(use --no-timing for accuracy-only replays)")
-        info = client.scheduler_info()
-        cluster = {"scheduler": address, "n_dask_workers": len(info.get("workers", {}))}
+        cluster = {"scheduler": address, "n_dask_workers": dask_workers(client)}
 
         def sink_rows(chunk_rows: list[list[dict[str, Any]]]) -> None:
             for rows in chunk_rows:
@@ -50,5 +48,3 @@ def run_dask(chunks: Sequence[Chunk], config: CampaignConfig, address: str, sink
 
         run_tasks(client, run_chunk_collect, chunks, sink_rows, config, dict(execution))
         return cluster
-    finally:
-        client.close()

@@ -80,7 +80,8 @@ def path_module(path: str) -> ModuleType:
 
 def path_handler(path: str) -> Callable[..., Any]:
     """``solve_request`` of the module implementing ``path``."""
-    return path_module(path).solve_request
+    handler: Callable[..., Any] = path_module(path).solve_request
+    return handler
 
 
 def check_path_solvers(names: Any, paths: Any) -> tuple[str, ...]:

@@ -151,7 +151,8 @@ def _extra_path(path: str) -> Callable[[SolveRequest, dict[str, Any], Callable[[
     def solve(req: SolveRequest, chains: dict[str, Any], send: Callable[[object], None]) -> SolveReply:
         from .paths import path_handler
 
-        return path_handler(path)(req, chains, send)
+        reply: SolveReply = path_handler(path)(req, chains, send)
+        return reply
 
     return solve
 

@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from ..execution import ChildProcess, KeptWorkers, WorkerFailure, connect, run_pool, run_tasks
+from ..execution import ChildProcess, KeptWorkers, WorkerFailure, connected, dask_workers, run_pool, run_tasks
 from .experiment import RunConfig, key_columns, run_config
 
 __all__ = ["RunWorker", "RowSink", "run_local", "run_dask", "run_inline", "failure_row"]
@@ -97,10 +97,7 @@ def _dask_task(config: RunConfig, timeout_s: float, n_workers: int) -> dict[str,
 
 def run_dask(configs: Sequence[RunConfig], scheduler: str, timeout_s: float, sink: RowSink) -> int:
     """Run on the Dask cluster at ``scheduler``; returns the number of Dask workers seen."""
-    client = connect(scheduler, 10.0)
-    try:
-        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    with connected(scheduler, 10.0) as client:
+        n_workers = max(1, dask_workers(client))
         run_tasks(client, _dask_task, configs, sink, timeout_s, n_workers)
         return n_workers
-    finally:
-        client.close()

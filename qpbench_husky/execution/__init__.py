@@ -12,7 +12,7 @@ moves pickled messages.
 - :mod:`.framing`: length-prefixed pickles, read with a deadline by the parent;
 - :mod:`.pool`: local threads each driving a child of their own (:func:`run_pool`), children
   started ahead (:class:`Prestarted`), :func:`check_workers`;
-- :mod:`.dask_cluster`: tasks on an existing Dask cluster (:func:`connect`, :func:`run_tasks`,
+- :mod:`.dask_cluster`: tasks on an existing Dask cluster (:func:`connected`, :func:`run_tasks`,
   :class:`KeptWorkers`), each contained in a child process on its Dask worker.
 
 Importing it loads the standard library only (children are started before the parent imports
@@ -22,7 +22,7 @@ numpy or the solvers); ``distributed`` is imported when a cluster is used.
 from __future__ import annotations
 
 from .child import ChildChannel, die_with_parent, open_channel
-from .dask_cluster import KeptWorkers, check_scheduler, connect, run_tasks
+from .dask_cluster import KeptWorkers, check_scheduler, connected, dask_workers, run_tasks
 from .framing import DeadlineExpired, recv_blocking, recv_deadline, send_message
 from .pool import MAX_WORKERS, Prestarted, check_workers, run_pool, run_threads, usable_cores
 from .process import STARTUP_TIMEOUT_S, ChildProcess, WorkerFailure, child_environment
@@ -31,4 +31,4 @@ __all__ = ["ChildProcess", "WorkerFailure", "child_environment", "STARTUP_TIMEOU
            "ChildChannel", "open_channel", "die_with_parent",
            "send_message", "recv_blocking", "recv_deadline", "DeadlineExpired",
            "run_threads", "run_pool", "check_workers", "usable_cores", "Prestarted", "MAX_WORKERS",
-           "check_scheduler", "connect", "run_tasks", "KeptWorkers"]
+           "check_scheduler", "connected", "dask_workers", "run_tasks", "KeptWorkers"]

@@ -10,9 +10,10 @@ solvers installed. ``distributed`` is imported only when a cluster is used.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import socket
 import threading
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 from ..errors import InputError
@@ -20,7 +21,7 @@ from ..errors import InputError
 if TYPE_CHECKING:
     from distributed import Client
 
-__all__ = ["check_scheduler", "connect", "run_tasks", "KeptWorkers"]
+__all__ = ["check_scheduler", "connected", "dask_workers", "run_tasks", "KeptWorkers"]
 
 
 def check_scheduler(address: str, timeout_s: float = 5.0) -> None:
@@ -43,15 +44,26 @@ def check_scheduler(address: str, timeout_s: float = 5.0) -> None:
         raise InputError(f"--scheduler {address}: cannot connect ({exc.strerror or exc})") from None
 
 
-def connect(address: str, timeout_s: float) -> Client:
-    """A client of the scheduler at ``address``; :class:`InputError` (one line) when it cannot
-    connect within ``timeout_s`` (s)."""
+@contextlib.contextmanager
+def connected(address: str, timeout_s: float) -> Iterator[Client]:
+    """A client of the scheduler at ``address``, closed on leaving the block; :class:`InputError`
+    (one line) when it cannot connect within ``timeout_s`` (s)."""
     from distributed import Client
 
     try:
-        return Client(address, timeout=timeout_s)
+        # distributed's Client is not annotated (an untyped call in a typed context under --strict).
+        client = Client(address, timeout=timeout_s)  # type: ignore[no-untyped-call, unused-ignore]
     except (OSError, TimeoutError, ValueError) as exc:
         raise InputError(f"--scheduler {address}: cannot connect ({exc})") from None
+    try:
+        yield client
+    finally:
+        client.close()  # type: ignore[no-untyped-call, unused-ignore]
+
+
+def dask_workers(client: Client) -> int:
+    """How many workers the client's scheduler has now."""
+    return len(client.scheduler_info().get("workers", {}))
 
 
 def run_tasks(client: Client, task: Callable[..., Any], items: Iterable[Any], sink: Callable[[Any], None],
@@ -61,7 +73,7 @@ def run_tasks(client: Client, task: Callable[..., Any], items: Iterable[Any], si
     from distributed import as_completed
 
     futures = [client.submit(task, item, *args, pure=False) for item in items]
-    for future in as_completed(futures):
+    for future in as_completed(futures):  # type: ignore[no-untyped-call, unused-ignore]  # not annotated
         sink(future.result())
 
 
