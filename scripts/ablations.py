@@ -23,8 +23,8 @@ from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from qpbench_husky.closedloop.runner import failure_reason  # noqa: E402
 from qpbench_husky.closedloop.scenarios_walking import NARROW_FOOT_HALF_WIDTH_M, NARROW_PATH_HALF_WIDTH_M  # noqa: E402
+from qpbench_husky.closedloop.stepping import failure_reason  # noqa: E402
 from qpbench_husky.controller.gait import TrotGait  # noqa: E402
 from qpbench_husky.controller.mpc_qp import MPCConfig  # noqa: E402
 from qpbench_husky.controller.walking import WalkingConfig, WalkingController  # noqa: E402

@@ -33,12 +33,13 @@ def test_the_controller_never_imports_pybullet() -> None:
 def test_the_run_loop_imports_neither_log_nor_report() -> None:
     loaded = _loaded_after("import qpbench_husky.closedloop.runner, qpbench_husky.closedloop.scenarios")
     assert not any(m.startswith(("qpbench_husky.log", "qpbench_husky.report")) for m in loaded), loaded
-    source = (PACKAGE / "closedloop" / "runner.py").read_text()
-    assert "..log" not in source and "..report" not in source
+    for module in ("runner.py", "stepping.py"):
+        source = (PACKAGE / "closedloop" / module).read_text()
+        assert "..log" not in source and "..report" not in source, module
 
 
-MODULES = ("spec", "scenarios_walking", "scenarios", "runner", "observers", "experiment", "results", "execute",
-           "benchmark", "tables", "child")
+MODULES = ("spec", "scenarios_walking", "scenarios", "stepping", "runner", "observers", "experiment", "results",
+           "execute", "benchmark", "tables", "child")
 
 
 def test_every_closedloop_module_imports_alone() -> None:

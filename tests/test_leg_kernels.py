@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qpbench_husky.closedloop import runner
+from qpbench_husky.closedloop import stepping
 from qpbench_husky.closedloop.loop_kernels import step_check
 from qpbench_husky.closedloop.runner import run_scenario
 from qpbench_husky.closedloop.scenarios import RunOptions
@@ -299,7 +299,7 @@ def test_step_check_equals_the_python_attitude_and_lags_pybullet_feet_by_one_ste
             foot_z_before = foot_z
             # Joint torques that swing the legs about, so the feet move.
             world.step(rng.normal(0.0, 2.0, 12), rng.uniform(0.0, 5.0, 4))
-    assert worst < 1e-7 < runner.FOOT_PRECHECK_MARGIN_M / 50 and moved > 1e-3
+    assert worst < 1e-7 < stepping.FOOT_PRECHECK_MARGIN_M / 50 and moved > 1e-3
     peak = np.array([1.0, np.nan, 2.0, 0.0])
     step_check(geom, state.base_pos_m, state.base_quat_xyzw, state.joint_q_rad, np.array([np.nan, 1.0, 3.0, 0.0]), peak,
                pos_row, rpy_row, feet)

@@ -14,13 +14,14 @@ import pytest
 
 from qpbench_husky.closedloop import runner, scenarios
 from qpbench_husky.closedloop.observers import QPLogObserver
-from qpbench_husky.closedloop.runner import failure_reason, roll_pitch_yaw_rad, run_scenario
+from qpbench_husky.closedloop.runner import roll_pitch_yaw_rad, run_scenario
 from qpbench_husky.closedloop.scenarios import (
     SCENARIOS,
     RunOptions,
     check_options,
     register_scenario,
 )
+from qpbench_husky.closedloop.stepping import failure_reason
 from qpbench_husky.controller.stand import GRAVITY_M_S2, StandController
 from qpbench_husky.errors import InputError
 from qpbench_husky.output import check_output_dir
