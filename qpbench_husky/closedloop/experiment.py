@@ -59,7 +59,7 @@ from .processor import TARGET_RUN_COLUMNS
 from .results import EXPERIMENTS, not_measurable_error
 from .runner import RunResult, run_scenario
 from .scenarios import SCENARIOS, check_options, parse_latency
-from .spec import FORMULATIONS, PERTURB_PUSH_S, RunOptions
+from .spec import PERTURB_PUSH_S, RunOptions
 from .target_latency import is_target_latency, parse_target_latency
 
 __all__ = ["RunConfig", "run_config", "config_name", "EXPERIMENTS", "MODES", "MAX_PUSH_LIMIT_N",
@@ -90,6 +90,8 @@ class RunConfig:
     profile: str = "default"
     formulation: str = "dense"
     mode: str = "cold"
+    #: MPC horizon (steps); results files written before it was a column read as 5.
+    horizon: int = 5
     thrust: bool = True
     seed: int = 0
     push_force_n: float | None = None
@@ -104,7 +106,7 @@ class RunConfig:
 
     def key(self) -> tuple[Any, ...]:
         """The values of :data:`~.results.KEY_COLUMNS`, in that order."""
-        return (self.experiment, self.solver, self.profile, self.formulation, self.mode, self.scenario,
+        return (self.experiment, self.solver, self.profile, self.formulation, self.horizon, self.mode, self.scenario,
                 self.thrust, self.seed, self.push_force_n, self.latency, float(self.slowdown),
                 float(self.period_ms), self.on_miss)
 
@@ -112,7 +114,7 @@ class RunConfig:
         """The :class:`RunOptions` of one simulation of this configuration."""
         options = RunOptions(
             scenario=self.scenario, duration_s=self.duration_s, seed=self.seed, solver=self.solver,
-            formulation=self.formulation, thrust=self.thrust, push_force_n=self.push_force_n,
+            formulation=self.formulation, horizon=self.horizon, thrust=self.thrust, push_force_n=self.push_force_n,
             warm_start=self.mode == "warm",
             # a target's C build takes its settings from the profile in the firmware (processor.py)
             solver_settings={} if is_target_latency(self.latency) else solver_kwargs(self.solver, self.profile),
@@ -128,8 +130,6 @@ class RunConfig:
             raise InputError(f"unknown profile {self.profile!r} (known: {', '.join(PROFILES)})")
         if self.mode not in MODES:
             raise InputError(f"unknown mode {self.mode!r} (known: {', '.join(MODES)})")
-        if self.formulation not in FORMULATIONS:
-            raise InputError(f"unknown formulation {self.formulation!r} (known: {', '.join(FORMULATIONS)})")
         if self.scenario not in SCENARIOS:
             raise InputError(f"unknown scenario {self.scenario!r} (known: {', '.join(sorted(SCENARIOS))})")
         check_options(self.run_options())
@@ -162,7 +162,10 @@ class RunConfig:
 def config_name(config: RunConfig) -> str:
     """A file-name-safe name of the configuration (the ``--log`` dataset directory name)."""
     parts = [config.experiment, config.scenario, config.solver.replace(":", "-"), config.profile,
-             config.formulation, config.mode, "thrust" if config.thrust else "nothrust", f"seed{config.seed}"]
+             config.formulation.replace(":", ""), config.mode, "thrust" if config.thrust else "nothrust",
+             f"seed{config.seed}"]
+    if config.horizon != 5:  # names of the paper's horizon as before
+        parts.insert(5, f"h{config.horizon}")
     if config.push_force_n is not None:
         parts.append(f"push{config.push_force_n:g}N")
     if config.latency != "off":
