@@ -174,6 +174,62 @@ def test_the_controller_never_imports_pybullet() -> None:
     assert not offenders
 
 
+def package_of(name: str) -> str:
+    """The package a module belongs to (a package ``__init__`` is its own package)."""
+    return name if module_path(name).name == "__init__.py" else name.rpartition(".")[0]
+
+
+def private_imports(name: str, tree: ast.Module | None = None) -> list[str]:
+    """``importer -> module.name`` for every private (underscore) name, or private module, that module
+    ``name`` imports from a package other than its own (anywhere in its body)."""
+    path = module_path(name)
+    tree = tree if tree is not None else ast.parse(path.read_text(), str(path))
+    own = package_of(name)
+    base_parts = own.split(".")
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = ".".join(base_parts[:len(base_parts) - (node.level - 1)] + ([node.module] if node.module else []))
+            else:
+                base = node.module or ""
+            if not base.startswith(PACKAGE):
+                continue
+            targets = [(base, alias.name) for alias in node.names]
+        elif isinstance(node, ast.Import):
+            targets = [(alias.name.rpartition(".")[0], alias.name.rpartition(".")[2]) for alias in node.names
+                       if alias.name.startswith(PACKAGE + ".")]
+        else:
+            continue
+        for source, attr in targets:
+            full = f"{source}.{attr}"
+            module = full if is_module(full) else source  # ``from pkg import module`` or ``from module import name``
+            parts = [*module.split(".")[1:], *([] if module == full else [attr])]
+            private = [p for p in parts if p.startswith("_") and not (p.startswith("__") and p.endswith("__"))]
+            if private and package_of(module) != own:
+                out.append(f"{name} -> {full}")
+    return out
+
+
+def test_no_module_imports_another_packages_private_name() -> None:
+    found = [edge for name in GRAPH for edge in private_imports(name)]
+    assert not found, "private names imported across packages: " + "; ".join(found)
+
+
+def test_the_private_import_check_sees_names_and_modules() -> None:
+    source = ("from ..bench.worker_child import _die_with_parent\n"
+              "from ..cli import _log_options\n"
+              "from .experiment import _simulate\n"
+              "from ..bench.worker import SolverWorker\n"
+              "import qpbench_husky.cli._log_options\n")
+    found = private_imports("qpbench_husky.closedloop.child", ast.parse(source))
+    assert found == ["qpbench_husky.closedloop.child -> qpbench_husky.bench.worker_child._die_with_parent",
+                     "qpbench_husky.closedloop.child -> qpbench_husky.cli._log_options",
+                     "qpbench_husky.closedloop.child -> qpbench_husky.cli._log_options"]
+    # within its own package a module may use the package's private helpers
+    assert private_imports("qpbench_husky.cli.export", ast.parse("from ._log_options import x\n")) == []
+
+
 def test_the_checker_finds_a_cycle_and_a_layer_break() -> None:
     graph = {"qpbench_husky.bench.a": {"qpbench_husky.bench.b"}, "qpbench_husky.bench.b": {"qpbench_husky.bench.a"},
              "qpbench_husky.sim.x": {"qpbench_husky.report.y"}, "qpbench_husky.report.y": set()}
