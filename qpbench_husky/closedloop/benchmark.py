@@ -19,7 +19,7 @@ import os
 import time
 import uuid
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -138,8 +138,6 @@ def expand(grid: Grid) -> list[RunConfig]:
         for horizon in horizons:
             check_formulation(formulation, horizon, f"formulation at horizon {horizon}")
     configs: list[RunConfig] = []
-    common = dict(latency=latency, slowdown=float(grid.slowdown), period_ms=float(grid.period_ms),
-                  on_miss=grid.on_miss, duration_s=grid.duration_s)
     for solver in grid.solvers:
         for profile in grid.profiles:
             reason = not_applicable_reason(solver, profile)
@@ -148,25 +146,24 @@ def expand(grid: Grid) -> list[RunConfig]:
                 continue
             for formulation, horizon in ((f, h) for h in horizons for f in grid.formulations):
                 for mode in grid.modes:
-                    base = dict(solver=solver, profile=profile, formulation=formulation, horizon=horizon, mode=mode)
                     for seed in range(grid.seeds):
+                        # What every configuration of this solver setting and seed shares.
+                        base = RunConfig(solver=solver, scenario="beam", profile=profile, formulation=formulation,
+                                         horizon=horizon, mode=mode, seed=seed, latency=latency,
+                                         slowdown=float(grid.slowdown), period_ms=float(grid.period_ms),
+                                         on_miss=grid.on_miss, duration_s=grid.duration_s, reference=False)
                         for scenario in grid.scenarios:
                             push = _push_force_n(scenario, grid.push_force_n)
                             for thrust in grid.thrust:
-                                configs.append(RunConfig(**base, scenario=scenario, thrust=thrust, seed=seed,
-                                                         push_force_n=push, reference=grid.reference,
-                                                         log_dir=grid.log_dir, **common))
+                                configs.append(replace(base, scenario=scenario, thrust=thrust, push_force_n=push,
+                                                       reference=grid.reference, log_dir=grid.log_dir))
                         for scenario in pushing if grid.max_push else ():
                             for thrust in grid.thrust:
-                                configs.append(RunConfig(**base, experiment="max_push", scenario=scenario,
-                                                         thrust=thrust, seed=seed, reference=False, **common))
+                                configs.append(replace(base, experiment="max_push", scenario=scenario, thrust=thrust))
                         if grid.max_slowdown:
-                            configs.append(RunConfig(**base, experiment="max_slowdown", scenario="beam",
-                                                     thrust=True, seed=seed, reference=False,
-                                                     **{**common, "latency": "measured", "slowdown": 1.0}))
+                            configs.append(replace(base, experiment="max_slowdown", latency="measured", slowdown=1.0))
                         if grid.min_clock:
-                            configs.append(RunConfig(**base, experiment="min_clock", scenario="beam", thrust=True,
-                                                     seed=seed, reference=False, **common))
+                            configs.append(replace(base, experiment="min_clock"))
     configs = list({config.key(): config for config in configs}.values())  # a name given twice runs once
     if not configs:
         raise InputError("the grid holds no configuration to run (no scenario and no search, or no profile "

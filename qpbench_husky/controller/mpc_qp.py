@@ -178,7 +178,7 @@ def _cached_layout(schedule_bytes: bytes, shape: tuple[int, int], config: MPCCon
     pos = offset
     for k in range(n):
         stance = np.flatnonzero(contact_schedule[k])
-        cols = [3 * leg + a for leg in stance for a in range(3)]
+        cols = [3 * int(leg) + a for leg in stance for a in range(3)]
         if config.use_thrust:
             cols += [12, 13, 14, 15]
         cols_arr = np.array(cols, dtype=np.int64)

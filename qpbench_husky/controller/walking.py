@@ -365,6 +365,7 @@ class WalkingController:
         if delay is not None:
             latency_s = delay.latency_of(self._mpc_step, outcome.solve_time_s)
         if outcome.status == "solved":
+            assert outcome.solution is not None  # "solved" carries its answer (controller/types.py)
             plan = layout.inputs(outcome.solution.x)
             states = layout.states(outcome.solution.x) if layout.state_steps else None
             if delay is not None:
