@@ -33,7 +33,7 @@ STRICT_PACKAGES := qpbench_husky.adapters qpbench_husky.execution
 STRICT_MODULES := qpbench_husky qpbench_husky.errors qpbench_husky.threads qpbench_husky.envinfo qpbench_husky.solvers \
 	qpbench_husky.outcomes qpbench_husky.vocabulary qpbench_husky.answer qpbench_husky.tables qpbench_husky.atomic \
 	qpbench_husky.output qpbench_husky.state qpbench_husky.bench.profiles qpbench_husky.bench.kkt \
-	qpbench_husky.bench.reference qpbench_husky.bench.classify qpbench_husky.bench.replay qpbench_husky.bench.campaign \
+	qpbench_husky.bench.reference qpbench_husky.bench.classify qpbench_husky.bench.replay qpbench_husky.bench.plan qpbench_husky.bench.cells \
 	qpbench_husky.bench.worker qpbench_husky.bench.worker_child qpbench_husky.bench.protocol qpbench_husky.bench.paths \
 	qpbench_husky.bench.execute qpbench_husky.bench.dask_backend qpbench_husky.closedloop.execute
 

@@ -23,7 +23,7 @@ _API: dict[str, str] = {
     "Answer": "answer", "check_solver": "solvers", "available_solvers": "solvers",
     "environment_metadata": "envinfo", "PROFILES": "bench.profiles", "get_profile": "bench.profiles",
     "solver_kwargs": "bench.profiles", "kkt_residuals": "bench.kkt", "reference_solution": "bench.reference",
-    "classify": "bench.classify", "CampaignConfig": "bench.campaign", "replay": "bench.replay",
+    "classify": "bench.classify", "CampaignConfig": "bench.plan", "replay": "bench.replay",
 }
 
 __all__ = [
@@ -34,9 +34,9 @@ __all__ = [
 
 if TYPE_CHECKING:
     from .answer import Answer
-    from .bench.campaign import CampaignConfig
     from .bench.classify import classify
     from .bench.kkt import kkt_residuals
+    from .bench.plan import CampaignConfig
     from .bench.profiles import PROFILES, get_profile, solver_kwargs
     from .bench.reference import reference_solution
     from .bench.replay import replay

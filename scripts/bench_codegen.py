@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _replay(args: argparse.Namespace) -> object:
-    from qpbench_husky.bench.campaign import CampaignConfig
+    from qpbench_husky.bench.plan import CampaignConfig
     from qpbench_husky.bench.replay import replay
     from qpbench_husky.bench.results import read_results
 

@@ -35,7 +35,7 @@ from pathlib import Path  # noqa: E402
 
 import qpsolvers  # noqa: E402
 
-from qpbench_husky.bench.campaign import CampaignConfig  # noqa: E402
+from qpbench_husky.bench.plan import CampaignConfig  # noqa: E402
 from qpbench_husky.bench.replay import replay  # noqa: E402
 
 LIMIT_S = 300.0

@@ -135,7 +135,7 @@ def main() -> int:
     parser.add_argument("--json", type=Path, default=None, help="Also write the figures here.")
     args = parser.parse_args()
 
-    from qpbench_husky.bench.campaign import CampaignConfig
+    from qpbench_husky.bench.plan import CampaignConfig
     from qpbench_husky.bench.replay import replay
     from qpbench_husky.bench.results import read_results
     from qpbench_husky.bench.sources import load_source

@@ -73,7 +73,7 @@ def replay_logged_beam(out: Path, solvers: tuple[str, ...], limit: int = 3) -> o
     """The first ``limit`` instances of both shipped beam datasets through the replay harness (default and
     mid-accuracy profiles, cold and warm, qpsolvers and native paths, two timed repeats); the results
     with a ``ds`` column naming the dataset."""
-    from qpbench_husky.bench.campaign import CampaignConfig
+    from qpbench_husky.bench.plan import CampaignConfig
     from qpbench_husky.bench.replay import replay
     from qpbench_husky.bench.results import read_results
     from qpbench_husky.bench.timing import RepeatPolicy

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from qpbench_husky.bench.campaign import CampaignConfig, cell_order
+from qpbench_husky.bench.plan import CampaignConfig, cell_order
 from qpbench_husky.bench.profiles import PROFILES
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.results import KEY_COLUMNS, read_results
@@ -447,7 +447,8 @@ def test_solver_ignoring_warm_starts_is_timed_once_for_both_modes(box_run: Path,
 def test_accuracy_lane_gives_the_rows_of_the_inline_path(box_run: Path) -> None:
     """References solved on the second worker and answers checked on the lane's thread: the same
     outcomes, residuals, references and solutions as doing it all in line, in the same order."""
-    from qpbench_husky.bench.campaign import AccuracyLane, plan_chunks, run_chunk
+    from qpbench_husky.bench.cells import AccuracyLane, run_chunk
+    from qpbench_husky.bench.plan import plan_chunks
     from qpbench_husky.bench.sources import load_source
     from qpbench_husky.bench.worker import SolverWorker
 

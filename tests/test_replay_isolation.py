@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from qpbench_husky.bench.campaign import CampaignConfig
+from qpbench_husky.bench.plan import CampaignConfig
 from qpbench_husky.bench.protocol import SolveReply, SolveRequest
 from qpbench_husky.bench.replay import replay
 from qpbench_husky.bench.timing import RepeatPolicy
@@ -118,7 +118,7 @@ def test_bad_solver_name_is_refused_without_killing_the_worker(solver: str, mess
 
 
 def test_replay_refuses_a_bad_test_solver_before_any_cell(tmp_path) -> None:
-    from qpbench_husky.bench.campaign import CampaignConfig
+    from qpbench_husky.bench.plan import CampaignConfig
     from qpbench_husky.bench.replay import replay
     from qpbench_husky.errors import InputError
     from replay_support import write_npz_run

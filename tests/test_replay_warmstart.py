@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpbench_husky.bench.campaign import ignores_initvals
+from qpbench_husky.bench.cells import ignores_initvals
 from qpbench_husky.bench.warmstart import (
     QPSOLVERS_INITVALS_IGNORED,
     WARM_COLD_NO_PREVIOUS,

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from qpbench_husky.bench.campaign import CampaignConfig, all_cells
 from qpbench_husky.bench.kkt import kkt_residuals
 from qpbench_husky.bench.native import NATIVE_BACKENDS, native_backend, replay_sequence, shift_from_metas
+from qpbench_husky.bench.plan import CampaignConfig, all_cells
 from qpbench_husky.bench.profiles import NOT_APPLICABLE, not_applicable_reason, solver_kwargs
 from qpbench_husky.bench.results import read_results
 from qpbench_husky.bench.split import split_meaning

@@ -376,7 +376,7 @@ def test_cortex_a72_user_mode_and_the_host_daqp_c_path(target_cache: Path, tmp_p
 def test_a_dask_scheduler_runs_target_cells(target_cache: Path, tmp_path: Path) -> None:
     import distributed  # a required dependency: missing, it fails the test
 
-    from qpbench_husky.bench.campaign import CampaignConfig
+    from qpbench_husky.bench.plan import CampaignConfig
     from qpbench_husky.bench.replay import replay
     from qpbench_husky.bench.results import read_results
 

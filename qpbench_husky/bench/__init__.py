@@ -6,7 +6,8 @@ Modules (imported lazily; this package imports nothing so worker processes start
 - ``timing``: repeat policy, garbage collector off, timer resolution, harness overhead;
 - ``worker`` / ``worker_child`` / ``protocol``: solver calls in a restartable child process (crash and hang
   containment; the process, its pipes and the pools are :mod:`qpbench_husky.execution`'s);
-- ``campaign``: cells, chunks, per-instance random order, validation first, one chunk's driver;
+- ``plan``: the cell plan (cells, chunks, per-instance random order; ``CampaignConfig``);
+- ``cells``: one chunk run through a worker (validation first, reference, solve, classify, rows);
 - ``warmstart``: the previous MPC solution shifted by one step;
 - ``execute`` / ``dask_backend``: chunks on local worker processes, or on an existing Dask cluster;
 - ``results``: the schema-versioned, incrementally written Parquet results file;

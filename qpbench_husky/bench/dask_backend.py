@@ -16,8 +16,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..execution import check_scheduler, connected, dask_workers, run_tasks
-from .campaign import CampaignConfig, Chunk, run_chunk
+from .cells import run_chunk
 from .execute import RowSink
+from .plan import CampaignConfig, Chunk
 from .worker import SolverWorker
 
 __all__ = ["run_dask", "run_chunk_collect"]

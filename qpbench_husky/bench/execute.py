@@ -16,7 +16,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 from ..execution import run_pool
-from .campaign import AccuracyLane, CampaignConfig, Chunk, run_chunk
+from .cells import AccuracyLane, run_chunk
+from .plan import CampaignConfig, Chunk
 from .worker import SolverWorker, accuracy_lane_wanted, take_worker
 
 __all__ = ["run_local", "RowSink"]

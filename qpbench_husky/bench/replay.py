@@ -24,8 +24,8 @@ from ..errors import DatasetError, InputError, OutputError
 from ..execution import check_scheduler, check_workers, child_environment
 from ..outcomes import ANSWERED_OUTCOMES
 from ..threads import THREAD_ENV_VARS
-from .campaign import CampaignConfig, Chunk, all_cells, plan_chunks
 from .execute import run_local
+from .plan import CampaignConfig, Chunk, all_cells, plan_chunks
 from .results import KEY_COLUMNS, ResultsStore
 from .sources import Source, load_source
 from .summary import SGM_SHIFT_S, summarize

@@ -37,7 +37,7 @@ __all__ = ["shift_solution", "layout_from_meta", "WARM_SHIFTED", "WARM_UNSHIFTED
 #: out). A warm call to them is the cold call: the replay times it once for both modes.
 #: ``tests/test_replay_warmstart.py`` checks each installed one answers bit for bit the same with
 #: and without ``initvals``. (QPALM is not here: its wrapper forwards ``initvals`` as a setting.)
-#: :func:`qpbench_husky.bench.campaign.ignores_initvals` adds the native backends without warm start.
+#: :func:`qpbench_husky.bench.cells.ignores_initvals` adds the native backends without warm start.
 #: pyqpmad's wrapper passes initvals as qpmad's primal argument, which qpmad only writes (the same test
 #: holds it to that); our own adapters (``qpbench_husky.adapters``: hpipm, hpipm_ocp, qpoases, qpswift)
 #: take no guess on the qpsolvers path (qpOASES's hot start is its native path's).

@@ -305,8 +305,8 @@ def _run_stages(campaign: Campaign, progress: bool, force: bool, allow_dirty: bo
         stages[stage] = now - mark[0]
         mark[0] = now
 
-    from ..bench.campaign import CampaignConfig
     from ..bench.paths import check_path_solvers
+    from ..bench.plan import CampaignConfig
     from ..bench.replay import replay
     from ..closedloop.observers import QPLogObserver
     from ..closedloop.runner import run_scenario

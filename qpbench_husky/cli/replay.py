@@ -163,7 +163,7 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
         # the other core while this process imports the harness and loads the data.
         prestart_workers(local_children(n_workers))
     try:
-        from ..bench.campaign import CampaignConfig
+        from ..bench.plan import CampaignConfig
         from ..bench.profiles import not_applicable_reason, parse_profiles
         from ..bench.replay import replay
         from ..bench.timing import RepeatPolicy

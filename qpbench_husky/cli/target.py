@@ -218,7 +218,7 @@ def emulate(frames: Path, target_name: str, log_file: Path, as_json: bool) -> No
 def import_log(log_file: Path, sidecar: Path, out: Path, progress: bool, as_json: bool) -> None:
     """Turn a firmware log (a board's, or an emulator transcript) into replay rows of the path
     target:TARGET[-float32], with the same KKT check and |du0| as every replay."""
-    from ..bench.campaign import CampaignConfig
+    from ..bench.plan import CampaignConfig
     from ..bench.replay import replay
     from ..errors import InputError
     from ..target.importer import IMPORT_ENV, read_board_log
