@@ -42,7 +42,8 @@ one (a short trial of a horizon sweep; its results resume into the full run's fi
 Every value is type-checked when the file is read (a key of the wrong type or an unknown key is one
 line naming the file, the section and the key), and every output of the campaign (logs, results
 files, report, tables) is checked against the output policy (:mod:`qpbench_husky.output`) before
-its first step; two ``[[simulate]]`` entries may not log to the same directory.
+its first step; two ``[[simulate]]`` entries may not log to the same directory. Reading the file is
+:mod:`.parse`'s, the built-in demo :mod:`.demo`'s; this module runs a campaign.
 
 Layer: campaign.
 """
@@ -52,159 +53,20 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-import tomllib
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from .checks import check_distinct_logs, check_inputs_and_outputs, log_is_complete, report_target, table_targets
-from .spec import (
-    CLOSED_LOOP_TYPES,
-    REPLAY_TUNING_TYPES,
-    REPLAY_TYPES,
-    RUN_OPTION_KEYS,
-    SECTIONS,
-    SIMULATE_TYPES,
-    STRING,
-    SWEEP_TYPES,
-    TOP_TYPES,
-    Campaign,
-    ClosedLoopSection,
-    SimulateStep,
-    check_types,
-)
+from .checks import check_inputs_and_outputs, log_is_complete, report_target, table_targets
+from .demo import DEMO, DEMO_TARGET_LATENCY, demo_campaign, demo_target_missing, demo_toml
+from .parse import load_campaign, parse_campaign
+from .parse import strings as _strings
+from .spec import Campaign, ClosedLoopSection, SimulateStep
 
 __all__ = ["SimulateStep", "ClosedLoopSection", "Campaign", "load_campaign", "parse_campaign", "run_campaign", "DEMO",
            "demo_toml", "demo_campaign", "DEMO_TARGET_LATENCY", "demo_target_missing"]
 
 log = logging.getLogger(__name__)
-
-def _strings(value: Any, key: str, source: str) -> tuple[str, ...]:
-    if isinstance(value, str):
-        return (value,)
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise InputError(f"{source}: {key} must be a string or a list of strings")
-    return tuple(value)
-
-
-def load_campaign(path: Path, horizons: Sequence[int] | None = None) -> Campaign:
-    """Parse and check a campaign file; :class:`InputError` names the file and the problem.
-    ``horizons`` replaces every ``horizons`` list of the file (see the module docstring)."""
-    from ..output import special_file
-
-    path = Path(path)
-    special = special_file(path)
-    if special is not None:
-        raise InputError(f"{path}: not a campaign file: it is {special}")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read campaign ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a UTF-8 text file (byte {exc.object[exc.start]:#04x} at offset "
-                         f"{exc.start}); a campaign is TOML") from None
-    return parse_campaign(text, str(path), horizons)
-
-
-def _override_horizons(data: dict[str, Any], horizons: Sequence[int], src: str) -> None:
-    """Put ``horizons`` in place of every ``horizons`` list of the campaign's entries."""
-    entries = [e for key in ("simulate", "closed_loop") if isinstance(data.get(key), list)
-               for e in data[key] if isinstance(e, dict) and "horizons" in e]
-    if not entries:
-        raise InputError(f"{src}: --horizons: no [[simulate]] or [[closed_loop]] entry of this campaign sweeps "
-                         "horizons (a horizons list)")
-    for entry in entries:
-        entry["horizons"] = list(horizons)
-
-
-def _simulate_steps(sim: dict[str, Any], src: str) -> list[SimulateStep]:
-    """The logged runs of one [[simulate]] entry: one, or one per (formulation, horizon) of its lists."""
-    options = {k: v for k, v in sim.items() if k in RUN_OPTION_KEYS}
-    if not set(SWEEP_TYPES) & set(sim):
-        return [SimulateStep(sim["scenario"], Path(sim["log"]), options)]
-    from ..closedloop.benchmark import check_horizons
-
-    for single, many in (("formulation", "formulations"), ("horizon", "horizons")):
-        if single in sim and many in sim:
-            raise InputError(f"{src}: give {single} or {many}, not both")
-    formulations = _strings(sim.get("formulations", options.get("formulation", "dense")), "formulations", src)
-    horizons = sim.get("horizons", options.get("horizon", 5))
-    horizons = check_horizons(horizons if isinstance(horizons, list) else [horizons], f"{src}: horizons")
-    # The log is a folder of datasets, one per combination, named by it (':' is no part of a name).
-    return [SimulateStep(sim["scenario"], Path(sim["log"]) / f"{sim['scenario']}-{f.replace(':', '')}-h{h}",
-                         {**options, "formulation": f, "horizon": h}) for h in horizons for f in formulations]
-
-
-def parse_campaign(text: str, source: str, horizons: Sequence[int] | None = None) -> Campaign:
-    """Parse and check a campaign's TOML text; errors name ``source``. ``horizons`` replaces every
-    ``horizons`` list of the campaign (a short trial of a horizon sweep)."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: not valid TOML ({exc})") from None
-    src = source
-    if horizons is not None:
-        _override_horizons(data, horizons, src)
-    if not isinstance(data.get("name"), str):
-        raise InputError(f"{src}: a campaign needs a name")
-    check_types({k: v for k, v in data.items() if k not in SECTIONS}, TOP_TYPES, src)
-    closed = []
-    sections = data.get("closed_loop", [])
-    if not isinstance(sections, list):
-        raise InputError(f"{src}: closed_loop must be an array of tables ([[closed_loop]])")
-    for i, sec in enumerate(sections):
-        if not isinstance(sec, dict) or not isinstance(sec.get("out"), str):
-            raise InputError(f"{src}: [[closed_loop]] entry {i + 1} needs an out path")
-        check_types(sec, {**CLOSED_LOOP_TYPES, "out": STRING}, f"{src}: [[closed_loop]] entry {i + 1}")
-        closed.append(ClosedLoopSection(Path(sec["out"]), {k: v for k, v in sec.items() if k != "out"}))
-    replay = data.get("replay")
-    if replay is None and closed:
-        replay = {}
-    elif not isinstance(replay, dict) or not isinstance(replay.get("out"), str):
-        raise InputError(f"{src}: a campaign needs a [replay] table with an out path, or [[closed_loop]] sections")
-    check_types(replay, REPLAY_TYPES, f"{src}: [replay]")
-    steps = []
-    simulate = data.get("simulate", [])
-    if not isinstance(simulate, list):
-        raise InputError(f"{src}: simulate must be an array of tables ([[simulate]])")
-    for i, sim in enumerate(simulate):
-        if not isinstance(sim, dict) or not isinstance(sim.get("scenario"), str) or not isinstance(sim.get("log"), str):
-            raise InputError(f"{src}: [[simulate]] entry {i + 1} needs a scenario and a log path")
-        check_types(sim, SIMULATE_TYPES, f"{src}: [[simulate]] entry {i + 1}")
-        steps += _simulate_steps(sim, f"{src}: [[simulate]] entry {i + 1}")
-    check_distinct_logs(steps, src)
-    report = data.get("report", {})
-    if not isinstance(report, dict):
-        raise InputError(f"{src}: report must be a table ([report])")
-    check_types(report, {"out": STRING}, f"{src}: [report]")
-    if str(report.get("out", "")).endswith(".md") and "out" not in replay:
-        raise InputError(f"{src}: a .md [report] out needs a [replay] section; give a directory")
-    solvers = replay.get("solvers", "all")
-    return Campaign(
-        name=data["name"], description=str(data.get("description", "")),
-        replay_out=Path(replay["out"]) if "out" in replay else None, closed_loop=tuple(closed),
-        simulate=tuple(steps), datasets=tuple(Path(d) for d in _strings(replay.get("datasets", []), "datasets", src)),
-        solvers="all" if solvers == "all" else _strings(solvers, "solvers", src),
-        settings=_strings(replay.get("settings", ["default"]), "settings", src),
-        modes=_strings(replay.get("modes", ["cold"]), "modes", src),
-        paths=_strings(replay.get("paths", ["qpsolvers"]), "paths", src),
-        replay_tuning=_replay_tuning(replay, src),
-        report_out=Path(report["out"]) if isinstance(report.get("out"), str) else None)
-
-
-def _replay_tuning(replay: dict[str, Any], src: str) -> dict[str, Any]:
-    """The [replay] section's every / repeats / timeout_s, each checked (one line naming the key)."""
-    tuning = {k: replay[k] for k in REPLAY_TUNING_TYPES if k in replay}
-    for key in ("every", "repeats"):
-        if key in tuning and tuning[key] < 1:
-            raise InputError(f"{src}: [replay] {key} must be >= 1, got {tuning[key]}")
-    if tuning.get("prefer_native") and not {"qpsolvers", "native"} <= set(_strings(replay.get("paths", []), "paths", src)):
-        raise InputError(f"{src}: [replay] prefer_native needs paths with both qpsolvers and native")
-    if "timeout_s" in tuning and not 0 < tuning["timeout_s"] <= 3600:
-        raise InputError(f"{src}: [replay] timeout_s must be a positive number of seconds (at most 3600), "
-                         f"got {tuning['timeout_s']}")
-    return tuning
 
 
 def _closed_loop_grid(section: ClosedLoopSection, src: str) -> tuple[Any, dict[str, Any]]:
@@ -382,144 +244,3 @@ def _closed_loop_outs(campaign: Campaign) -> list[Path]:
     return sorted({section.out for section in campaign.closed_loop if section.out.exists()})
 
 
-#: The demo's target step: DAQP's C build on the emulated Cortex-M4F (float32, its FPU) at 168 MHz.
-DEMO_TARGET_LATENCY = "target:cortex-m4f@168MHz"
-
-
-def demo_target_missing() -> str | None:
-    """None when the demo's target step can run here, else one line saying how to make it run (the
-    Debian packages of the missing tools, or the DAQP sources' fetch step)."""
-    from ..codegen.daqp_source import daqp_sources_present
-    from ..target.table import get_target
-    from ..target.toolchain import check_tools, tools_for
-
-    needed = set(tools_for(get_target(DEMO_TARGET_LATENCY.split(":")[1].split("@")[0])))
-    missing = [s for s in check_tools() if s.tool.name in needed and not s.present]
-    if missing:
-        packages = " ".join(dict.fromkeys(s.tool.package for s in missing))
-        return (f"demo: target step skipped (DAQP on an emulated Cortex-M4F in the loop): install the toolchain with "
-                f"`sudo apt-get install -y {packages}`")
-    if daqp_sources_present() is None:
-        return "demo: target step skipped (DAQP on an emulated Cortex-M4F in the loop): fetch DAQP's C sources with " \
-               "`qpbench-husky target fetch`"
-    return None
-
-
-def _toml_table(name: str, values: dict[str, Any]) -> str:
-    """One ``[[name]]`` entry of a campaign file (strings, numbers, booleans, lists of strings)."""
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return f'"{v}"'
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return str(v)
-
-    return f"[[{name}]]\n" + "".join(f"{k} = {value(v)}\n" for k, v in values.items())
-
-
-def demo_toml(out_dir: str = "out/demo", quick: bool = False, duration_s: float | None = None,
-              target: bool = True) -> str:
-    """The main job's campaign as TOML (``runners/demo.toml`` is ``demo_toml()``): simulate a 1.5 s
-    beam walk and a 1.5 s walk with a 15 N push (from t = 1.0 s) with quadprog, logging their 300 QPs;
-    replay them across every installed solver (cold and warm, qpsolvers and native paths); run every
-    solver in the closed loop (beam and push, thrust on and off, 3 s), the max-push bisection and the
-    max-slowdown search for three solvers (the sizes were set for the whole job to stay within 8 min
-    on a 2-core machine, 12 solvers replaying at about 60-105 cells per second there; with the 17
-    solvers of the casadi extra the replay has 16,800 cells); with ``target``, the target step:
-    DAQP's C build solving every MPC QP of a 3 s beam walk on the emulated Cortex-M4F at 168 MHz
-    (:data:`DEMO_TARGET_LATENCY`), and its min-clock search; report into ``out_dir``. ``quick``:
-    250 QPs, cold replays only, 2 s closed-loop runs, no bisections (about a minute on an idle
-    machine). ``duration_s`` caps every run's length."""
-    def dur(full: float, short: float) -> float:
-        value = short if quick else full
-        return value if duration_s is None else min(value, duration_s)
-
-    modes = '["cold"]' if quick else '["cold", "warm"]'
-    text = f"""# The main job, as `qpbench-husky demo` runs it (its built-in copy is qpbench_husky.campaign.demo_toml()):
-# simulate the scenarios with quadprog and log every MPC QP, replay the QPs across every installed
-# solver, run every solver in the closed loop, and write the report with the solver pick.
-name = "demo"
-description = "beam walk and push logged with quadprog, replayed across all solvers, closed loop across solvers, reported"
-
-[[simulate]]
-scenario = "beam"
-log = "{out_dir}/beam-dense"
-duration_s = {dur(1.5, 1.0)}
-
-[[simulate]]
-scenario = "push"
-log = "{out_dir}/push-dense"
-push_force_n = 15.0
-duration_s = {dur(1.5, 1.5)}
-
-[replay]
-solvers = "all"
-settings = ["default"]
-modes = {modes}
-paths = ["qpsolvers", "native"]
-out = "{out_dir}/replay.parquet"
-
-[[closed_loop]]
-solvers = "all"
-settings = ["default"]
-formulations = ["dense"]
-modes = ["cold"]
-scenarios = ["beam", "push"]
-thrust = ["on", "off"]
-seeds = 1
-push_force_n = 15.0
-latency = "off"
-duration_s = {dur(3.0, 2.0)}
-workers = 2
-out = "{out_dir}/closed_loop.parquet"
-"""
-    if not quick:
-        text += f"""
-[[closed_loop]]
-solvers = ["quadprog", "daqp", "proxqp"]
-settings = ["default"]
-formulations = ["dense"]
-modes = ["cold"]
-scenarios = []
-thrust = ["on", "off"]
-seeds = 1
-max_push = true
-duration_s = {dur(2.5, 2.0)}
-workers = 2
-out = "{out_dir}/closed_loop.parquet"
-
-[[closed_loop]]
-solvers = ["quadprog", "daqp", "proxqp"]
-settings = ["default"]
-formulations = ["dense"]
-modes = ["cold"]
-scenarios = []
-thrust = ["on"]
-seeds = 1
-latency = "measured"
-max_slowdown = true
-duration_s = {dur(3.0, 2.0)}
-out = "{out_dir}/closed_loop.parquet"
-"""
-    if target:
-        text += "\n# The target step: DAQP as C on an emulated Cortex-M4F (float32) at 168 MHz, solving every MPC QP of\n" \
-                "# the beam walk; the robot gets its answers after their counted cycles (processor in the loop).\n"
-        text += _toml_table("closed_loop", {
-            "solvers": ["daqp"], "scenarios": ["beam"], "seeds": 1, "latency": DEMO_TARGET_LATENCY,
-            "min_clock": not quick, "duration_s": dur(3.0, 2.0), "workers": 2, "out": f"{out_dir}/closed_loop.parquet"})
-    return text + f"""
-[report]
-out = "{out_dir}"
-"""
-
-
-def demo_campaign(out_dir: str | Path = "out/demo", quick: bool = False, duration_s: float | None = None,
-                  target: bool = True) -> Campaign:
-    """The main job's campaign writing into ``out_dir`` (see :func:`demo_toml`)."""
-    return parse_campaign(demo_toml(str(out_dir), quick, duration_s, target), "built-in demo campaign")
-
-
-#: ``qpbench-husky demo``: the default campaign (:func:`demo_toml`).
-DEMO = demo_campaign()
