@@ -107,34 +107,15 @@ duration_s = {dur(3.0, 2.0)}
 workers = 2
 out = "{out_dir}/closed_loop.parquet"
 """
-    if not quick:
-        text += f"""
-[[closed_loop]]
-solvers = ["quadprog", "daqp", "proxqp"]
-settings = ["default"]
-formulations = ["dense"]
-modes = ["cold"]
-scenarios = []
-thrust = ["on", "off"]
-seeds = 1
-max_push = true
-duration_s = {dur(2.5, 2.0)}
-workers = 2
-out = "{out_dir}/closed_loop.parquet"
-
-[[closed_loop]]
-solvers = ["quadprog", "daqp", "proxqp"]
-settings = ["default"]
-formulations = ["dense"]
-modes = ["cold"]
-scenarios = []
-thrust = ["on"]
-seeds = 1
-latency = "measured"
-max_slowdown = true
-duration_s = {dur(3.0, 2.0)}
-out = "{out_dir}/closed_loop.parquet"
-"""
+    if not quick:  # the searches: max push, then max slowdown, for three solvers
+        searches: dict[str, Any] = {"solvers": ["quadprog", "daqp", "proxqp"], "settings": ["default"],
+                                    "formulations": ["dense"], "modes": ["cold"], "scenarios": []}
+        text += "\n" + _toml_table("closed_loop", {
+            **searches, "thrust": ["on", "off"], "seeds": 1, "max_push": True, "duration_s": dur(2.5, 2.0),
+            "workers": 2, "out": f"{out_dir}/closed_loop.parquet"})
+        text += "\n" + _toml_table("closed_loop", {
+            **searches, "thrust": ["on"], "seeds": 1, "latency": "measured", "max_slowdown": True,
+            "duration_s": dur(3.0, 2.0), "out": f"{out_dir}/closed_loop.parquet"})
     if target:
         text += "\n# The target step: DAQP as C on an emulated Cortex-M4F (float32) at 168 MHz, solving every MPC QP of\n" \
                 "# the beam walk; the robot gets its answers after their counted cycles (processor in the loop).\n"
