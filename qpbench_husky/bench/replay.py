@@ -21,15 +21,16 @@ import numpy as np
 
 from ..envinfo import environment_metadata
 from ..errors import DatasetError, InputError, OutputError
+from ..execution import check_scheduler, check_workers, child_environment
 from ..outcomes import ANSWERED_OUTCOMES
 from ..threads import THREAD_ENV_VARS
-from .campaign import CampaignConfig, Chunk, all_cells, plan_chunks
 from .execute import run_local
+from .plan import CampaignConfig, Chunk, all_cells, plan_chunks
 from .results import KEY_COLUMNS, ResultsStore
 from .sources import Source, load_source
 from .summary import SGM_SHIFT_S, summarize
 from .timing import harness_overhead_s, timer_resolution_s
-from .worker import check_workers, child_environment, close_prestarted, local_children, prestart_workers
+from .worker import close_prestarted, local_children, prestart_workers
 
 __all__ = ["ReplayReport", "replay", "FLUSH_INTERVAL_S"]
 
@@ -246,8 +247,6 @@ def _replay(datasets: Sequence[str | Path], config: CampaignConfig, out: str | P
             started: float, every: int = 1) -> ReplayReport:
     _check_config(config)
     if scheduler:
-        from .dask_backend import check_scheduler
-
         check_scheduler(scheduler)
     store = ResultsStore(out)
     if limit is not None and limit < 1:

@@ -139,7 +139,8 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
     Every solver call runs in a worker subprocess (a crash or hang becomes an outcome); answers are
     judged by our own KKT check, never by the solver's flag. Results go to one Parquet file.
     """
-    from ..bench.worker import check_workers, close_prestarted, local_children, prestart_workers
+    from ..bench.worker import close_prestarted, local_children, prestart_workers
+    from ..execution import check_workers
 
     check_workers(n_workers)  # before any child is started
     if not 0 <= seed < 2**32:
@@ -162,7 +163,7 @@ def command(datasets: tuple[Path, ...], solvers: str, settings: str, modes: str,
         # the other core while this process imports the harness and loads the data.
         prestart_workers(local_children(n_workers))
     try:
-        from ..bench.campaign import CampaignConfig
+        from ..bench.plan import CampaignConfig
         from ..bench.profiles import not_applicable_reason, parse_profiles
         from ..bench.replay import replay
         from ..bench.timing import RepeatPolicy
