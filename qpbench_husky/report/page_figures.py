@@ -26,7 +26,7 @@ from ..bench.summary import summarize
 from ..errors import InputError
 from .published import Sources, snippet
 
-__all__ = ["SHIPPED", "provenance_note", "fmt_ms", "fmt_range", "commits_of", "finite", "display_name"]
+__all__ = ["SHIPPED", "provenance_note", "fmt_ms", "fmt_range", "commits_of", "finite", "display_name", "display_names"]
 
 SHIPPED = "reports/replay/shipped.parquet"
 #: The solvers the shipped report's README paragraph compares with the picks (added last).
@@ -42,6 +42,12 @@ _DISPLAY = {"clarabel": "Clarabel", "cvxopt": "CVXOPT", "daqp": "DAQP", "ecos": 
 def display_name(solver: str) -> str:
     """A solver's name as the pages write it."""
     return _DISPLAY.get(solver, solver)
+
+
+def display_names(solvers: Any) -> str:
+    """Solvers' names as a sentence lists them: "A", "A and B", "A, B and C" ("none" for none)."""
+    names = [display_name(s) for s in solvers]
+    return ", ".join(names[:-1]) + (" and " if len(names) > 1 else "") + names[-1] if names else "none"
 
 
 def _get(data: Any, key: str) -> Any:
@@ -262,7 +268,7 @@ def demo_headline(sources: Sources) -> str:
     n_inst = replay.groupby(["dataset", "instance_id"]).ngroups
     rules = PickRules()
     text = (f"Headline: on the {n_inst} logged QPs "
-            + (f"every solver but {', '.join(display_name(s) for s in unsolved)} solves every instance"
+            + (f"every solver but {display_names(unsolved)} solves every instance"
                if unsolved else "every solver solves every instance"))
     best = entries[0] if entries and entries[0]["qualified"] else None
     if best is None:

@@ -12,7 +12,7 @@ from typing import Any
 import pandas as pd
 
 from ..closedloop.tables import case_label, decisive_cases
-from .page_figures import display_name, provenance_note
+from .page_figures import display_name, display_names, provenance_note
 from .published import Sources, snippet
 
 __all__ = ["CLOSED_LOOP"]
@@ -24,11 +24,6 @@ def _loop(sources: Sources, file: str = CLOSED_LOOP) -> tuple[pd.DataFrame, pd.D
     df, sessions = sources.closed_loop(file)
     runs = df[df["experiment"] == "run"]
     return df, runs.assign(up=(runs["status"] == "ok") & runs["survived"].fillna(False).astype(bool)), sessions
-
-
-def _names(solvers: Any) -> str:
-    names = [display_name(s) for s in solvers]
-    return ", ".join(names[:-1]) + (" and " if len(names) > 1 else "") + names[-1] if names else "none"
 
 
 def _g(value: float) -> str:
@@ -77,7 +72,7 @@ def _who_walks(runs: pd.DataFrame) -> str:
         if fell.empty:
             out.append(f"in the {form} formulation every solver keeps the robot up on all {seeds} seeds")
         else:
-            out.append(f"in the {form} formulation {_names(fell.index)} "
+            out.append(f"in the {form} formulation {display_names(fell.index)} "
                        f"{'fails' if len(fell) == 1 else 'fail'} ({', '.join(f'{display_name(s)} {int(r.up)}/{int(r.n)} seeds up, {r.failures:.3g} failed solves per walk' for s, r in fell.iterrows())}) "
                        f"and every other solver walks")
     text = "; ".join(out)
@@ -119,7 +114,7 @@ def _accuracy(runs: pd.DataFrame) -> str:
     exact = sorted({s for (s, _), v in du0.items() if v < 1e-9})
     worst = du0.sort_values(ascending=False).head(6)
     return ("**Accuracy in the loop** (largest first-input error against the reference solve, N). "
-            f"{_names(exact)} apply the reference's first input to rounding (below 1e-9 N); the largest errors: "
+            f"{display_names(exact)} apply the reference's first input to rounding (below 1e-9 N); the largest errors: "
             + ", ".join(f"{display_name(s)} {f} {_g(v)} N" for (s, f), v in worst.items()) + ".")
 
 
@@ -139,8 +134,8 @@ def _slowdown(df: pd.DataFrame) -> str:
             continue
         up = [k.split(" (")[0] for k in sorted(case["survive"], key=lambda k: -case["margins"][k])]
         text += (f" On a CPU {case['slowdown']:.3g}x slower than this one the dense MPC keeps the robot on the beam "
-                 f"with {_names(up)} and loses it with the other {len(case['fall'])} solvers"
-                 + (f" ({_names([k.split(' (')[0] for k in case['no_margin']])} fell already at S = 1)"
+                 f"with {display_names(up)} and loses it with the other {len(case['fall'])} solvers"
+                 + (f" ({display_names([k.split(' (')[0] for k in case['no_margin']])} fell already at S = 1)"
                     if case["no_margin"] else "") + ".")
     return text
 
@@ -161,7 +156,7 @@ def survivors(sources: Sources, slowdown: str, formulation: str = "dense", file:
     df, _, _ = _loop(sources, file)
     slow = _margins(df, "max_slowdown", "max_slowdown").dropna()
     s = slow.xs(formulation, level=1).sort_values(ascending=False)
-    return _names([k for k, v in s.items() if v >= float(slowdown)])
+    return display_names([k for k, v in s.items() if v >= float(slowdown)])
 
 
 @snippet("closed_loop.summary")
