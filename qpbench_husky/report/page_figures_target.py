@@ -33,7 +33,7 @@ from .inputs import ResultsSet
 from .pick import PickRules, pick_configurations
 from .published import Sources, snippet
 
-__all__ = ["TARGET_RESULTS", "TARGETS"]
+__all__ = ["TARGET_RESULTS", "TARGETS", "BLOCKS"]
 
 #: The committed results of ``runners/target.toml``.
 TARGET_RESULTS = "reports/target/results"
@@ -256,37 +256,22 @@ def _block(sources: Sources, name: str, results: str) -> str:
     return str(blocks[name])
 
 
-@snippet("target.fit")
-def fit(sources: Sources, results: str = TARGET_RESULTS) -> str:
-    """Which build fits each target at its part's clock (table)."""
-    return _block(sources, "fit", results)
+#: The findings' blocks: snippet ``target.NAME`` -> what it shows.
+BLOCKS = {"fit": "Which build fits each target at its part's clock (table).",
+          "gap": "By how much the builds closest to the budget miss it (table).",
+          "alternatives": "What would fit, each alternative measured (table).",
+          "loop": "Processor-in-the-loop runs and min clock per build (table).",
+          "accuracy": "float32 builds against the float64 reference (table).",
+          "summary": "The findings in sentences, numbers from the tables."}
 
 
-@snippet("target.gap")
-def gap(sources: Sources, results: str = TARGET_RESULTS) -> str:
-    """By how much the builds closest to the budget miss it (table)."""
-    return _block(sources, "gap", results)
+def _register(name: str, doc: str) -> None:
+    def block(sources: Sources, results: str = TARGET_RESULTS) -> str:
+        return _block(sources, name, results)
+
+    block.__name__, block.__doc__ = name, doc
+    snippet(f"target.{name}")(block)
 
 
-@snippet("target.alternatives")
-def alternatives(sources: Sources, results: str = TARGET_RESULTS) -> str:
-    """What would fit, each alternative measured (table)."""
-    return _block(sources, "alternatives", results)
-
-
-@snippet("target.loop")
-def loop(sources: Sources, results: str = TARGET_RESULTS) -> str:
-    """Processor-in-the-loop runs and min clock per build (table)."""
-    return _block(sources, "loop", results)
-
-
-@snippet("target.accuracy")
-def accuracy(sources: Sources, results: str = TARGET_RESULTS) -> str:
-    """float32 builds against the float64 reference (table)."""
-    return _block(sources, "accuracy", results)
-
-
-@snippet("target.summary")
-def summary(sources: Sources, results: str = TARGET_RESULTS) -> str:
-    """The findings in sentences, numbers from the tables."""
-    return _block(sources, "summary", results)
+for _name, _doc in BLOCKS.items():
+    _register(_name, _doc)
