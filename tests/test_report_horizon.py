@@ -186,11 +186,11 @@ def test_a_qp_too_large_for_the_firmware_is_refused_at_once(tmp_path: Path, monk
         assert answered.outcome is None and answered.instructions and answered.instructions > 0
 
 
-def test_the_findings_page_snippets_render_the_sweep_and_say_when_it_is_missing(tmp_path_factory: pytest.TempPathFactory,
+def test_the_findings_page_snippets_render_the_sweep_and_refuse_without_it(tmp_path_factory: pytest.TempPathFactory,
                                                                                   tmp_path: Path) -> None:
     """The horizon.* snippets of reports/horizon/README.md: from the small sweep's files they give the
     leaders, where dense stops paying, the walks and the pushes against the paper's 40 N; without the
-    files they say the sweep has not been run, and show no figure."""
+    files they refuse, naming the file (a published figure needs its committed results)."""
     from qpbench_husky.report import pages  # noqa: F401  (registers the snippets)
     from qpbench_husky.report.published import Sources, render_page
 
@@ -204,7 +204,27 @@ def test_the_findings_page_snippets_render_the_sweep_and_say_when_it_is_missing(
     assert "logged QPs at horizons 5, 10 in 3 formulations" in page
     assert "fastest (median)" in page and "dense stops paying at" in page
     assert "the beam walk (2 runs) stayed up at H = 5, 10" in page
-    assert "no horizon swept reaches the paper's 40 N" in page and "Not measured yet" not in page
-    empty = render_page("<!-- figures:horizon.leaders -->\n<!-- /figures:horizon.leaders -->", tmp_path / "p.md",
-                        Sources(tmp_path))
-    assert "Not measured yet: `reports/horizon/replay.parquet`" in empty and "|" not in empty
+    assert "no horizon swept reaches the paper's 40 N" in page 
+    from qpbench_husky.errors import InputError
+
+    with pytest.raises(InputError, match="reports/horizon/replay.parquet: no such file"):  # a figure needs its file
+        render_page("<!-- figures:horizon.leaders -->\n<!-- /figures:horizon.leaders -->", tmp_path / "p.md",
+                    Sources(tmp_path))
+
+
+def test_dense_stops_paying_where_it_is_slower_or_fails_not_where_nothing_solves() -> None:
+    def curve(form: str, h: int, median_s: float, complete: bool = True) -> dict:
+        return {"solver": "s", "path": "qpsolvers", "formulation": form, "block_size": 1, "horizon": h,
+                "n_var": 10.0 * h, "instances": 3, "solved": 3 if complete else 0,
+                "median_s": median_s if complete else None, "p99_s": median_s if complete else None,
+                "complete": complete}
+
+    slower = pd.DataFrame([curve("dense", 5, 1e-4), curve("sparse", 5, 2e-4),
+                           curve("dense", 10, 3e-4), curve("sparse", 10, 2e-4)])
+    assert H.dense_pays(slower).iloc[0]["dense stops paying at"] == "H=10"
+    nothing = pd.DataFrame([curve("dense", 5, 1e-4), curve("sparse", 5, 2e-4),
+                            curve("dense", 40, 1.0, complete=False), curve("sparse", 40, 1.0, complete=False)])
+    row = H.dense_pays(nothing).iloc[0]
+    assert row["H=40"] == "neither solves" and row["dense stops paying at"] == "-"
+    fails = pd.DataFrame([curve("dense", 5, 1e-4, complete=False), curve("sparse", 5, 2e-4)])
+    assert H.dense_pays(fails).iloc[0]["dense stops paying at"] == "H=5"

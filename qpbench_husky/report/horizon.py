@@ -131,7 +131,8 @@ def dense_pays(curves: pd.DataFrame) -> pd.DataFrame:
     """Per solver replayed in the dense and another formulation: at each horizon ``H=h`` its dense
     median over its best other formulation's ("0.43 vs sparse": dense takes 0.43 of the time; "dense
     fails" where dense missed instances the other formulation solved, "only dense" the reverse), and
-    the horizon from which dense no longer pays (above 1, or failing)."""
+    the horizon from which dense no longer pays (above 1, or failing where another formulation
+    solves; a horizon that no formulation solves decides nothing)."""
     rows = []
     for solver, g in (curves.groupby("solver") if not curves.empty else []):
         dense = g[g["formulation"] == "dense"].set_index("horizon")
@@ -148,8 +149,8 @@ def dense_pays(curves: pd.DataFrame) -> pd.DataFrame:
                 paying = ratio <= 1.0
             elif not best.empty:
                 cells[f"H={h}"], paying = f"dense fails, {best['formulation'].iloc[0]} solves", False
-            else:
-                cells[f"H={h}"], paying = ("only dense solves" if dense_ok else "neither solves"), dense_ok
+            else:  # "neither solves" says nothing of whether dense pays
+                cells[f"H={h}"], paying = ("only dense solves" if dense_ok else "neither solves"), True
             if not paying and stops is None:
                 stops = h
         rows.append({"solver": solver, **cells, "dense stops paying at": "-" if stops is None else f"H={stops}"})

@@ -13,7 +13,7 @@ from __future__ import annotations
 import pandas as pd
 
 from . import horizon as H
-from .page_figures import display_name, provenance_note
+from .page_figures import display_name, display_names, provenance_note
 from .published import Sources, snippet
 
 __all__ = ["HORIZON_REPLAY", "HORIZON_LOOP", "PAPER_MAX_PUSH_N"]
@@ -22,16 +22,6 @@ HORIZON_REPLAY = "reports/horizon/replay.parquet"
 HORIZON_LOOP = "reports/horizon/closed_loop.parquet"
 #: The paper's claim: the thrusters let the robot survive a 40 N lateral push.
 PAPER_MAX_PUSH_N = 40.0
-_NOT_RUN = ("Not measured yet: `{file}` is written by `qpbench-husky campaign runners/horizon_sweep.toml` "
-            "(then `python scripts/published_figures.py`).")
-
-
-def _missing(sources: Sources, *rels: str) -> str | None:
-    """The sentence shown in place of figures whose results file is not committed, else None."""
-    absent = [rel for rel in rels if not (sources.root / rel).exists()]
-    return _NOT_RUN.format(file=absent[0]) if absent else None
-
-
 def _table(df: pd.DataFrame) -> str:
     return str(df.to_markdown(index=False))
 
@@ -49,9 +39,6 @@ def _quality(sources: Sources, file: str) -> pd.DataFrame:
 @snippet("horizon.sources")
 def sources_note(sources: Sources, replay: str = HORIZON_REPLAY, loop: str = HORIZON_LOOP) -> str:
     """What the findings are measured on: QPs, solvers, shapes, runs, and the commits."""
-    missing = _missing(sources, replay, loop)
-    if missing:
-        return missing
     df, sessions = sources.replay(replay)
     runs, loop_sessions = sources.closed_loop(loop)
     shapes = H.shapes(df)
@@ -66,9 +53,6 @@ def sources_note(sources: Sources, replay: str = HORIZON_REPLAY, loop: str = HOR
 @snippet("horizon.shapes")
 def shapes_table(sources: Sources, file: str = HORIZON_REPLAY) -> str:
     """The QPs' sizes per (formulation, block size, horizon)."""
-    missing = _missing(sources, file)
-    if missing:
-        return missing
     df, _ = sources.replay(file)
     return _table(H.shapes(df))
 
@@ -76,9 +60,6 @@ def shapes_table(sources: Sources, file: str = HORIZON_REPLAY) -> str:
 @snippet("horizon.leaders")
 def leaders_table(sources: Sources, file: str = HORIZON_REPLAY) -> str:
     """The fastest configuration at each horizon and where the ranking turns."""
-    missing = _missing(sources, file)
-    if missing:
-        return missing
     lead = H.leaders(_curves(sources, file))
     if lead.empty:
         return "No configuration solved every replayed QP of any horizon."
@@ -92,14 +73,11 @@ def leaders_table(sources: Sources, file: str = HORIZON_REPLAY) -> str:
 @snippet("horizon.dense_pays")
 def dense_pays_table(sources: Sources, file: str = HORIZON_REPLAY) -> str:
     """Per solver, dense time over its best other formulation's and where dense stops paying."""
-    missing = _missing(sources, file)
-    if missing:
-        return missing
     pays = H.dense_pays(_curves(sources, file))
     if pays.empty:
         return "No solver was replayed in the dense and another formulation."
     never = pays[pays["dense stops paying at"] == "-"]["solver"]
-    said = (f"Dense pays at every horizon swept for {', '.join(display_name(s) for s in never)}."
+    said = (f"Dense pays at every horizon where some formulation solved every QP for {display_names(never)}."
             if len(never) else "Dense stops paying within the sweep for every solver replayed in both.")
     return _table(pays.assign(solver=pays["solver"].map(display_name))) + "\n\n" + said
 
@@ -107,9 +85,6 @@ def dense_pays_table(sources: Sources, file: str = HORIZON_REPLAY) -> str:
 @snippet("horizon.quality")
 def quality_table(sources: Sources, file: str = HORIZON_LOOP) -> str:
     """Closed-loop quality per (solver, formulation, horizon)."""
-    missing = _missing(sources, file)
-    if missing:
-        return missing
     quality = _quality(sources, file)
     return _table(quality) if not quality.empty else "The closed-loop results hold no runs."
 
@@ -123,9 +98,6 @@ def _push_by_horizon(quality: pd.DataFrame) -> dict[int, float]:
 @snippet("horizon.push")
 def push_sentence(sources: Sources, file: str = HORIZON_LOOP) -> str:
     """The largest push survived with thrust against the horizon, set against the paper's 40 N."""
-    missing = _missing(sources, file)
-    if missing:
-        return missing
     pushes = _push_by_horizon(_quality(sources, file))
     if not pushes:
         return "The closed-loop results hold no max-push search."
@@ -140,9 +112,6 @@ def push_sentence(sources: Sources, file: str = HORIZON_LOOP) -> str:
 def walks_sentence(sources: Sources, file: str = HORIZON_LOOP) -> str:
     """Per walk (the beam, each push force), the horizons at which every run stayed up and those at
     which one fell, with the paper's weights and no terminal cost."""
-    missing = _missing(sources, file)
-    if missing:
-        return missing
     df, _ = sources.closed_loop(file)
     runs = df[(df["experiment"] == "run") & (df["latency"] == "off")]
     up = (runs["status"] == "ok") & runs["survived"].fillna(False).astype(bool)
@@ -161,9 +130,6 @@ def walks_sentence(sources: Sources, file: str = HORIZON_LOOP) -> str:
 @snippet("horizon.target")
 def target_table(sources: Sources, file: str = HORIZON_REPLAY) -> str:
     """Instructions per QP on the target against the horizon."""
-    missing = _missing(sources, file)
-    if missing:
-        return missing
     df, _ = sources.replay(file)
     counts = H.target_counts(df)
     if counts.empty:
