@@ -125,7 +125,8 @@ def load_average() -> list[float] | None:
         return None
 
 
-def write_record(path: str | Path, result: Any, command: list[str], load_before: list[float] | None = None) -> None:
+def write_record(path: str | Path, result: Any, command: list[str], load_before: list[float] | None = None,
+                 exit_status: int = 0) -> None:
     """Write a benchmark script's ``result`` (JSON-serialisable) to ``path`` as a record that a page
     can publish: the command, when it ran, the machine's load average before it started
     (``load_before``, from :func:`load_average`) and after (the 2-core VM's speed moves with load: a
@@ -135,7 +136,8 @@ def write_record(path: str | Path, result: Any, command: list[str], load_before:
 
     from .atomic import atomic_write_text
 
-    record = {"command": command, "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    record = {"command": command, "exit_status": exit_status,
+              "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
               "load_average_before": load_before, "load_average_1_5_15": load_average(),
               "environment": environment_metadata(), "result": result}
     Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ Exit status 0 when the replay took at most ``--budget-s`` (default 120 s), 1 oth
 
 Example::
 
-    .venv/bin/python scripts/bench_target.py --workers 2 --json /tmp/bench_target.json
+    .venv/bin/python scripts/bench_target.py --workers 2 [--json]
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from qpbench_husky.threads import pin_threads_env
 pin_threads_env()  # before numpy is imported
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import json  # noqa: E402
 import shutil  # noqa: E402
 import subprocess  # noqa: E402
@@ -132,8 +133,20 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--limit", type=int, default=None)
     parser.add_argument("--budget-s", type=float, default=120.0)
-    parser.add_argument("--json", type=Path, default=None, help="Also write the figures here.")
+    parser.add_argument("--json", action="store_true",
+                        help="Print the figures as one JSON document on stdout (the text goes to stderr).")
     args = parser.parse_args()
+    if not args.json:
+        document, replay_s = _run(args)
+        return 0 if replay_s <= args.budget_s else 1
+    with contextlib.redirect_stdout(sys.stderr):
+        document, replay_s = _run(args)
+    print(json.dumps(document, indent=1))
+    return 0 if replay_s <= args.budget_s else 1
+
+
+def _run(args: argparse.Namespace) -> tuple[dict, float]:
+    """Steps 1-5 of the module docstring, printed; the figures as a JSON-ready dict and the replay's wall time."""
 
     from qpbench_husky.bench.plan import CampaignConfig
     from qpbench_husky.bench.replay import replay
@@ -206,14 +219,12 @@ def main() -> int:
         print(f"  session {o['solver']}: encode {o['encode_s'] * 1e6:.0f} us, parse {o['parse_s'] * 1e6:.0f} us, "
               f"solve call {o['call_icount_s'] * 1e3:.1f} ms with icount ({o['ips_icount']:.3g} instr/s), "
               f"{o['call_no_icount_s'] * 1e3:.1f} ms without ({o['ips_no_icount']:.3g} instr/s)")
-    if args.json is not None:
-        args.json.write_text(json.dumps({"n_qps": n_qps, "rows": len(rows), "build_s": build_s,
-                                         "replay_s": replay_s, "workers": args.workers, "session": overhead,
-                                         "emulator_rate": rate, "floor_s": floor_s,
-                                         "per_build": json.loads(per_build.reset_index().to_json(orient="records")),
-                                         "instructions_per_s": instructions / emulated_s,
-                                         "facts": json.loads(facts.to_json(orient="records", double_precision=15))}, indent=1))
-    return 0 if replay_s <= args.budget_s else 1
+    document = {"n_qps": n_qps, "rows": len(rows), "build_s": build_s, "replay_s": replay_s, "budget_s": args.budget_s,
+                "workers": args.workers, "session": overhead, "emulator_rate": rate, "floor_s": floor_s,
+                "per_build": json.loads(per_build.reset_index().to_json(orient="records")),
+                "instructions_per_s": instructions / emulated_s,
+                "facts": json.loads(facts.to_json(orient="records", double_precision=15))}
+    return document, replay_s
 
 
 if __name__ == "__main__":

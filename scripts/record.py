@@ -7,7 +7,9 @@ and after (the 2-core VM's speed moves with load), the environment and its commi
 
     python scripts/record.py reports/performance/bench_beam.json -- python scripts/bench_beam.py --repeats 5 --json
 
-Exit status: the command's when it fails (nothing written), 2 when its output is not JSON.
+Exit status: the command's. A command that printed its JSON document is recorded whatever its exit
+status (a benchmark that missed its target exits 1: the record keeps ``exit_status``); one that printed
+none writes nothing (2 when it exited 0).
 """
 
 from __future__ import annotations
@@ -27,17 +29,18 @@ def main(argv: list[str]) -> int:
     out, command = Path(argv[0]), argv[2:]
     before = load_average()
     proc = subprocess.run(command, stdout=subprocess.PIPE, text=True)
-    if proc.returncode != 0:
-        print(f"record: error: {' '.join(command)} exited with {proc.returncode}; nothing written", file=sys.stderr)
-        return proc.returncode
     try:
         result = json.loads(proc.stdout)
     except json.JSONDecodeError:
+        if proc.returncode != 0:
+            print(f"record: error: {' '.join(command)} exited with {proc.returncode}; nothing written", file=sys.stderr)
+            return proc.returncode
         print(f"record: error: {' '.join(command)} printed no JSON document (give it --json)", file=sys.stderr)
         return 2
-    write_record(out, result, command, before)
-    print(f"record: {out}")
-    return 0
+    # A script that measured and missed its target (exit 1) is kept too: the miss is a figure.
+    write_record(out, result, command, before, exit_status=proc.returncode)
+    print(f"record: {out}" + (f" (the command exited with {proc.returncode})" if proc.returncode else ""))
+    return proc.returncode
 
 
 if __name__ == "__main__":

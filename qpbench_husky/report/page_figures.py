@@ -389,7 +389,8 @@ def performance_records(sources: Sources, folder: str = PERFORMANCE) -> str:
         rel = str(path.relative_to(sources.root))
         record = sources.json(rel)
         numbers = "; ".join(_scalars(record["result"])[:12])
-        lines.append(f"- `{rel}`: `{' '.join(record['command'])}` ({load_note(record)}): {numbers}")
+        missed = " **target missed** (exit 1);" if record.get("exit_status") else ""
+        lines.append(f"- `{rel}`: `{' '.join(record['command'])}` ({load_note(record)}):{missed} {numbers}")
     return "\n".join(lines)
 
 
