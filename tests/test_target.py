@@ -392,7 +392,8 @@ def test_a_dask_scheduler_runs_target_cells(target_cache: Path, tmp_path: Path) 
 @pytest.mark.timeout(600)
 def test_an_image_too_large_for_the_machine_is_named_and_the_run_prepares_the_rest(target_cache: Path) -> None:
     """OSQP's generated workspace at horizon 40 overflows the emulated Cortex-M7's RAM: the linker's
-    verdict is a named ImageTooLargeError, and preparing a run skips that shape (its cells are failed
+    verdict is a named ImageTooLargeError, kept in the cache so no cell builds that image again, and
+    preparing a run skips that shape (its cells are failed
     rows) instead of stopping the run."""
     from types import SimpleNamespace
 
@@ -402,6 +403,10 @@ def test_an_image_too_large_for_the_machine_is_named_and_the_run_prepares_the_re
     from qpbench_husky.target.table import get_target
 
     with pytest.raises(ImageTooLargeError, match="does not fit the emulated machine's memory"):
+        built_image("osqp", get_target("cortex-m7"), "float64", "dense", 40)
+    (verdict,) = (target_cache / "images").glob("osqp-cortex-m7-float64-dense-N40-*.too-large")
+    verdict.write_text(verdict.read_text() + " (kept)")  # the next call reads the kept verdict, builds nothing
+    with pytest.raises(ImageTooLargeError, match=r"\(kept\)$"):
         built_image("osqp", get_target("cortex-m7"), "float64", "dense", 40)
     prepare("target:cortex-m7", SimpleNamespace(solvers=("osqp",)), [("dense", 40), ("dense", 5)])
     assert built_image("osqp", get_target("cortex-m7"), "float64", "dense", 5).elf.exists()

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..atomic import atomic_write_text
 from ..codegen.daqp_source import cache_root, daqp_sources, daqp_version
 from ..errors import ImageTooLargeError, InputError, SolverError
 from .table import Target
@@ -216,10 +217,17 @@ def built_image(solver: str, target: Target, precision: str, formulation: str | 
     meta_file = root / "image.json"
     if meta_file.exists():
         return Image(solver, target.name, precision, formulation, horizon, root, json.loads(meta_file.read_text()))
+    too_large = root.with_name(root.name + ".too-large")  # the linker's verdict, kept: the same inputs give it again
+    if too_large.exists():
+        raise ImageTooLargeError(too_large.read_text())
     base.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=base))
     try:
-        build_image(solver, target, precision, tmp, formulation, horizon)
+        try:
+            build_image(solver, target, precision, tmp, formulation, horizon)
+        except ImageTooLargeError as exc:  # every cell of that shape would build and link it again
+            atomic_write_text(too_large, str(exc))
+            raise
         try:
             os.rename(tmp, root)
         except OSError:
